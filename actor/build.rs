@@ -1,0 +1,5 @@
+include!("../scripts/mujoco_rpath.rs");
+
+fn main() {
+    mujoco_rpath();
+}

@@ -1,0 +1,1 @@
+//! The MuJoCo Go1 environment and the rollout worker.

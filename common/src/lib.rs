@@ -1,0 +1,1 @@
+//! Shared pieces: config, trot prior, networks, messages and checkpoints.

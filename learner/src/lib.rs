@@ -1,0 +1,1 @@
+//! TRPO, GAE, value fit, supervision and checkpoints.
