@@ -1,1 +1,2 @@
 //! Shared pieces: config, trot prior, networks, messages and checkpoints.
+pub mod config;

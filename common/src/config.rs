@@ -1,0 +1,517 @@
+//! Experiment configuration: every parameter of the paper, loaded from TOML.
+//!
+//! Unknown keys, wrong types and out-of-range values are refused with an error that
+//! names the file and the key. Defaults are the paper's values (Sec. IV).
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Why a config file was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("config {file}: cannot read: {source}")]
+    Io {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("config {file}: {message}")]
+    Parse { file: PathBuf, message: String },
+    #[error("config {file}: key `{key}`: {message}")]
+    Invalid {
+        file: PathBuf,
+        key: String,
+        message: String,
+    },
+}
+
+/// How the policy output becomes joint targets (eq. 14 and Sec. III-B).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionMode {
+    /// target = prior(t) + clip(Δa, −α, α) (eq. 14).
+    Residual,
+    /// target = q_home + Δa, clipped to the joint ranges (vanilla TRPO).
+    Vanilla,
+    /// target = prior(t), Δa ignored.
+    PriorOnly,
+}
+
+/// Contact model candidates (see README for the measured trade-off).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactModel {
+    /// Pyramidal friction cone, impratio 1, foot condim 3.
+    Pyramidal,
+    /// Elliptic cone, impratio 1, foot condim 3.
+    Elliptic,
+    /// Elliptic cone, impratio 100, foot condim 6 (the reference robot's setting).
+    EllipticHighImpratio,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// Path of the MJCF scene, relative to the workspace root or absolute.
+    pub model: String,
+    /// Physics timestep in seconds (paper: 0.005 s, 200 Hz).
+    pub timestep: f64,
+    /// Physics steps per control step (paper: 20 Hz control, so 10).
+    pub frame_skip: usize,
+    /// Control steps before truncation (paper: 1000, 50 s).
+    pub episode_steps: usize,
+    /// PD gains of the position-to-torque law (paper: Kp = 20, Kd = 0.5).
+    pub kp: f64,
+    pub kd: f64,
+    pub gravity: f64,
+    /// Ground friction (paper: 0.9).
+    pub friction: f64,
+    pub contact: ContactModel,
+    /// Solver iterations.
+    pub solver_iterations: usize,
+    /// Half-width of the uniform noise added to the home pose at reset (rad / m).
+    pub reset_noise: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            model: "assets/go1/scene.xml".into(),
+            timestep: 0.005,
+            frame_skip: 10,
+            episode_steps: 1000,
+            kp: 20.0,
+            kd: 0.5,
+            gravity: 9.81,
+            friction: 0.9,
+            contact: ContactModel::Pyramidal,
+            solver_iterations: 20,
+            reset_noise: 0.02,
+        }
+    }
+}
+
+/// The trot prior, eqs. 7–13.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PriorConfig {
+    /// Gait frequency f in Hz.
+    pub frequency: f64,
+    pub a_hip: f64,
+    pub a_thigh: f64,
+    pub a_calf: f64,
+    pub psi_thigh: f64,
+    pub psi_calf: f64,
+    /// Neutral joint positions q⁰ (hip, thigh, calf), the same for every leg.
+    pub neutral: [f64; 3],
+    /// Sign of the abduction oscillation per leg, order FR, FL, RR, RL. The paper's
+    /// literal equations are all +1; mirroring one side is a config choice.
+    pub abduction_sign: [f64; 4],
+}
+
+impl Default for PriorConfig {
+    fn default() -> Self {
+        Self {
+            frequency: 1.0,
+            a_hip: 0.1,
+            a_thigh: 0.4,
+            a_calf: 0.6,
+            psi_thigh: -std::f64::consts::FRAC_PI_4,
+            psi_calf: -std::f64::consts::FRAC_PI_3,
+            neutral: [0.0, 0.9, -1.8],
+            abduction_sign: [1.0; 4],
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PolicyConfig {
+    pub mode: ActionMode,
+    /// Residual bound α in rad (eq. 14, paper: 0.2).
+    pub alpha: f64,
+    /// Hidden layer sizes (paper: 128, 128, ReLU).
+    pub hidden: Vec<usize>,
+    /// Initial log σ of the Gaussian policy.
+    pub init_log_std: f64,
+    /// Append sin and cos of the prior phase to the state (not in the paper).
+    pub phase_in_state: bool,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        Self {
+            mode: ActionMode::Residual,
+            alpha: 0.2,
+            hidden: vec![128, 128],
+            init_log_std: (0.2f64).ln(),
+            phase_in_state: false,
+        }
+    }
+}
+
+/// Reward, eq. 15.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConfig {
+    pub velocity_weight: f64,
+    pub target_velocity: f64,
+    pub velocity_sigma: f64,
+    pub alive_bonus: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self {
+            velocity_weight: 2.0,
+            target_velocity: 0.70,
+            velocity_sigma: 0.3,
+            alive_bonus: 0.5,
+        }
+    }
+}
+
+/// TRPO (Sec. II-D, IV-D).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrpoConfig {
+    /// KL limit δ (eq. 3).
+    pub max_kl: f64,
+    /// Discount γ (eq. 1).
+    pub gamma: f64,
+    /// GAE λ (eq. 6).
+    pub lambda: f64,
+    pub cg_iterations: usize,
+    pub cg_damping: f64,
+    pub line_search_steps: usize,
+    /// Environment steps per batch (paper: 800).
+    pub batch_steps: usize,
+    /// Training iterations (paper: 5000).
+    pub iterations: usize,
+    pub normalize_advantages: bool,
+}
+
+impl Default for TrpoConfig {
+    fn default() -> Self {
+        Self {
+            max_kl: 0.01,
+            gamma: 0.99,
+            lambda: 0.95,
+            cg_iterations: 10,
+            cg_damping: 0.1,
+            line_search_steps: 10,
+            batch_steps: 800,
+            iterations: 5000,
+            normalize_advantages: true,
+        }
+    }
+}
+
+/// Value function V_φ and its Adam fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValueConfig {
+    pub hidden: Vec<usize>,
+    pub learning_rate: f64,
+    pub epochs: usize,
+    pub minibatch: usize,
+}
+
+impl Default for ValueConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![128, 128],
+            learning_rate: 3e-4,
+            epochs: 5,
+            minibatch: 64,
+        }
+    }
+}
+
+/// Running observation normalization.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NormConfig {
+    pub enabled: bool,
+    /// Normalized observations are clipped to ±clip.
+    pub clip: f64,
+}
+
+impl Default for NormConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            clip: 5.0,
+        }
+    }
+}
+
+/// Orchestration of a training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    pub seed: u64,
+    /// Write a checkpoint every this many iterations (and at exit).
+    pub checkpoint_every: usize,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            checkpoint_every: 10,
+        }
+    }
+}
+
+/// A whole experiment.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub sim: SimConfig,
+    pub prior: PriorConfig,
+    pub policy: PolicyConfig,
+    pub reward: RewardConfig,
+    pub trpo: TrpoConfig,
+    pub value: ValueConfig,
+    pub obs_norm: NormConfig,
+    pub run: RunConfig,
+}
+
+impl Config {
+    /// Read, parse and validate a TOML file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Parse and validate TOML text; `file` names the source in errors.
+    pub fn from_toml(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_path_buf(),
+            message: e.to_string().trim().replace('\n', " "),
+        })?;
+        cfg.validate(file)?;
+        Ok(cfg)
+    }
+
+    /// Observation size: 34 (Sec. IV-B), plus 2 with the phase option.
+    pub fn obs_dim(&self) -> usize {
+        34 + if self.policy.phase_in_state { 2 } else { 0 }
+    }
+
+    /// Action size: 12 joint targets.
+    pub fn act_dim(&self) -> usize {
+        12
+    }
+
+    /// Control period in seconds (paper: 0.05 s).
+    pub fn control_dt(&self) -> f64 {
+        self.sim.timestep * self.sim.frame_skip as f64
+    }
+
+    /// Resolve the model path: absolute, or relative to the workspace root.
+    pub fn model_path(&self) -> PathBuf {
+        let p = PathBuf::from(&self.sim.model);
+        if p.is_absolute() {
+            p
+        } else {
+            workspace_root().join(p)
+        }
+    }
+
+    fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| ConfigError::Invalid {
+            file: file.to_path_buf(),
+            key: key.to_string(),
+            message,
+        };
+        let pos = |key: &str, v: f64| -> Result<(), ConfigError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(key, format!("must be a positive number, got {v}")))
+            }
+        };
+        let nonneg = |key: &str, v: f64| -> Result<(), ConfigError> {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(bad(key, format!("must be a non-negative number, got {v}")))
+            }
+        };
+        let unit = |key: &str, v: f64| -> Result<(), ConfigError> {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(bad(key, format!("must lie in [0, 1], got {v}")))
+            }
+        };
+        let count = |key: &str, v: usize| -> Result<(), ConfigError> {
+            if v >= 1 {
+                Ok(())
+            } else {
+                Err(bad(key, "must be at least 1".into()))
+            }
+        };
+        let s = &self.sim;
+        pos("sim.timestep", s.timestep)?;
+        if s.timestep > 0.05 {
+            return Err(bad(
+                "sim.timestep",
+                format!("{} s is too large", s.timestep),
+            ));
+        }
+        count("sim.frame_skip", s.frame_skip)?;
+        count("sim.episode_steps", s.episode_steps)?;
+        nonneg("sim.kp", s.kp)?;
+        nonneg("sim.kd", s.kd)?;
+        nonneg("sim.gravity", s.gravity)?;
+        pos("sim.friction", s.friction)?;
+        count("sim.solver_iterations", s.solver_iterations)?;
+        nonneg("sim.reset_noise", s.reset_noise)?;
+        if s.reset_noise > 0.2 {
+            return Err(bad(
+                "sim.reset_noise",
+                format!("{} is too large (max 0.2)", s.reset_noise),
+            ));
+        }
+        let p = &self.prior;
+        pos("prior.frequency", p.frequency)?;
+        nonneg("prior.a_hip", p.a_hip)?;
+        nonneg("prior.a_thigh", p.a_thigh)?;
+        nonneg("prior.a_calf", p.a_calf)?;
+        for (k, v) in [
+            ("prior.psi_thigh", p.psi_thigh),
+            ("prior.psi_calf", p.psi_calf),
+        ] {
+            if !v.is_finite() {
+                return Err(bad(k, format!("must be finite, got {v}")));
+            }
+        }
+        for v in p.abduction_sign {
+            if v != 1.0 && v != -1.0 {
+                return Err(bad(
+                    "prior.abduction_sign",
+                    format!("entries must be 1 or -1, got {v}"),
+                ));
+            }
+        }
+        if p.neutral.iter().any(|v| !v.is_finite()) {
+            return Err(bad("prior.neutral", "must be finite".into()));
+        }
+        let pol = &self.policy;
+        pos("policy.alpha", pol.alpha)?;
+        if pol.hidden.is_empty() || pol.hidden.contains(&0) {
+            return Err(bad(
+                "policy.hidden",
+                "needs at least one layer, each of size >= 1".into(),
+            ));
+        }
+        if !pol.init_log_std.is_finite() || pol.init_log_std.abs() > 5.0 {
+            return Err(bad(
+                "policy.init_log_std",
+                format!("must lie in [-5, 5], got {}", pol.init_log_std),
+            ));
+        }
+        let r = &self.reward;
+        nonneg("reward.velocity_weight", r.velocity_weight)?;
+        if !r.target_velocity.is_finite() {
+            return Err(bad("reward.target_velocity", "must be finite".into()));
+        }
+        pos("reward.velocity_sigma", r.velocity_sigma)?;
+        nonneg("reward.alive_bonus", r.alive_bonus)?;
+        let t = &self.trpo;
+        pos("trpo.max_kl", t.max_kl)?;
+        unit("trpo.gamma", t.gamma)?;
+        unit("trpo.lambda", t.lambda)?;
+        count("trpo.cg_iterations", t.cg_iterations)?;
+        nonneg("trpo.cg_damping", t.cg_damping)?;
+        count("trpo.line_search_steps", t.line_search_steps)?;
+        count("trpo.batch_steps", t.batch_steps)?;
+        if t.batch_steps > 1 << 20 {
+            return Err(bad(
+                "trpo.batch_steps",
+                format!("{} is too large (max 1048576)", t.batch_steps),
+            ));
+        }
+        count("trpo.iterations", t.iterations)?;
+        let v = &self.value;
+        if v.hidden.is_empty() || v.hidden.contains(&0) {
+            return Err(bad(
+                "value.hidden",
+                "needs at least one layer, each of size >= 1".into(),
+            ));
+        }
+        pos("value.learning_rate", v.learning_rate)?;
+        count("value.epochs", v.epochs)?;
+        count("value.minibatch", v.minibatch)?;
+        pos("obs_norm.clip", self.obs_norm.clip)?;
+        count("run.checkpoint_every", self.run.checkpoint_every)?;
+        Ok(())
+    }
+}
+
+/// The workspace root: where `Cargo.toml` of the workspace lives. Binaries find it
+/// from their compile-time manifest directory, so they work from any directory.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Config, ConfigError> {
+        Config::from_toml(text, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn defaults_are_the_paper() {
+        let c = parse("").unwrap();
+        assert_eq!(c.trpo.max_kl, 0.01);
+        assert_eq!(c.trpo.batch_steps, 800);
+        assert_eq!(c.sim.frame_skip, 10);
+        assert_eq!(c.policy.alpha, 0.2);
+        assert_eq!(c.obs_dim(), 34);
+        assert!((c.control_dt() - 0.05).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unknown_key_is_refused_with_file_and_key() {
+        let e = parse("[trpo]\nmax_kll = 0.1\n").unwrap_err().to_string();
+        assert!(e.contains("test.toml"), "{e}");
+        assert!(e.contains("max_kll"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_refused() {
+        let e = parse("[trpo]\nmax_kl = \"big\"\n").unwrap_err().to_string();
+        assert!(e.contains("test.toml") && e.contains("max_kl"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_is_refused_with_key() {
+        let e = parse("[trpo]\ngamma = 1.5\n").unwrap_err().to_string();
+        assert!(e.contains("trpo.gamma") && e.contains("test.toml"), "{e}");
+        let e = parse("[policy]\nalpha = -0.1\n").unwrap_err().to_string();
+        assert!(e.contains("policy.alpha"), "{e}");
+        let e = parse("[prior]\nabduction_sign = [1, 1, 2, 1]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("prior.abduction_sign"), "{e}");
+    }
+
+    #[test]
+    fn shipped_configs_load() {
+        for name in ["residual_trpo.toml", "vanilla_trpo.toml"] {
+            let path = workspace_root().join("configs").join(name);
+            Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+}
