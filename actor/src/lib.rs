@@ -1,1 +1,2 @@
 //! The MuJoCo Go1 environment and the rollout worker.
+pub mod gait_metrics;
