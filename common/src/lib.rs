@@ -1,2 +1,3 @@
 //! Shared pieces: config, trot prior, networks, messages and checkpoints.
 pub mod config;
+pub mod msg;
