@@ -1,3 +1,4 @@
 //! Shared pieces: config, trot prior, networks, messages and checkpoints.
 pub mod config;
 pub mod msg;
+pub mod mlp;
