@@ -2,3 +2,4 @@
 pub mod config;
 pub mod msg;
 pub mod mlp;
+pub mod checkpoint;
