@@ -3,3 +3,4 @@ pub mod config;
 pub mod msg;
 pub mod mlp;
 pub mod checkpoint;
+pub mod normalizer;

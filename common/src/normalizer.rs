@@ -1,0 +1,205 @@
+//! Running observation normalization: mean and variance merged over batches
+//! (Chan et al.'s parallel form of Welford's update), clipped normalized output.
+//!
+//! Owned by the learner, shipped to the actors with the weights, stored in checkpoints.
+
+use crate::config::NormConfig;
+use serde::{Deserialize, Serialize};
+
+/// Added to the variance before the square root so constant features do not divide by 0.
+pub const VAR_EPS: f64 = 1e-8;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunningNorm {
+    enabled: bool,
+    clip: f64,
+    count: u64,
+    mean: Vec<f64>,
+    /// Sum of squared deviations from the mean (Welford's M2).
+    m2: Vec<f64>,
+}
+
+impl RunningNorm {
+    /// An enabled normalizer over `dim` features with output clipped to ±`clip`.
+    pub fn new(dim: usize, clip: f64) -> Self {
+        Self {
+            enabled: true,
+            clip,
+            count: 0,
+            mean: vec![0.0; dim],
+            m2: vec![0.0; dim],
+        }
+    }
+
+    /// From the config; when `enabled` is false, `normalize_into` copies its input unchanged.
+    pub fn from_config(dim: usize, cfg: &NormConfig) -> Self {
+        Self {
+            enabled: cfg.enabled,
+            ..Self::new(dim, cfg.clip)
+        }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    pub fn enabled(&self) -> bool {
+        self.enabled
+    }
+
+    pub fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    /// Population variance per feature (1 before any data, so normalization is the identity).
+    pub fn var(&self, j: usize) -> f64 {
+        if self.count == 0 {
+            1.0
+        } else {
+            self.m2[j] / self.count as f64
+        }
+    }
+
+    /// Merge the statistics `(n_b, mean_b, m2_b)` of another sample set:
+    /// δ = μ_b − μ_a, μ = μ_a + δ n_b / n, M2 = M2_a + M2_b + δ² n_a n_b / n.
+    fn merge_stats(&mut self, n_b: u64, mean_b: &[f64], m2_b: &[f64]) {
+        if n_b == 0 {
+            return;
+        }
+        let n_a = self.count as f64;
+        let nb = n_b as f64;
+        let n = n_a + nb;
+        for j in 0..self.mean.len() {
+            let d = mean_b[j] - self.mean[j];
+            self.mean[j] += d * nb / n;
+            self.m2[j] += m2_b[j] + d * d * n_a * nb / n;
+        }
+        self.count += n_b;
+    }
+
+    /// Merge another normalizer's statistics (e.g. one per actor).
+    pub fn merge(&mut self, other: &RunningNorm) {
+        assert_eq!(self.dim(), other.dim());
+        self.merge_stats(other.count, &other.mean, &other.m2);
+    }
+
+    /// Add a batch of raw samples stored row after row (`rows.len()` a multiple of `dim`).
+    /// The batch's own mean and M2 are computed in two passes, then merged.
+    pub fn update(&mut self, rows: &[f64]) {
+        let d = self.dim();
+        assert_eq!(rows.len() % d, 0, "batch length not a multiple of dim");
+        let n = rows.len() / d;
+        if n == 0 {
+            return;
+        }
+        let mut mean = vec![0.0; d];
+        for r in rows.chunks_exact(d) {
+            mean.iter_mut().zip(r).for_each(|(m, x)| *m += x);
+        }
+        mean.iter_mut().for_each(|m| *m /= n as f64);
+        let mut m2 = vec![0.0; d];
+        for r in rows.chunks_exact(d) {
+            for j in 0..d {
+                let e = r[j] - mean[j];
+                m2[j] += e * e;
+            }
+        }
+        self.merge_stats(n as u64, &mean, &m2);
+    }
+
+    /// clip((raw − μ) / sqrt(var + ε), ±clip) into `out` (before any data: clip(raw)); no allocation.
+    pub fn normalize_into(&self, raw: &[f64], out: &mut [f64]) {
+        assert_eq!(raw.len(), self.dim());
+        assert_eq!(out.len(), self.dim());
+        if !self.enabled {
+            out.copy_from_slice(raw);
+            return;
+        }
+        for j in 0..raw.len() {
+            let z = if self.count == 0 {
+                raw[j]
+            } else {
+                (raw[j] - self.mean[j]) / (self.var(j) + VAR_EPS).sqrt()
+            };
+            out[j] = z.clamp(-self.clip, self.clip);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn batched_merge_equals_two_pass_statistics() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let d = 3;
+        let data: Vec<f64> = (0..d * 1000)
+            .map(|i| 1e3 + (i % d) as f64 * 5.0 + rng.random_range(-2.0..2.0) * (1 + i % d) as f64)
+            .collect();
+        let mut norm = RunningNorm::new(d, 5.0);
+        // uneven batches, including an empty one
+        let mut start = 0;
+        for len in [1, 0, 7, 250, 742] {
+            norm.update(&data[start * d..(start + len) * d]);
+            start += len;
+        }
+        assert_eq!(start, 1000);
+        assert_eq!(norm.count(), 1000);
+        for j in 0..d {
+            let col: Vec<f64> = data.iter().skip(j).step_by(d).copied().collect();
+            let m = col.iter().sum::<f64>() / 1000.0;
+            let v = col.iter().map(|x| (x - m).powi(2)).sum::<f64>() / 1000.0;
+            assert!((norm.mean()[j] - m).abs() < 1e-9);
+            assert!((norm.var(j) - v).abs() < 1e-9 * (1.0 + v));
+        }
+        // merging two normalizers is the same as one over all data
+        let mut a = RunningNorm::new(d, 5.0);
+        let mut b = RunningNorm::new(d, 5.0);
+        a.update(&data[..300 * d]);
+        b.update(&data[300 * d..]);
+        a.merge(&b);
+        for j in 0..d {
+            assert!((a.mean()[j] - norm.mean()[j]).abs() < 1e-9);
+            assert!((a.var(j) - norm.var(j)).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn normalizes_and_clips() {
+        let mut norm = RunningNorm::new(2, 3.0);
+        let mut out = [0.0; 2];
+        norm.normalize_into(&[2.0, -1.0], &mut out);
+        assert_eq!(out, [2.0, -1.0], "identity before any data");
+        norm.update(&[0.0, 10.0, 2.0, 10.0, 4.0, 10.0]); // mean (2, 10), var (8/3, 0)
+        norm.normalize_into(&[4.0, 10.0], &mut out);
+        assert!((out[0] - 2.0 / (8.0f64 / 3.0 + VAR_EPS).sqrt()).abs() < 1e-12);
+        assert_eq!(out[1], 0.0);
+        norm.normalize_into(&[100.0, 9.0], &mut out);
+        assert_eq!(out, [3.0, -3.0]);
+        let off = RunningNorm::from_config(
+            2,
+            &NormConfig {
+                enabled: false,
+                clip: 1.0,
+            },
+        );
+        off.normalize_into(&[100.0, 9.0], &mut out);
+        assert_eq!(out, [100.0, 9.0]);
+    }
+
+    #[test]
+    fn serde_round_trip() {
+        let mut norm = RunningNorm::new(2, 5.0);
+        norm.update(&[1.0, 2.0, 3.0, 5.0]);
+        let s = serde_json::to_string(&norm).unwrap();
+        let back: RunningNorm = serde_json::from_str(&s).unwrap();
+        assert_eq!(back, norm);
+    }
+}
