@@ -4,3 +4,4 @@ pub mod msg;
 pub mod mlp;
 pub mod checkpoint;
 pub mod normalizer;
+pub mod gaussian;
