@@ -1,2 +1,3 @@
 //! The MuJoCo Go1 environment and the rollout worker.
 pub mod gait_metrics;
+pub mod plots;
