@@ -1,1 +1,7 @@
 //! TRPO, GAE, value fit, supervision and checkpoints.
+pub mod trpo;
+pub mod adam;
+pub mod cg;
+pub mod gae;
+pub mod surrogate;
+pub mod fvp;

@@ -1,0 +1,211 @@
+//! Fisher-vector product without forming F (Sec. II-D, eq. 4).
+//!
+//! For the Gaussian policy the Fisher of the mean KL at θ_old is F = (1/N) Σ_i J_iᵀ M J_i,
+//! J_i the Jacobian of (μ(s_i), log σ) w.r.t. θ and M = diag(1/σ²) on the mean part, 2 on
+//! each log σ, no cross terms. Since log σ is state-independent, F is block diagonal:
+//! F v = [ (1/N) J_μᵀ diag(1/σ²) J_μ v_net ; 2 v_logσ ]. J_μ v_net is one forward-mode pass
+//! and J_μᵀ u one reverse-mode pass over the batch, both reusing the forward pass at θ_old.
+//! Damping adds `damping · v`.
+
+use common::gaussian::GaussianPolicy;
+use common::mlp::Tape;
+use faer::{Mat, MatRef};
+
+/// F (plus damping) at fixed parameters on a fixed batch of observations.
+pub struct Fisher<'a> {
+    policy: &'a GaussianPolicy,
+    params: &'a [f64],
+    tape: Tape,
+    /// 1 / (σ_j² N).
+    weight: Vec<f64>,
+    u: Mat<f64>,
+    damping: f64,
+}
+
+impl<'a> Fisher<'a> {
+    /// Runs the forward pass at `params` on `obs`.
+    pub fn new(
+        policy: &'a GaussianPolicy,
+        params: &'a [f64],
+        obs: MatRef<'_, f64>,
+        damping: f64,
+    ) -> Self {
+        let mut tape = Tape::default();
+        policy.mlp().forward(policy.split(params).0, obs, &mut tape);
+        Self::from_forward(policy, params, tape, damping)
+    }
+
+    /// Reuses `tape`, which must hold the forward pass of the mean network at `params`.
+    pub fn from_forward(
+        policy: &'a GaussianPolicy,
+        params: &'a [f64],
+        tape: Tape,
+        damping: f64,
+    ) -> Self {
+        let (_, log_std) = policy.split(params);
+        let out = policy.mlp().output(&tape);
+        let n = out.nrows();
+        assert!(n > 0);
+        let weight = log_std
+            .iter()
+            .map(|ls| (-2.0 * ls).exp() / n as f64)
+            .collect();
+        Self {
+            policy,
+            params,
+            u: Mat::zeros(n, policy.act_dim()),
+            tape,
+            weight,
+            damping,
+        }
+    }
+
+    /// (F + damping I) v into `out`.
+    pub fn apply(&mut self, v: &[f64], out: &mut [f64]) {
+        let mlp = self.policy.mlp();
+        let k = mlp.num_params();
+        assert_eq!(v.len(), self.policy.num_params());
+        assert_eq!(out.len(), v.len());
+        let (net, _) = self.policy.split(self.params);
+        let jv = mlp.jvp(net, &mut self.tape, &v[..k]);
+        for (j, &w) in self.weight.iter().enumerate() {
+            let src = jv.col(j);
+            for (d, s) in self.u.col_as_slice_mut(j).iter_mut().zip(src.iter()) {
+                *d = w * s;
+            }
+        }
+        let (o_net, o_ls) = out.split_at_mut(k);
+        mlp.backward(net, &mut self.tape, self.u.as_ref(), o_net);
+        for (o, vi) in o_ls.iter_mut().zip(&v[k..]) {
+            *o = 2.0 * vi;
+        }
+        if self.damping != 0.0 {
+            out.iter_mut()
+                .zip(v)
+                .for_each(|(o, vi)| *o += self.damping * vi);
+        }
+    }
+
+    /// Give the tape back (it still holds the forward pass at `params`).
+    pub fn into_tape(self) -> Tape {
+        self.tape
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::surrogate::tests::fixture;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn matches_explicit_fisher_from_per_sample_jacobians() {
+        let f = fixture(3, 6);
+        let pol = &f.policy;
+        let mlp = pol.mlp();
+        let (net, ls) = pol.split(&f.params);
+        let (k, p, a) = (mlp.num_params(), pol.num_params(), pol.act_dim());
+        let n = f.obs.nrows();
+        // explicit F = (1/N) Σ_i J_iᵀ M J_i
+        let mut fisher = vec![vec![0.0; p]; p];
+        let mut tape = Tape::default();
+        let mut row = vec![0.0; k];
+        for i in 0..n {
+            let x = Mat::from_fn(1, pol.obs_dim(), |_, c| f.obs[(i, c)]);
+            mlp.forward(net, x.as_ref(), &mut tape);
+            let mut jac = vec![vec![0.0; k]; a];
+            for (j, jr) in jac.iter_mut().enumerate() {
+                let e = Mat::from_fn(1, a, |_, c| if c == j { 1.0 } else { 0.0 });
+                mlp.backward(net, &mut tape, e.as_ref(), &mut row);
+                jr.copy_from_slice(&row);
+            }
+            for j in 0..a {
+                let m = (-2.0 * ls[j]).exp() / n as f64;
+                for r in 0..k {
+                    for c in 0..k {
+                        fisher[r][c] += m * jac[j][r] * jac[j][c];
+                    }
+                }
+            }
+        }
+        for j in 0..a {
+            fisher[k + j][k + j] = 2.0;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let v: Vec<f64> = (0..p).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let damping = 0.1;
+        let mut fv = vec![0.0; p];
+        Fisher::new(pol, &f.params, f.obs.as_ref(), damping).apply(&v, &mut fv);
+        for r in 0..p {
+            let expect: f64 =
+                fisher[r].iter().zip(&v).map(|(x, y)| x * y).sum::<f64>() + damping * v[r];
+            assert!(
+                (fv[r] - expect).abs() < 1e-11 * (1.0 + expect.abs()),
+                "row {r}: {} vs {expect}",
+                fv[r]
+            );
+        }
+    }
+
+    /// ∇_θ of the mean KL(π_old ‖ π_θ) by hand: ∂/∂μ = (μ − μ_old)/σ² / N,
+    /// ∂/∂log σ = Σ_i (1 − (σ_old² + (μ_old − μ)²)/σ²) / N.
+    fn grad_mean_kl(
+        pol: &GaussianPolicy,
+        old: &[f64],
+        new: &[f64],
+        obs: MatRef<'_, f64>,
+    ) -> Vec<f64> {
+        let mlp = pol.mlp();
+        let mut t_old = Tape::default();
+        let mut t_new = Tape::default();
+        let (on, ols) = pol.split(old);
+        let (nn, nls) = pol.split(new);
+        let mo = mlp.forward(on, obs, &mut t_old).to_owned();
+        let mn = mlp.forward(nn, obs, &mut t_new).to_owned();
+        let n = obs.nrows();
+        let mut g = vec![0.0; pol.num_params()];
+        let mut d = Mat::<f64>::zeros(n, pol.act_dim());
+        for j in 0..pol.act_dim() {
+            let (vo, vn) = ((2.0 * ols[j]).exp(), (2.0 * nls[j]).exp());
+            let mut gls = 0.0;
+            for i in 0..n {
+                let e = mn[(i, j)] - mo[(i, j)];
+                d[(i, j)] = e / vn / n as f64;
+                gls += (1.0 - (vo + e * e) / vn) / n as f64;
+            }
+            g[mlp.num_params() + j] = gls;
+        }
+        let k = mlp.num_params();
+        mlp.backward(nn, &mut t_new, d.as_ref(), &mut g[..k]);
+        g
+    }
+
+    #[test]
+    fn matches_finite_differences_of_the_mean_kl_gradient() {
+        let f = fixture(5, 20);
+        let pol = &f.policy;
+        let p = pol.num_params();
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let v: Vec<f64> = (0..p).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let eps = 1e-5;
+        let plus: Vec<f64> = f.params.iter().zip(&v).map(|(a, b)| a + eps * b).collect();
+        let minus: Vec<f64> = f.params.iter().zip(&v).map(|(a, b)| a - eps * b).collect();
+        let gp = grad_mean_kl(pol, &f.params, &plus, f.obs.as_ref());
+        let gm = grad_mean_kl(pol, &f.params, &minus, f.obs.as_ref());
+        // the gradient vanishes at θ_old
+        let g0 = grad_mean_kl(pol, &f.params, &f.params, f.obs.as_ref());
+        assert!(g0.iter().all(|x| x.abs() < 1e-14));
+        let mut fv = vec![0.0; p];
+        Fisher::new(pol, &f.params, f.obs.as_ref(), 0.0).apply(&v, &mut fv);
+        let scale = fv.iter().map(|x| x.abs()).fold(0.0, f64::max);
+        for r in 0..p {
+            let fd = (gp[r] - gm[r]) / (2.0 * eps);
+            assert!(
+                (fd - fv[r]).abs() < 1e-6 * scale,
+                "row {r}: fd {fd} vs {}",
+                fv[r]
+            );
+        }
+    }
+}

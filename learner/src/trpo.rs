@@ -1,0 +1,338 @@
+//! One TRPO policy step (Sec. II-C/D, eqs. 2–5): gradient g of the surrogate, conjugate
+//! gradient for F x = g, maximal step β = sqrt(2δ / xᵀF x) (eq. 5), and a backtracking line
+//! search that accepts θ_old + 2^{−k} β x only if the surrogate improves and the measured
+//! mean KL(π_old ‖ π_θ) ≤ δ (eq. 3). If no candidate passes, θ_old is restored exactly.
+
+use crate::cg::conjugate_gradient;
+use crate::fvp::Fisher;
+use crate::surrogate::{PolicyBatch, log_probs, surrogate_and_grad};
+use common::config::TrpoConfig;
+use common::gaussian::GaussianPolicy;
+use common::mlp::Tape;
+use faer::MatRef;
+use serde::{Deserialize, Serialize};
+
+/// What one TRPO step did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrpoStats {
+    /// L(θ_old) of eq. 2 (the mean advantage when π_old is the behaviour policy).
+    pub surrogate_before: f64,
+    /// L(θ_new); equals `surrogate_before` when no step was accepted.
+    pub surrogate_after: f64,
+    pub improvement: f64,
+    /// gᵀ(β x): the improvement predicted by the linear model for the full step.
+    pub expected_improvement: f64,
+    /// Measured mean KL(π_old ‖ π_new) of the returned parameters (0 if rejected).
+    pub kl: f64,
+    /// Measured mean KL of the full step β x (how far the quadratic model was off).
+    pub full_step_kl: f64,
+    /// Candidates evaluated: k + 1 when the step 2^{−k} β x was accepted; all of them when
+    /// none was accepted; 0 when no search direction existed.
+    pub line_search_steps: usize,
+    pub accepted: bool,
+    /// Entropy of the returned policy.
+    pub entropy: f64,
+    /// ‖θ_new − θ_old‖₂.
+    pub step_norm: f64,
+    pub grad_norm: f64,
+    pub cg_iterations: usize,
+    pub cg_residual: f64,
+}
+
+/// Mean over the batch of KL(N(μ_old, σ_old²) ‖ N(μ_new, σ_new²)), diagonal Gaussians.
+pub fn mean_kl(
+    mean_old: MatRef<'_, f64>,
+    log_std_old: &[f64],
+    mean_new: MatRef<'_, f64>,
+    log_std_new: &[f64],
+) -> f64 {
+    let n = mean_old.nrows();
+    let mut s = 0.0;
+    for j in 0..log_std_old.len() {
+        let (vo, vn) = ((2.0 * log_std_old[j]).exp(), (2.0 * log_std_new[j]).exp());
+        let (mo, mn) = (mean_old.col(j), mean_new.col(j));
+        let mut sq = 0.0;
+        for i in 0..n {
+            let d = mo[i] - mn[i];
+            sq += d * d;
+        }
+        s += n as f64 * (log_std_new[j] - log_std_old[j] + vo / (2.0 * vn) - 0.5) + sq / (2.0 * vn);
+    }
+    s / n as f64
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// One TRPO step on `params` (updated in place: every entry, log σ included).
+pub fn trpo_step(
+    policy: &GaussianPolicy,
+    params: &mut [f64],
+    batch: &PolicyBatch<'_>,
+    cfg: &TrpoConfig,
+) -> TrpoStats {
+    let n_params = policy.num_params();
+    assert_eq!(params.len(), n_params);
+    let old = params.to_vec();
+    let mut tape = Tape::default();
+    let mut g = vec![0.0; n_params];
+    let surr_before = surrogate_and_grad(policy, &old, batch, &mut tape, &mut g);
+    let (_, old_log_std) = policy.split(&old);
+    let old_mean = policy.mlp().output(&tape).to_owned();
+    let grad_norm = dot(&g, &g).sqrt();
+    let mut stats = TrpoStats {
+        surrogate_before: surr_before,
+        surrogate_after: surr_before,
+        improvement: 0.0,
+        expected_improvement: 0.0,
+        kl: 0.0,
+        full_step_kl: 0.0,
+        line_search_steps: 0,
+        accepted: false,
+        entropy: policy.entropy(&old),
+        step_norm: 0.0,
+        grad_norm,
+        cg_iterations: 0,
+        cg_residual: 0.0,
+    };
+    if !(grad_norm.is_finite() && grad_norm > 0.0) {
+        return stats;
+    }
+
+    // Step 2: F x = g by CG from zero, F damped.
+    let mut x = vec![0.0; n_params];
+    let mut fx = vec![0.0; n_params];
+    let x_f_x = {
+        let mut fisher = Fisher::from_forward(policy, &old, tape, cfg.cg_damping);
+        let cg = conjugate_gradient(
+            |v, o| fisher.apply(v, o),
+            &g,
+            &mut x,
+            cfg.cg_iterations,
+            1e-10,
+        );
+        stats.cg_iterations = cg.iterations;
+        stats.cg_residual = cg.residual_sq.sqrt();
+        fisher.apply(&x, &mut fx);
+        tape = fisher.into_tape();
+        dot(&x, &fx)
+    };
+    if !(x_f_x.is_finite() && x_f_x > 0.0) {
+        return stats;
+    }
+    // Step 3: eq. 5.
+    let beta = (2.0 * cfg.max_kl / x_f_x).sqrt();
+    stats.expected_improvement = beta * dot(&g, &x);
+
+    // Step 4: backtracking line search.
+    let n = batch.len();
+    let mut lp = vec![0.0; n];
+    let mut frac = 1.0;
+    for k in 0..cfg.line_search_steps {
+        for i in 0..n_params {
+            params[i] = old[i] + frac * beta * x[i];
+        }
+        let (net, log_std) = policy.split(params);
+        let mean = policy.mlp().forward(net, batch.obs, &mut tape);
+        log_probs(mean, log_std, batch.actions, &mut lp);
+        let surr = lp
+            .iter()
+            .zip(batch.old_logp)
+            .zip(batch.advantages)
+            .map(|((l, o), a)| (l - o).exp() * a)
+            .sum::<f64>()
+            / n as f64;
+        let kl = mean_kl(old_mean.as_ref(), old_log_std, mean, log_std);
+        if k == 0 {
+            stats.full_step_kl = kl;
+        }
+        stats.line_search_steps = k + 1;
+        if surr > surr_before && kl <= cfg.max_kl && surr.is_finite() {
+            stats.accepted = true;
+            stats.surrogate_after = surr;
+            stats.improvement = surr - surr_before;
+            stats.kl = kl;
+            stats.step_norm = frac * beta * dot(&x, &x).sqrt();
+            stats.entropy = policy.entropy(params);
+            return stats;
+        }
+        frac *= 0.5;
+    }
+    params.copy_from_slice(&old);
+    stats
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::surrogate::surrogate;
+    use crate::surrogate::tests::fixture;
+    use common::gaussian::kl;
+    use faer::Mat;
+
+    #[test]
+    fn mean_kl_matches_per_sample_closed_form() {
+        let mo = Mat::from_fn(3, 2, |i, j| 0.1 * i as f64 - 0.3 * j as f64);
+        let mn = Mat::from_fn(3, 2, |i, j| 0.2 * (i * j) as f64);
+        let (lo, ln) = ([0.1, -0.4], [0.3, -0.2]);
+        let mut expect = 0.0;
+        for i in 0..3 {
+            expect += kl(
+                &[mo[(i, 0)], mo[(i, 1)]],
+                &lo,
+                &[mn[(i, 0)], mn[(i, 1)]],
+                &ln,
+            ) / 3.0;
+        }
+        assert!((mean_kl(mo.as_ref(), &lo, mn.as_ref(), &ln) - expect).abs() < 1e-14);
+        assert_eq!(mean_kl(mo.as_ref(), &lo, mo.as_ref(), &lo), 0.0);
+    }
+
+    /// old_logp from the parameters themselves (π_old = current policy).
+    fn on_policy_logp(f: &crate::surrogate::tests::Fixture) -> Vec<f64> {
+        let mut tape = Tape::default();
+        let (net, ls) = f.policy.split(&f.params);
+        let mean = f.policy.mlp().forward(net, f.obs.as_ref(), &mut tape);
+        let mut lp = vec![0.0; f.obs.nrows()];
+        log_probs(mean, ls, f.actions.as_ref(), &mut lp);
+        lp
+    }
+
+    #[test]
+    fn every_parameter_receives_the_step_including_log_std() {
+        let mut f = fixture(7, 64);
+        f.old_logp = on_policy_logp(&f);
+        let cfg = TrpoConfig::default();
+        let mut p = f.params.clone();
+        let st = trpo_step(&f.policy, &mut p, &f.batch(), &cfg);
+        assert!(st.accepted, "{st:?}");
+        assert!(st.improvement > 0.0 && st.kl <= cfg.max_kl && st.kl > 0.0);
+        for (k, (a, b)) in p.iter().zip(&f.params).enumerate() {
+            assert_ne!(a, b, "parameter {k} did not move");
+        }
+        let r = f.policy.log_std_range();
+        assert!(
+            p[r.clone()]
+                .iter()
+                .zip(&f.params[r])
+                .all(|(a, b)| (a - b).abs() > 1e-6)
+        );
+        // the reported numbers are the measured ones
+        let mut tape = Tape::default();
+        let after = surrogate(&f.policy, &p, &f.batch(), &mut tape);
+        assert!((after - st.surrogate_after).abs() < 1e-12);
+        let d: f64 = p
+            .iter()
+            .zip(&f.params)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!((d - st.step_norm).abs() < 1e-9 * (1.0 + d));
+    }
+
+    #[test]
+    fn log_std_grows_when_wide_actions_are_rewarded() {
+        // Â_i = Σ_j z_ij² − act_dim with z the standardized action: exploring further pays.
+        let mut f = fixture(8, 200);
+        f.old_logp = on_policy_logp(&f);
+        let mut tape = Tape::default();
+        let (net, ls) = f.policy.split(&f.params);
+        let mean = f
+            .policy
+            .mlp()
+            .forward(net, f.obs.as_ref(), &mut tape)
+            .to_owned();
+        let n = f.obs.nrows();
+        for i in 0..n {
+            f.adv[i] = (0..3)
+                .map(|j| ((f.actions[(i, j)] - mean[(i, j)]) / ls[j].exp()).powi(2))
+                .sum::<f64>()
+                - 3.0;
+        }
+        let mut p = f.params.clone();
+        let st = trpo_step(&f.policy, &mut p, &f.batch(), &TrpoConfig::default());
+        assert!(st.accepted);
+        let r = f.policy.log_std_range();
+        assert!(p[r.clone()].iter().zip(&f.params[r]).all(|(a, b)| a > b));
+        assert!(st.entropy > f.policy.entropy(&f.params));
+    }
+
+    #[test]
+    fn line_search_never_accepts_kl_above_delta_and_restores_exactly() {
+        // Without damping and with a large δ the quadratic model overshoots, so the full
+        // step's measured KL exceeds δ and the search has to back off.
+        let mut overshoots = 0;
+        for seed in 0..20 {
+            let mut f = fixture(100 + seed, 32);
+            f.old_logp = on_policy_logp(&f);
+            for max_kl in [0.01, 0.3, 2.0] {
+                let cfg = TrpoConfig {
+                    max_kl,
+                    cg_damping: 0.0,
+                    ..TrpoConfig::default()
+                };
+                let mut p = f.params.clone();
+                let st = trpo_step(&f.policy, &mut p, &f.batch(), &cfg);
+                if st.full_step_kl > max_kl {
+                    overshoots += 1;
+                    assert!(!st.accepted || st.line_search_steps > 1);
+                }
+                if st.accepted {
+                    // recompute the KL of what was returned, independently of the stats
+                    let mut t0 = Tape::default();
+                    let mut t1 = Tape::default();
+                    let (n0, l0) = f.policy.split(&f.params);
+                    let (n1, l1) = f.policy.split(&p);
+                    let m0 = f.policy.mlp().forward(n0, f.obs.as_ref(), &mut t0);
+                    let m1 = f.policy.mlp().forward(n1, f.obs.as_ref(), &mut t1);
+                    let measured = mean_kl(m0, l0, m1, l1);
+                    assert!(measured <= max_kl, "accepted KL {measured} > δ {max_kl}");
+                    assert!((measured - st.kl).abs() < 1e-12);
+                } else {
+                    assert_eq!(p, f.params, "rejected step must restore θ_old bit for bit");
+                }
+            }
+        }
+        assert!(overshoots > 0, "the test never exercised a KL rejection");
+    }
+
+    #[test]
+    fn no_improvement_possible_restores_params() {
+        // Â = 0 everywhere: g = 0, nothing to do, parameters untouched.
+        let mut f = fixture(9, 16);
+        f.old_logp = on_policy_logp(&f);
+        f.adv = vec![0.0; 16];
+        let mut p = f.params.clone();
+        let st = trpo_step(&f.policy, &mut p, &f.batch(), &TrpoConfig::default());
+        assert!(!st.accepted);
+        assert_eq!(p, f.params);
+        // a batch whose advantages are tiny noise with 1 line-search step: either accepted
+        // with improvement or restored exactly
+        f.adv = (0..16)
+            .map(|i| if i % 2 == 0 { 1e-9 } else { -1e-9 })
+            .collect();
+        let cfg = TrpoConfig {
+            line_search_steps: 1,
+            ..TrpoConfig::default()
+        };
+        let st = trpo_step(&f.policy, &mut p, &f.batch(), &cfg);
+        if !st.accepted {
+            assert_eq!(p, f.params);
+        } else {
+            assert!(st.improvement > 0.0);
+        }
+    }
+
+    #[test]
+    fn deterministic() {
+        let mut f = fixture(10, 40);
+        f.old_logp = on_policy_logp(&f);
+        let mut a = f.params.clone();
+        let mut b = f.params.clone();
+        let sa = trpo_step(&f.policy, &mut a, &f.batch(), &TrpoConfig::default());
+        let sb = trpo_step(&f.policy, &mut b, &f.batch(), &TrpoConfig::default());
+        assert_eq!(a, b);
+        assert_eq!(sa, sb);
+    }
+}
