@@ -1,1 +1,97 @@
-fn main() {}
+//! `actor`: the Go1 environment's command line — the prior baseline, the speed
+//! benchmark, and (later) the rollout worker and evaluation.
+
+use actor::{bench, episodes};
+use clap::{Parser, Subcommand};
+use common::config::{ActionMode, Config};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "actor",
+    version,
+    about = "Go1 trotting environment: prior baseline, benchmark, rollout worker, evaluation"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Roll out the trot prior alone (Δa = 0) and print Table I statistics as JSON.
+    Prior {
+        /// Experiment config (TOML).
+        #[arg(long)]
+        config: PathBuf,
+        /// Number of episodes.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Seed of the first episode (episode k uses seed + k).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Threads (default: the number of cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Measure env steps/s against bare mj_step/s of the same model; prints JSON.
+    Bench {
+        #[arg(long)]
+        config: PathBuf,
+        /// Measurement time in seconds.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+    },
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+fn run(cli: Cli) -> Result<(), String> {
+    match cli.cmd {
+        Cmd::Prior {
+            config,
+            episodes,
+            seed,
+            threads,
+        } => {
+            let mut cfg = Config::load(&config).map_err(|e| e.to_string())?;
+            cfg.policy.mode = ActionMode::PriorOnly;
+            let t0 = std::time::Instant::now();
+            let eps = episodes::run_episodes(
+                &cfg,
+                episodes,
+                seed,
+                threads.unwrap_or_else(cores),
+                |_| episodes::ZeroController,
+            )?;
+            let secs = t0.elapsed().as_secs_f64();
+            let summaries: Vec<_> = eps.into_iter().map(|(s, _)| s).collect();
+            let steps: usize = summaries.iter().map(|s| s.steps).sum();
+            let stats = episodes::table_stats(&summaries);
+            let mut json = serde_json::to_value(&stats).map_err(|e| e.to_string())?;
+            json["env_steps_per_sec"] = (steps as f64 / secs).into();
+            println!("{json}");
+        }
+        Cmd::Bench { config, seconds } => {
+            let cfg = Config::load(&config).map_err(|e| e.to_string())?;
+            let r = bench::bench(&cfg, seconds)?;
+            println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("actor: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,7 +1,8 @@
 //! Shared pieces: config, trot prior, networks, messages and checkpoints.
-pub mod config;
-pub mod msg;
-pub mod mlp;
 pub mod checkpoint;
-pub mod normalizer;
+pub mod config;
 pub mod gaussian;
+pub mod mlp;
+pub mod msg;
+pub mod normalizer;
+pub mod prior;

@@ -1,0 +1,78 @@
+//! From policy output Δa to joint targets: residual (eq. 14), vanilla, or prior only.
+
+use common::config::ActionMode;
+
+/// Joint ranges per joint of a leg (abduction, hip, knee), in rad.
+pub const JOINT_RANGES: [(f64, f64); 3] = [(-0.863, 0.863), (-0.686, 4.501), (-2.818, -0.888)];
+
+/// Compute the 12 joint targets.
+/// - Residual: a = a_prior + clip(Δa, −α, α) (eq. 14),
+/// - Vanilla: a = q_home + Δa,
+/// - PriorOnly: a = a_prior,
+///
+/// and in every mode the result is clipped to the joint ranges.
+pub fn joint_targets(
+    mode: ActionMode,
+    alpha: f64,
+    prior: &[f64; 12],
+    home: &[f64; 12],
+    delta: &[f64],
+    out: &mut [f64; 12],
+) {
+    for i in 0..12 {
+        let a = match mode {
+            ActionMode::Residual => prior[i] + delta[i].clamp(-alpha, alpha),
+            ActionMode::Vanilla => home[i] + delta[i],
+            ActionMode::PriorOnly => prior[i],
+        };
+        let (lo, hi) = JOINT_RANGES[i % 3];
+        // NaN from a broken policy must not reach the simulator: fall back to the base.
+        out[i] = if a.is_finite() {
+            a.clamp(lo, hi)
+        } else {
+            prior[i].clamp(lo, hi)
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn residual_is_clipped_at_alpha() {
+        let prior = [0.0, 0.9, -1.8].repeat(4).try_into().unwrap();
+        let home = prior;
+        let mut delta = [0.0; 12];
+        delta[0] = 1.0;
+        delta[1] = -1.0;
+        delta[2] = 0.05;
+        let mut out = [0.0; 12];
+        joint_targets(ActionMode::Residual, 0.2, &prior, &home, &delta, &mut out);
+        assert!((out[0] - 0.2).abs() < 1e-12);
+        assert!((out[1] - 0.7).abs() < 1e-12);
+        assert!((out[2] - (-1.75)).abs() < 1e-12);
+        for i in 3..12 {
+            assert_eq!(out[i], prior[i]);
+        }
+        // prior-only ignores delta
+        joint_targets(ActionMode::PriorOnly, 0.2, &prior, &home, &delta, &mut out);
+        assert_eq!(out, prior);
+    }
+
+    #[test]
+    fn vanilla_is_clipped_to_joint_ranges() {
+        let home: [f64; 12] = [0.0, 0.9, -1.8].repeat(4).try_into().unwrap();
+        let mut delta = [0.0; 12];
+        delta[0] = 5.0;
+        delta[2] = 5.0;
+        delta[5] = -5.0;
+        delta[4] = f64::NAN;
+        let mut out = [0.0; 12];
+        joint_targets(ActionMode::Vanilla, 0.2, &home, &home, &delta, &mut out);
+        assert_eq!(out[0], 0.863);
+        assert_eq!(out[2], -0.888);
+        assert_eq!(out[5], -2.818);
+        assert_eq!(out[4], 0.9);
+    }
+}

@@ -1,0 +1,344 @@
+//! The Go1 trotting environment: reset, the 20 Hz control step (10 physics steps of
+//! 5 ms with the PD law at every one), reward (eq. 15), fall termination, truncation
+//! at the episode length, and divergence handling.
+
+use crate::action::joint_targets;
+use crate::model::{Go1Indices, load_go1};
+use crate::observation::write_observation;
+use crate::pd::pd_torques;
+use crate::reward::reward;
+use common::config::Config;
+use common::prior::TrotPrior;
+use mujoco_rs::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+
+/// Home pose of each leg: hip, thigh, calf (rad); trunk height 0.27 m.
+pub const HOME_LEG: [f64; 3] = [0.0, 0.9, -1.8];
+pub const HOME_HEIGHT: f64 = 0.27;
+
+/// What one control step produced.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepOutcome {
+    pub reward: f64,
+    /// Forward (world x) velocity of the base over the step, m/s.
+    pub forward_velocity: f64,
+    /// The episode ended by a fall (a trunk geom touched the floor) or by divergence.
+    pub terminated: bool,
+    /// The episode reached its length limit (not a fall: GAE bootstraps here).
+    pub truncated: bool,
+    /// The simulation produced non-finite or exploding values; `terminated` is set too.
+    pub diverged: bool,
+}
+
+impl StepOutcome {
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
+/// One simulated Go1 with the trot prior.
+pub struct Go1Env {
+    cfg: Config,
+    prior: TrotPrior,
+    idx: Go1Indices,
+    data: MjData<Arc<MjModel>>,
+    is_trunk_geom: Vec<bool>,
+    home: [f64; 12],
+    rng: ChaCha8Rng,
+    step_count: usize,
+    obs: Vec<f64>,
+    prior_targets: [f64; 12],
+    targets: [f64; 12],
+    tau: [f64; 12],
+    contacts: [bool; 4],
+    push: [f64; 3],
+    /// With `Some`, time spent inside mj_step is accumulated (for `actor bench`).
+    physics_timer: Option<std::time::Duration>,
+    physics_steps: usize,
+}
+
+impl Go1Env {
+    /// Build the environment from a config; `seed` drives the reset noise.
+    pub fn new(cfg: &Config, seed: u64) -> Result<Self, String> {
+        let (model, idx) = load_go1(&cfg.model_path(), &cfg.sim)?;
+        if model.ffi().nq != 19 || model.ffi().nv != 18 || model.ffi().nu != 12 {
+            return Err(format!(
+                "model {}: expected a free-floating 12-joint quadruped (nq 19, nv 18, nu 12)",
+                cfg.model_path().display()
+            ));
+        }
+        let is_trunk_geom = model
+            .geom_bodyid()
+            .iter()
+            .map(|&b| b == idx.trunk_body)
+            .collect();
+        let model = Arc::new(model);
+        let data = MjData::new(model.clone());
+        let mut home = [0.0; 12];
+        for leg in 0..4 {
+            home[3 * leg..3 * leg + 3].copy_from_slice(&HOME_LEG);
+        }
+        let mut env = Self {
+            prior: TrotPrior::new(&cfg.prior),
+            cfg: cfg.clone(),
+            idx,
+            data,
+            is_trunk_geom,
+            home,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            step_count: 0,
+            obs: vec![0.0; cfg.obs_dim()],
+            prior_targets: [0.0; 12],
+            targets: [0.0; 12],
+            tau: [0.0; 12],
+            contacts: [false; 4],
+            push: [0.0; 3],
+            physics_timer: None,
+            physics_steps: 0,
+        };
+        env.reset();
+        Ok(env)
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// Reset to the home pose with uniform noise of ±reset_noise on the joint angles
+    /// and joint velocities. Returns the first observation.
+    pub fn reset(&mut self) -> &[f64] {
+        self.data.reset();
+        let noise = self.cfg.sim.reset_noise;
+        let jitter = |rng: &mut ChaCha8Rng| {
+            if noise > 0.0 {
+                rng.random_range(-noise..=noise)
+            } else {
+                0.0
+            }
+        };
+        let mut qpos = [0.0; 19];
+        qpos[2] = HOME_HEIGHT;
+        qpos[3] = 1.0;
+        let mut qvel = [0.0; 18];
+        for i in 0..12 {
+            qpos[7 + i] = self.home[i] + jitter(&mut self.rng);
+            qvel[6 + i] = jitter(&mut self.rng);
+        }
+        self.data.qpos_mut().copy_from_slice(&qpos);
+        self.data.qvel_mut().copy_from_slice(&qvel);
+        self.data.forward();
+        self.step_count = 0;
+        self.push = [0.0; 3];
+        self.update_contacts();
+        self.write_obs();
+        &self.obs
+    }
+
+    /// The current observation (raw, unnormalized).
+    pub fn obs(&self) -> &[f64] {
+        &self.obs
+    }
+
+    /// Control steps taken in this episode.
+    pub fn step_count(&self) -> usize {
+        self.step_count
+    }
+
+    /// Episode time in seconds at the start of the next control step.
+    pub fn time(&self) -> f64 {
+        self.step_count as f64 * self.cfg.control_dt()
+    }
+
+    /// Phase φ(t) of the prior at the start of the next control step.
+    pub fn phase(&self) -> f64 {
+        self.prior.phase(self.time())
+    }
+
+    /// Prior targets and executed joint targets of the last step.
+    pub fn last_targets(&self) -> (&[f64; 12], &[f64; 12]) {
+        (&self.prior_targets, &self.targets)
+    }
+
+    /// Foot–floor contact after the last step, legs FR, FL, RR, RL.
+    pub fn foot_contacts(&self) -> [bool; 4] {
+        self.contacts
+    }
+
+    /// Trunk position in the world.
+    pub fn base_position(&self) -> [f64; 3] {
+        let q = self.data.qpos();
+        [q[0], q[1], q[2]]
+    }
+
+    /// Joint angles (12).
+    pub fn joint_positions(&self) -> &[f64] {
+        &self.data.qpos()[7..19]
+    }
+
+    /// A constant external force on the trunk (world frame, N) until changed or reset.
+    pub fn set_push(&mut self, force: [f64; 3]) {
+        self.push = force;
+    }
+
+    /// Overwrite the simulator state (for tests: e.g. drop the trunk onto the floor or
+    /// inject NaN).
+    pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) {
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().copy_from_slice(qvel);
+        self.data.forward();
+    }
+
+    /// One control step with policy output `delta` (12 values; see eq. 14 and
+    /// [`joint_targets`]). After a step with `done()`, call [`Go1Env::reset`].
+    pub fn step(&mut self, delta: &[f64]) -> StepOutcome {
+        let t = self.time();
+        self.prior.targets(t, &mut self.prior_targets);
+        joint_targets(
+            self.cfg.policy.mode,
+            self.cfg.policy.alpha,
+            &self.prior_targets,
+            &self.home,
+            delta,
+            &mut self.targets,
+        );
+        let x_before = self.data.qpos()[0];
+        let t_before = self.data.ffi().time;
+        let trunk = self.idx.trunk_body as usize;
+        self.data.xfrc_applied_mut()[trunk] =
+            [self.push[0], self.push[1], self.push[2], 0.0, 0.0, 0.0];
+        let warnings_before = self.instability_warnings();
+        let mut fell = false;
+        for _ in 0..self.cfg.sim.frame_skip {
+            {
+                let qpos = self.data.qpos();
+                let qvel = self.data.qvel();
+                pd_torques(
+                    self.cfg.sim.kp,
+                    self.cfg.sim.kd,
+                    &self.targets,
+                    &qpos[7..19],
+                    &qvel[6..18],
+                    &mut self.tau,
+                );
+            }
+            self.data.ctrl_mut().copy_from_slice(&self.tau);
+            match self.physics_timer.as_mut() {
+                None => self.data.step(),
+                Some(total) => {
+                    let t0 = std::time::Instant::now();
+                    self.data.step();
+                    *total += t0.elapsed();
+                }
+            }
+            self.physics_steps += 1;
+            if self.trunk_touches_floor() {
+                fell = true;
+                break;
+            }
+        }
+        // MuJoCo resets the data itself on a bad qpos/qvel/qacc and counts a warning;
+        // either that or an exploding state ends the episode.
+        let diverged = self.diverged() || self.instability_warnings() != warnings_before;
+        let elapsed = self.data.ffi().time - t_before;
+        let forward_velocity = if diverged || elapsed <= 0.0 {
+            0.0
+        } else {
+            (self.data.qpos()[0] - x_before) / elapsed
+        };
+        if diverged {
+            eprintln!(
+                "env: simulation diverged at episode step {} (non-finite or exploding state); ending the episode",
+                self.step_count
+            );
+            // Leave a finite state behind so that reading the observation stays safe
+            // (reset keeps MuJoCo's warning counters at zero, which is fine: we compare).
+            self.data.reset();
+        }
+        let terminated = fell || diverged;
+        self.step_count += 1;
+        let truncated = !terminated && self.step_count >= self.cfg.sim.episode_steps;
+        self.update_contacts();
+        self.write_obs();
+        StepOutcome {
+            reward: reward(&self.cfg.reward, forward_velocity, !terminated),
+            forward_velocity,
+            terminated,
+            truncated,
+            diverged,
+        }
+    }
+
+    fn trunk_touches_floor(&self) -> bool {
+        let floor = self.idx.floor_geom;
+        self.data.contact().iter().any(|c| {
+            let (a, b) = (c.geom[0], c.geom[1]);
+            (a == floor && self.is_trunk_geom[b as usize])
+                || (b == floor && self.is_trunk_geom[a as usize])
+        })
+    }
+
+    fn update_contacts(&mut self) {
+        let floor = self.idx.floor_geom;
+        let mut contacts = [false; 4];
+        for c in self.data.contact() {
+            let (a, b) = (c.geom[0], c.geom[1]);
+            let other = if a == floor {
+                b
+            } else if b == floor {
+                a
+            } else {
+                continue;
+            };
+            for (leg, &foot) in self.idx.foot_geoms.iter().enumerate() {
+                if other == foot && c.dist <= 0.0 {
+                    contacts[leg] = true;
+                }
+            }
+        }
+        self.contacts = contacts;
+    }
+
+    /// MuJoCo's counters of bad position, velocity and acceleration warnings.
+    fn instability_warnings(&self) -> i64 {
+        use mujoco_rs::mujoco_c::mjtWarning;
+        let w = &self.data.ffi().warning;
+        [
+            mjtWarning::mjWARN_BADQPOS,
+            mjtWarning::mjWARN_BADQVEL,
+            mjtWarning::mjWARN_BADQACC,
+        ]
+        .iter()
+        .map(|&k| w[k as usize].number as i64)
+        .sum()
+    }
+
+    fn diverged(&self) -> bool {
+        const LIMIT: f64 = 1e3;
+        let q = self.data.qpos();
+        let v = self.data.qvel();
+        q.iter().any(|x| !x.is_finite() || x.abs() > LIMIT)
+            || v.iter().any(|x| !x.is_finite() || x.abs() > LIMIT)
+    }
+
+    fn write_obs(&mut self) {
+        let phase = self.cfg.policy.phase_in_state.then(|| self.phase());
+        write_observation(self.data.qpos(), self.data.qvel(), phase, &mut self.obs);
+    }
+
+    /// Start accumulating the time spent inside mj_step (benchmark only).
+    pub fn enable_physics_timer(&mut self) {
+        self.physics_timer = Some(std::time::Duration::ZERO);
+    }
+
+    /// Physics steps taken since construction.
+    pub fn physics_steps(&self) -> usize {
+        self.physics_steps
+    }
+
+    /// Time spent inside mj_step since the timer was enabled.
+    pub fn physics_time(&self) -> std::time::Duration {
+        self.physics_timer.unwrap_or_default()
+    }
+}

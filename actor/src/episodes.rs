@@ -1,0 +1,141 @@
+//! Whole-episode rollouts for evaluation and the prior baseline, spread over threads
+//! (each thread owns its own MuJoCo environment).
+
+use crate::env::Go1Env;
+use common::config::Config;
+use serde::Serialize;
+
+/// Summary of one finished episode.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct EpisodeSummary {
+    pub episode_return: f64,
+    /// Mean of the per-step forward velocities (m/s).
+    pub mean_forward_velocity: f64,
+    pub fell: bool,
+    pub diverged: bool,
+    pub steps: usize,
+}
+
+/// Per-step hook: sees the environment after each step (for gait recording).
+pub trait Controller {
+    /// Write the policy output Δa for observation `obs` into `delta`.
+    fn act(&mut self, obs: &[f64], delta: &mut [f64]);
+    /// Called after every step (optional).
+    fn observe(&mut self, _env: &Go1Env) {}
+}
+
+/// Δa = 0: the prior alone in residual mode, or the home pose in vanilla mode.
+pub struct ZeroController;
+
+impl Controller for ZeroController {
+    fn act(&mut self, _obs: &[f64], delta: &mut [f64]) {
+        delta.fill(0.0);
+    }
+}
+
+/// Run one episode from a reset to its end.
+pub fn run_episode(env: &mut Go1Env, ctrl: &mut dyn Controller) -> EpisodeSummary {
+    let mut delta = vec![0.0; env.config().act_dim()];
+    let mut obs = env.reset().to_vec();
+    let mut s = EpisodeSummary::default();
+    let mut vel_sum = 0.0;
+    loop {
+        ctrl.act(&obs, &mut delta);
+        let out = env.step(&delta);
+        ctrl.observe(env);
+        s.episode_return += out.reward;
+        vel_sum += out.forward_velocity;
+        s.steps += 1;
+        obs.copy_from_slice(env.obs());
+        if out.done() {
+            s.fell = out.terminated;
+            s.diverged = out.diverged;
+            break;
+        }
+    }
+    s.mean_forward_velocity = vel_sum / s.steps as f64;
+    s
+}
+
+/// Run `episodes` episodes over `threads` threads. Episode k uses seed `seed + k`, so
+/// the result does not depend on the number of threads. `make` builds the controller
+/// for an episode index.
+pub fn run_episodes<C, F>(
+    cfg: &Config,
+    episodes: usize,
+    seed: u64,
+    threads: usize,
+    make: F,
+) -> Result<Vec<(EpisodeSummary, C)>, String>
+where
+    C: Controller + Send,
+    F: Fn(usize) -> C + Sync,
+{
+    let threads = threads.clamp(1, episodes.max(1));
+    let results: Vec<Result<Vec<(usize, EpisodeSummary, C)>, String>> =
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..threads)
+                .map(|t| {
+                    let make = &make;
+                    scope.spawn(move || {
+                        let mut out = Vec::new();
+                        for k in (t..episodes).step_by(threads) {
+                            let mut env = Go1Env::new(cfg, seed.wrapping_add(k as u64))?;
+                            let mut ctrl = make(k);
+                            let s = run_episode(&mut env, &mut ctrl);
+                            out.push((k, s, ctrl));
+                        }
+                        Ok(out)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err("an episode thread panicked".into()))
+                })
+                .collect()
+        });
+    let mut all = Vec::with_capacity(episodes);
+    for r in results {
+        all.extend(r?);
+    }
+    all.sort_by_key(|(k, _, _)| *k);
+    Ok(all.into_iter().map(|(_, s, c)| (s, c)).collect())
+}
+
+/// Table I statistics over episodes.
+#[derive(Debug, Clone, Serialize)]
+pub struct TableStats {
+    pub episodes: usize,
+    pub mean_return: f64,
+    pub std_return: f64,
+    pub mean_forward_velocity: f64,
+    pub std_forward_velocity: f64,
+    pub fall_rate: f64,
+}
+
+pub fn mean_std(xs: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
+    let n = xs.clone().count();
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = xs.clone().sum::<f64>() / n as f64;
+    let var = xs.map(|x| (x - mean) * (x - mean)).sum::<f64>() / n as f64;
+    (mean, var.sqrt())
+}
+
+pub fn table_stats(eps: &[EpisodeSummary]) -> TableStats {
+    let (mean_return, std_return) = mean_std(eps.iter().map(|e| e.episode_return));
+    let (mean_forward_velocity, std_forward_velocity) =
+        mean_std(eps.iter().map(|e| e.mean_forward_velocity));
+    TableStats {
+        episodes: eps.len(),
+        mean_return,
+        std_return,
+        mean_forward_velocity,
+        std_forward_velocity,
+        fall_rate: eps.iter().filter(|e| e.fell).count() as f64 / eps.len().max(1) as f64,
+    }
+}

@@ -1,0 +1,74 @@
+//! Loading our Go1 MJCF and applying the experiment's simulation settings to it.
+
+use common::config::{ContactModel, SimConfig};
+use mujoco_rs::mujoco_c::mjtCone;
+use mujoco_rs::prelude::*;
+use std::path::Path;
+
+/// Indices into the compiled model that the environment needs every step.
+#[derive(Debug, Clone)]
+pub struct Go1Indices {
+    pub floor_geom: i32,
+    /// Body id of the trunk: a contact of any of its geoms with the floor is a fall.
+    pub trunk_body: i32,
+    /// Foot geoms in the order FR, FL, RR, RL.
+    pub foot_geoms: [i32; 4],
+}
+
+/// Load the scene and apply timestep, gravity, contact model, solver iterations and
+/// friction from the config (so one MJCF serves every experiment).
+pub fn load_go1(path: &Path, sim: &SimConfig) -> Result<(MjModel, Go1Indices), String> {
+    let mut model = MjModel::from_xml(path)
+        .map_err(|e| format!("model {}: cannot load: {e}", path.display()))?;
+    let geom = |m: &MjModel, name: &str| -> Result<i32, String> {
+        m.name_to_id(MjtObjBase::mjOBJ_GEOM, name)
+            .map(|i| i as i32)
+            .ok_or_else(|| format!("model {}: no geom named `{name}`", path.display()))
+    };
+    let floor_geom = geom(&model, "floor")?;
+    let foot_geoms = [
+        geom(&model, "FR_foot")?,
+        geom(&model, "FL_foot")?,
+        geom(&model, "RR_foot")?,
+        geom(&model, "RL_foot")?,
+    ];
+    let trunk_body = model
+        .name_to_id(MjtObjBase::mjOBJ_BODY, "trunk")
+        .ok_or_else(|| format!("model {}: no body named `trunk`", path.display()))?
+        as i32;
+    let (cone, impratio, foot_condim) = match sim.contact {
+        ContactModel::Pyramidal => (mjtCone::mjCONE_PYRAMIDAL, 1.0, 3),
+        ContactModel::Elliptic => (mjtCone::mjCONE_ELLIPTIC, 1.0, 3),
+        ContactModel::EllipticHighImpratio => (mjtCone::mjCONE_ELLIPTIC, 100.0, 6),
+    };
+    // SAFETY: plain option fields of a model no MjData refers to yet.
+    unsafe {
+        let m = model.ffi_mut();
+        m.opt.timestep = sim.timestep;
+        m.opt.gravity = [0.0, 0.0, -sim.gravity];
+        m.opt.cone = cone as i32;
+        m.opt.impratio = impratio;
+        m.opt.iterations = sim.solver_iterations as i32;
+    }
+    // SAFETY: condim is one of MuJoCo's valid values (3 or 6).
+    unsafe {
+        let condim = model.geom_condim_mut();
+        for &f in &foot_geoms {
+            condim[f as usize] = foot_condim;
+        }
+    }
+    let friction = model.geom_friction_mut();
+    friction[floor_geom as usize][0] = sim.friction;
+    for &f in &foot_geoms {
+        // feet carry priority 1, so their friction is the one used in foot-floor contacts
+        friction[f as usize][0] = sim.friction;
+    }
+    Ok((
+        model,
+        Go1Indices {
+            floor_geom,
+            trunk_body,
+            foot_geoms,
+        },
+    ))
+}

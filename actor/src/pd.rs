@@ -1,0 +1,38 @@
+//! The PD law that turns joint position targets into motor torques (Sec. IV-B):
+//! τ = Kp (q* − q) − Kd q̇, clipped to the Go1 torque limits, at every physics step.
+
+/// Go1 torque limits per joint of a leg: abduction, hip (thigh), knee (calf), in N·m.
+pub const TORQUE_LIMITS: [f64; 3] = [23.7, 23.7, 35.55];
+
+/// Write the 12 clipped PD torques into `tau`.
+pub fn pd_torques(kp: f64, kd: f64, target: &[f64; 12], q: &[f64], qd: &[f64], tau: &mut [f64]) {
+    for i in 0..12 {
+        let lim = TORQUE_LIMITS[i % 3];
+        tau[i] = (kp * (target[i] - q[i]) - kd * qd[i]).clamp(-lim, lim);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn torques_follow_the_law_and_clip_at_the_limits() {
+        let mut target = [0.0; 12];
+        let q = [0.0; 12];
+        let mut qd = [0.0; 12];
+        let mut tau = [0.0; 12];
+        target[0] = 0.1; // 20 * 0.1 = 2 N·m, inside the limit
+        qd[1] = 4.0; // -0.5 * 4 = -2 N·m
+        target[2] = 10.0; // 200 N·m wanted, knee clips at 35.55
+        target[3] = -10.0; // abduction clips at -23.7
+        target[4] = 5.0; // hip clips at 23.7
+        pd_torques(20.0, 0.5, &target, &q, &qd, &mut tau);
+        assert!((tau[0] - 2.0).abs() < 1e-12);
+        assert!((tau[1] + 2.0).abs() < 1e-12);
+        assert_eq!(tau[2], 35.55);
+        assert_eq!(tau[3], -23.7);
+        assert_eq!(tau[4], 23.7);
+        assert!(tau.iter().all(|t| t.abs() <= 35.55));
+    }
+}
