@@ -5,3 +5,4 @@ pub mod cg;
 pub mod gae;
 pub mod surrogate;
 pub mod fvp;
+pub mod plot;
