@@ -122,17 +122,19 @@ pub fn dominant_frequency_hz(signals: &[Vec<f64>], dt: f64) -> f64 {
     if energy < 1e-18 {
         return 0.0;
     }
-    // Power at a frequency in cycles per sample (a point of the zero-padded DFT).
+    // Power at a frequency in cycles per sample (a point of the zero-padded DFT); the phasor
+    // e^{-i w t} is advanced by one complex multiplication per sample.
     let power = |nu: f64| -> f64 {
-        let w = 2.0 * std::f64::consts::PI * nu;
+        let (step_im, step_re) = (-2.0 * std::f64::consts::PI * nu).sin_cos();
         prepared
             .iter()
             .map(|x| {
                 let (mut re, mut im) = (0.0, 0.0);
-                for (t, v) in x.iter().enumerate() {
-                    let (s, c) = (w * t as f64).sin_cos();
+                let (mut c, mut s) = (1.0, 0.0);
+                for v in x {
                     re += v * c;
-                    im -= v * s;
+                    im += v * s;
+                    (c, s) = (c * step_re - s * step_im, c * step_im + s * step_re);
                 }
                 re * re + im * im
             })
