@@ -6,3 +6,5 @@ pub mod gae;
 pub mod surrogate;
 pub mod fvp;
 pub mod plot;
+pub mod value_fit;
+pub mod update;

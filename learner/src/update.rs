@@ -1,0 +1,369 @@
+//! One full learner update from a batch (Algorithm 1, lines 5–9): values, GAE (eq. 6),
+//! advantage normalization, value fit, TRPO step. All learner state is in the serializable
+//! [`LearnerState`] so a checkpoint can store and restore it.
+
+use crate::adam::Adam;
+use crate::gae::{Transitions, gae, normalize_advantages};
+use crate::surrogate::{PolicyBatch, log_probs};
+use crate::trpo::{TrpoStats, trpo_step};
+use crate::value_fit::{ValueFitStats, fit_value};
+use common::config::{Config, TrpoConfig, ValueConfig};
+use common::gaussian::GaussianPolicy;
+use common::mlp::{Mlp, Tape};
+use common::normalizer::RunningNorm;
+use faer::{Mat, MatRef};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// N transitions in time order; several actor chunks may be concatenated.
+///
+/// Row i of every field describes step t_i: observation s_t, raw Gaussian sample Δa_t (the
+/// unclipped action whose log-probability the actor returned), reward r_t, and the state
+/// s'_t reached by the step **before any reset**. Observations are already normalized with
+/// the normalizer that was shipped with the weights that produced the batch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Batch {
+    /// N × obs_dim, normalized s_t.
+    pub obs: Mat<f64>,
+    /// N × obs_dim, normalized s'_t (before reset).
+    pub next_obs: Mat<f64>,
+    /// N × act_dim, Δa_t as sampled (before clipping to ±α).
+    pub actions: Mat<f64>,
+    /// log π(Δa_t | s_t) reported by the actor (diagnostic: compared to the learner's own).
+    pub behaviour_logp: Vec<f64>,
+    pub rewards: Vec<f64>,
+    /// The robot fell at step t (no bootstrap).
+    pub terminated: Vec<bool>,
+    /// Step t hit the episode limit (bootstrap with V(s'_t)).
+    pub truncated: Vec<bool>,
+    /// Step t is the last of an actor's chunk (bootstrap with V(s'_t)).
+    pub chunk_end: Vec<bool>,
+}
+
+impl Batch {
+    pub fn len(&self) -> usize {
+        self.obs.nrows()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Check shapes against the architecture.
+    pub fn validate(&self, obs_dim: usize, act_dim: usize) -> Result<(), String> {
+        let n = self.len();
+        if n == 0 {
+            return Err("empty batch".into());
+        }
+        let shape = |name: &str, m: &Mat<f64>, c: usize| {
+            if m.nrows() != n || m.ncols() != c {
+                Err(format!(
+                    "{name} is {}×{}, expected {n}×{c}",
+                    m.nrows(),
+                    m.ncols()
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        shape("obs", &self.obs, obs_dim)?;
+        shape("next_obs", &self.next_obs, obs_dim)?;
+        shape("actions", &self.actions, act_dim)?;
+        for (name, len) in [
+            ("behaviour_logp", self.behaviour_logp.len()),
+            ("rewards", self.rewards.len()),
+            ("terminated", self.terminated.len()),
+            ("truncated", self.truncated.len()),
+            ("chunk_end", self.chunk_end.len()),
+        ] {
+            if len != n {
+                return Err(format!("{name} has {len} entries, expected {n}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Everything the learner must checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnerState {
+    /// Completed updates.
+    pub iteration: u64,
+    /// Policy: mean-MLP parameters then log σ (see `common::gaussian`).
+    pub policy_params: Vec<f64>,
+    pub value_params: Vec<f64>,
+    pub value_adam: Adam,
+    /// Minibatch shuffles of the value fit.
+    pub rng: ChaCha8Rng,
+    /// Observation normalizer; updated by the training loop from raw observations, shipped
+    /// to the actors with the policy parameters.
+    pub obs_norm: RunningNorm,
+}
+
+/// Diagnostics of one update.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UpdateStats {
+    pub iteration: u64,
+    pub batch: usize,
+    pub trpo: TrpoStats,
+    pub value: ValueFitStats,
+    /// Mean of the un-normalized advantages and of the value targets.
+    pub mean_advantage: f64,
+    pub mean_return: f64,
+    /// 1 − Var(R − V_old)/Var(R) of the value net before the fit.
+    pub explained_variance: f64,
+    /// max_i |log π_learner − log π_actor|: 0 up to rounding when the actors ran the
+    /// current parameters; large values reveal stale weights or a mismatched normalizer.
+    pub behaviour_logp_gap: f64,
+}
+
+/// Architecture, hyperparameters and state.
+#[derive(Debug, Clone)]
+pub struct Learner {
+    pub policy: GaussianPolicy,
+    pub value: Mlp,
+    pub trpo: TrpoConfig,
+    pub value_cfg: ValueConfig,
+    pub state: LearnerState,
+}
+
+impl Learner {
+    /// Fresh networks from `cfg` (sizes, init log σ, normalizer), seeded by `cfg.run.seed`.
+    pub fn new(cfg: &Config) -> Self {
+        let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
+        let policy = GaussianPolicy::from_config(obs_dim, act_dim, &cfg.policy);
+        let value = Mlp::new(obs_dim, &cfg.value.hidden, 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed);
+        let policy_params = policy.init(&mut rng, cfg.policy.init_log_std);
+        let value_params = value.init(&mut rng, 1.0);
+        let state = LearnerState {
+            iteration: 0,
+            value_adam: Adam::new(value_params.len(), cfg.value.learning_rate),
+            policy_params,
+            value_params,
+            rng,
+            obs_norm: RunningNorm::from_config(obs_dim, &cfg.obs_norm),
+        };
+        Self {
+            policy,
+            value,
+            trpo: cfg.trpo.clone(),
+            value_cfg: cfg.value.clone(),
+            state,
+        }
+    }
+
+    /// Resume from a checkpointed state; refuses a state that does not fit `cfg`'s networks.
+    pub fn from_state(cfg: &Config, state: LearnerState) -> Result<Self, String> {
+        let mut l = Self::new(cfg);
+        if state.policy_params.len() != l.policy.num_params() {
+            return Err(format!(
+                "policy has {} parameters, config needs {}",
+                state.policy_params.len(),
+                l.policy.num_params()
+            ));
+        }
+        if state.value_params.len() != l.value.num_params() {
+            return Err(format!(
+                "value net has {} parameters, config needs {}",
+                state.value_params.len(),
+                l.value.num_params()
+            ));
+        }
+        if state.obs_norm.dim() != cfg.obs_dim() {
+            return Err(format!(
+                "normalizer has dimension {}, config needs {}",
+                state.obs_norm.dim(),
+                cfg.obs_dim()
+            ));
+        }
+        l.state = state;
+        Ok(l)
+    }
+
+    /// V_φ on every row of `x`.
+    pub fn values(&self, x: MatRef<'_, f64>, tape: &mut Tape) -> Vec<f64> {
+        let v = self.value.forward(&self.state.value_params, x, tape);
+        v.col(0).iter().copied().collect()
+    }
+
+    /// One full update from `batch`. Panics on a batch that fails [`Batch::validate`].
+    pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+        if let Err(e) = batch.validate(self.policy.obs_dim(), self.policy.act_dim()) {
+            panic!("invalid batch: {e}");
+        }
+        let n = batch.len();
+        let mut tape = Tape::default();
+        // Line 5: GAE with the value function before this iteration's fit.
+        let values = self.values(batch.obs.as_ref(), &mut tape);
+        let next_values = self.values(batch.next_obs.as_ref(), &mut tape);
+        let mut g = gae(
+            &Transitions {
+                rewards: &batch.rewards,
+                values: &values,
+                next_values: &next_values,
+                terminated: &batch.terminated,
+                truncated: &batch.truncated,
+                chunk_end: &batch.chunk_end,
+            },
+            self.trpo.gamma,
+            self.trpo.lambda,
+        );
+        let mean_advantage = g.advantages.iter().sum::<f64>() / n as f64;
+        let mean_return = g.returns.iter().sum::<f64>() / n as f64;
+        let explained_variance = explained_variance(&g.returns, &values);
+        if self.trpo.normalize_advantages {
+            normalize_advantages(&mut g.advantages);
+        }
+        // Line 6: value fit on the returns.
+        let st = &mut self.state;
+        st.value_adam.lr = self.value_cfg.learning_rate;
+        let value = fit_value(
+            &self.value,
+            &mut st.value_params,
+            &mut st.value_adam,
+            batch.obs.as_ref(),
+            &g.returns,
+            self.value_cfg.epochs,
+            self.value_cfg.minibatch,
+            &mut st.rng,
+        );
+        // Lines 7–9: TRPO step; π_old is the learner's current policy.
+        let (net, log_std) = self.policy.split(&st.policy_params);
+        let mean = self
+            .policy
+            .mlp()
+            .forward(net, batch.obs.as_ref(), &mut tape);
+        let mut old_logp = vec![0.0; n];
+        log_probs(mean, log_std, batch.actions.as_ref(), &mut old_logp);
+        let behaviour_logp_gap = old_logp
+            .iter()
+            .zip(&batch.behaviour_logp)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let pb = PolicyBatch {
+            obs: batch.obs.as_ref(),
+            actions: batch.actions.as_ref(),
+            old_logp: &old_logp,
+            advantages: &g.advantages,
+        };
+        let trpo = trpo_step(&self.policy, &mut st.policy_params, &pb, &self.trpo);
+        st.iteration += 1;
+        UpdateStats {
+            iteration: st.iteration,
+            batch: n,
+            trpo,
+            value,
+            mean_advantage,
+            mean_return,
+            explained_variance,
+            behaviour_logp_gap,
+        }
+    }
+}
+
+/// 1 − Var(y − ŷ) / Var(y) (NaN when y is constant).
+pub fn explained_variance(y: &[f64], pred: &[f64]) -> f64 {
+    let n = y.len() as f64;
+    let var = |it: &mut dyn Iterator<Item = f64>| {
+        let v: Vec<f64> = it.collect();
+        let m = v.iter().sum::<f64>() / n;
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
+    };
+    let vy = var(&mut y.iter().copied());
+    let vr = var(&mut y.iter().zip(pred).map(|(a, b)| a - b));
+    1.0 - vr / vy
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    /// A synthetic batch with the shapes of `cfg`.
+    pub(crate) fn random_batch(cfg: &Config, n: usize, seed: u64) -> Batch {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (d, a) = (cfg.obs_dim(), cfg.act_dim());
+        Batch {
+            obs: Mat::from_fn(n, d, |_, _| rng.random_range(-1.0..1.0)),
+            next_obs: Mat::from_fn(n, d, |_, _| rng.random_range(-1.0..1.0)),
+            actions: Mat::from_fn(n, a, |_, _| rng.random_range(-0.3..0.3)),
+            behaviour_logp: vec![0.0; n],
+            rewards: (0..n).map(|_| rng.random_range(0.0..2.5)).collect(),
+            terminated: (0..n).map(|i| i % 97 == 96).collect(),
+            truncated: vec![false; n],
+            chunk_end: (0..n).map(|i| i % 50 == 49).collect(),
+        }
+    }
+
+    fn small_config() -> Config {
+        let mut cfg = Config::default();
+        cfg.policy.hidden = vec![16, 16];
+        cfg.value.hidden = vec![16, 16];
+        cfg
+    }
+
+    #[test]
+    fn update_is_deterministic_for_a_seed_and_state_round_trips() {
+        let cfg = small_config();
+        let batch = random_batch(&cfg, 200, 1);
+        let mut a = Learner::new(&cfg);
+        let mut b = Learner::new(&cfg);
+        let sa = a.update(&batch);
+        let sb = b.update(&batch);
+        assert_eq!(sa, sb);
+        assert_eq!(a.state, b.state);
+        assert_eq!(sa.iteration, 1);
+        assert!(sa.trpo.accepted);
+        assert!(sa.value.loss_after < sa.value.loss_before);
+        // checkpoint round trip (bincode, as the checkpoints do) resumes identically
+        let c = bincode::config::standard();
+        let bytes = bincode::serde::encode_to_vec(&a.state, c).unwrap();
+        let (state, _): (LearnerState, usize) =
+            bincode::serde::decode_from_slice(&bytes, c).unwrap();
+        let mut resumed = Learner::from_state(&cfg, state).unwrap();
+        let batch2 = random_batch(&cfg, 200, 2);
+        assert_eq!(resumed.update(&batch2), a.update(&batch2));
+        assert_eq!(resumed.state, a.state);
+        // a different seed gives different networks
+        let mut other = cfg.clone();
+        other.run.seed = 1;
+        assert_ne!(
+            Learner::new(&other).state.policy_params,
+            b.state.policy_params
+        );
+    }
+
+    #[test]
+    fn behaviour_logp_gap_and_validation() {
+        let cfg = small_config();
+        let mut l = Learner::new(&cfg);
+        let mut batch = random_batch(&cfg, 64, 3);
+        // fill in the log-probs an actor with these parameters would have reported
+        let mut tape = Tape::default();
+        let (net, ls) = l.policy.split(&l.state.policy_params);
+        let mean = l.policy.mlp().forward(net, batch.obs.as_ref(), &mut tape);
+        log_probs(mean, ls, batch.actions.as_ref(), &mut batch.behaviour_logp);
+        assert!(l.update(&batch).behaviour_logp_gap < 1e-12);
+        assert!(
+            l.update(&batch).behaviour_logp_gap > 1e-6,
+            "stale log-probs go unnoticed"
+        );
+        batch.rewards.pop();
+        assert!(
+            batch
+                .validate(cfg.obs_dim(), cfg.act_dim())
+                .unwrap_err()
+                .contains("rewards")
+        );
+        let small = Config::default();
+        assert!(Learner::from_state(&small, l.state.clone()).is_err());
+    }
+
+    #[test]
+    fn explained_variance_closed_form() {
+        assert_eq!(explained_variance(&[1.0, 2.0, 3.0], &[1.0, 2.0, 3.0]), 1.0);
+        assert!((explained_variance(&[1.0, 2.0, 3.0], &[2.0, 2.0, 2.0])).abs() < 1e-15);
+    }
+}
