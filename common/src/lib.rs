@@ -6,3 +6,4 @@ pub mod mlp;
 pub mod msg;
 pub mod normalizer;
 pub mod prior;
+pub mod transport;

@@ -1,0 +1,331 @@
+//! Integration tests of the iceoryx2 message layer: cross-process weights → chunk round trip with a
+//! late-joining actor, detection and cleanup of a SIGKILLed actor, malformed and stale chunks,
+//! and owner-only permissions of the shared-memory segments.
+//!
+//! Child processes re-run this test binary with `GO1TRPO_TEST_CHILD=<mode>:<run>` and the name of
+//! the `child_entry` test; every wait has a timeout so a failure never hangs the suite.
+
+use common::msg::{
+    ChunkError, ChunkExpect, ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, WeightsLayout,
+};
+use common::transport::{ActorPorts, LearnerPorts, cleanup_dead_nodes};
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const OBS: usize = 4;
+const ACT: usize = 2;
+const NP: usize = 10;
+const CHILD_ENV: &str = "GO1TRPO_TEST_CHILD";
+const WAIT: Duration = Duration::from_secs(15);
+
+fn run_name(tag: &str) -> String {
+    format!("test-{}-{tag}", std::process::id())
+}
+
+fn weights_layout() -> WeightsLayout {
+    WeightsLayout {
+        n_policy_params: NP,
+        obs_dim: OBS,
+    }
+}
+
+fn max_chunk() -> ChunkLayout {
+    ChunkLayout {
+        steps: 64,
+        obs_dim: OBS,
+        act_dim: ACT,
+    }
+}
+
+fn params(version: u64) -> Vec<f64> {
+    (0..NP).map(|i| version as f64 * 100.0 + i as f64).collect()
+}
+
+fn expect(version: u64) -> ChunkExpect {
+    ChunkExpect {
+        policy_version: version,
+        obs_dim: OBS,
+        act_dim: ACT,
+        max_steps: 64,
+    }
+}
+
+fn spawn_child(mode: &str, run: &str) -> std::process::Child {
+    Command::new(std::env::current_exe().unwrap())
+        .args(["child_entry", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_ENV, format!("{mode}:{run}"))
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Child side: a real actor process. Does nothing in a normal test run.
+#[test]
+fn child_entry() {
+    let Ok(spec) = std::env::var(CHILD_ENV) else {
+        return;
+    };
+    let (mode, run) = spec.split_once(':').unwrap();
+    let mut ports = ActorPorts::open(run, 7, max_chunk()).unwrap();
+    match mode {
+        "actor" => child_actor(&mut ports),
+        "hang" => {
+            ports.heartbeat(0, 0).unwrap();
+            println!("READY");
+            // The parent kills us with SIGKILL; the timeout only bounds a broken parent.
+            let _ = ports.wait_weights(Some(u64::MAX - 1), Duration::from_secs(30));
+        }
+        other => panic!("unknown child mode {other}"),
+    }
+}
+
+/// Receives weights published before it existed, answers with a chunk computed from them, then
+/// waits for the next version (event wake-up) and answers again.
+fn child_actor(ports: &mut ActorPorts) {
+    let w = ports.wait_weights(None, WAIT).unwrap().expect("no weights");
+    let version = w.version();
+    assert_eq!(version, 3, "late joiner must get the latest weights");
+    assert!(w.is_consistent());
+    assert_eq!(w.params(), params(3).as_slice());
+    assert_eq!(w.obs_mean(), &[0.5; OBS]);
+    assert_eq!(w.obs_std(), &[2.0; OBS]);
+    assert_eq!(w.header().act_dim as usize, ACT);
+    let p0 = w.params()[1];
+    let mut chunk = ports.loan_chunk(5).unwrap();
+    {
+        let mut b = chunk.blocks_mut();
+        for t in 0..5 {
+            for (j, o) in b.obs_row(t).iter_mut().enumerate() {
+                *o = p0 + (t * 10 + j) as f64;
+            }
+            b.next_obs_row(t).fill(-(t as f64));
+            b.action_row(t).fill(0.25 * t as f64);
+            b.logp[t] = -(t as f64) - 0.5;
+            b.rewards[t] = t as f64;
+        }
+        b.terminated[2] = 1.0;
+        b.truncated[4] = 1.0;
+    }
+    let h = chunk.header_mut();
+    h.policy_version = version;
+    h.episodes_finished = 2;
+    h.falls = 1;
+    h.truncations = 1;
+    h.sum_episode_return = 6.5;
+    h.sum_episode_forward_velocity = 0.75;
+    ports.send_chunk(chunk).unwrap();
+
+    let w = ports
+        .wait_weights(Some(version), WAIT)
+        .unwrap()
+        .expect("no newer weights");
+    assert_eq!(w.version(), 4);
+    assert_eq!(w.header().flags & WEIGHTS_FLAG_STOP, WEIGHTS_FLAG_STOP);
+    let mut chunk = ports.loan_chunk(1).unwrap();
+    chunk.header_mut().policy_version = 4;
+    chunk.blocks_mut().rewards[0] = 42.0;
+    ports.send_chunk(chunk).unwrap();
+}
+
+fn wait_valid_chunk(learner: &LearnerPorts, version: u64) -> common::transport::ReceivedChunk {
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        assert!(!left.is_zero(), "no chunk of version {version} in time");
+        if let Some(c) = learner.wait_chunk(left).unwrap() {
+            return c;
+        }
+    }
+}
+
+#[test]
+fn late_actor_process_gets_latest_weights_and_chunks_come_back() {
+    let run = run_name("xproc");
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let (mean, std) = (vec![0.5; OBS], vec![2.0; OBS]);
+    // Two versions before the actor exists: it must see only the latest.
+    learner.publish_weights(2, &params(2), &mean, &std).unwrap();
+    learner.publish_weights(3, &params(3), &mean, &std).unwrap();
+    let mut child = spawn_child("actor", &run);
+
+    let c = wait_valid_chunk(&learner, 3);
+    let v = c.validate(&expect(3)).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(c.header().actor_id, 7);
+    assert_eq!(c.header().actor_pid, child.id());
+    assert_eq!(c.header().seq, 0);
+    assert_eq!(c.header().sum_episode_return, 6.5);
+    assert_eq!(v.obs_row(3), &[331.0, 332.0, 333.0, 334.0]);
+    assert_eq!(v.next_obs_row(4), &[-4.0; OBS]);
+    assert_eq!(v.action_row(2), &[0.5, 0.5]);
+    assert_eq!(v.logp, &[-0.5, -1.5, -2.5, -3.5, -4.5]);
+    assert_eq!(v.rewards, &[0.0, 1.0, 2.0, 3.0, 4.0]);
+    assert_eq!(v.terminated, &[0.0, 0.0, 1.0, 0.0, 0.0]);
+    assert_eq!(v.truncated, &[0.0, 0.0, 0.0, 0.0, 1.0]);
+    drop(c);
+
+    let header = WeightsHeader {
+        version: 4,
+        flags: WEIGHTS_FLAG_STOP,
+        ..Default::default()
+    };
+    learner
+        .publish_weights_with(header, &params(4), &mean, &std)
+        .unwrap();
+    let c = wait_valid_chunk(&learner, 4);
+    let v = c.validate(&expect(4)).unwrap();
+    assert_eq!(v.rewards, &[42.0]);
+    assert_eq!(c.header().seq, 1);
+    assert!(child.wait().unwrap().success(), "child actor failed");
+}
+
+#[test]
+fn killed_actor_is_seen_dead_and_its_resources_are_cleaned() {
+    let run = run_name("kill");
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let mut child = spawn_child("hang", &run);
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    while !line.contains("READY") {
+        line.clear();
+        assert!(out.read_line(&mut line).unwrap() > 0, "child ended early");
+    }
+    let alive = learner.actor_nodes().unwrap();
+    assert_eq!(alive.len(), 1);
+    assert!(alive[0].alive && alive[0].actor_id == 7 && alive[0].pid == child.id());
+    let mut beats = Vec::new();
+    learner.drain_heartbeats(|h| beats.push(*h)).unwrap();
+    assert_eq!(beats.len(), 1);
+    assert_eq!((beats[0].actor_id, beats[0].pid), (7, child.id()));
+
+    child.kill().unwrap(); // SIGKILL: no destructor runs
+    child.wait().unwrap();
+    let dead = learner.actor_nodes().unwrap();
+    assert_eq!(dead.len(), 1);
+    assert!(!dead[0].alive, "a SIGKILLed actor must be reported dead");
+
+    let (cleaned, _failed) = cleanup_dead_nodes().unwrap();
+    assert!(cleaned >= 1);
+    assert!(learner.actor_nodes().unwrap().is_empty());
+    // The run still works after the cleanup: a new actor joins and sends.
+    let mut actor = ActorPorts::open(&run, 8, max_chunk()).unwrap();
+    let mut c = actor.loan_chunk(1).unwrap();
+    c.header_mut().policy_version = 1;
+    actor.send_chunk(c).unwrap();
+    let c = wait_valid_chunk(&learner, 1);
+    assert_eq!(c.header().actor_id, 8);
+}
+
+#[test]
+fn malformed_and_stale_chunks_are_refused_with_reasons() {
+    let run = run_name("bad");
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let mut actor = ActorPorts::open(&run, 1, max_chunk()).unwrap();
+
+    let mut c = actor.loan_chunk(3).unwrap();
+    c.header_mut().policy_version = 5;
+    c.blocks_mut().rewards[1] = f64::NAN;
+    actor.send_chunk(c).unwrap();
+    let mut c = actor.loan_chunk(3).unwrap();
+    c.header_mut().policy_version = 4;
+    actor.send_chunk(c).unwrap();
+    let mut c = actor.loan_chunk(3).unwrap();
+    c.header_mut().policy_version = 5;
+    c.header_mut().steps = 4; // header claims more than the payload holds
+    actor.send_chunk(c).unwrap();
+
+    let e1 = wait_valid_chunk(&learner, 5).validate(&expect(5)).err();
+    assert!(
+        matches!(e1, Some(ChunkError::NonFinite { index: 1, .. })),
+        "{e1:?}"
+    );
+    let e2 = wait_valid_chunk(&learner, 5)
+        .validate(&expect(5))
+        .unwrap_err();
+    assert!(e2.is_stale(), "{e2}");
+    let e3 = wait_valid_chunk(&learner, 5)
+        .validate(&expect(5))
+        .unwrap_err();
+    assert!(matches!(e3, ChunkError::LengthMismatch { .. }), "{e3}");
+    // Nothing else arrives: the wait times out instead of hanging.
+    assert!(
+        learner
+            .wait_chunk(Duration::from_millis(50))
+            .unwrap()
+            .is_none()
+    );
+}
+
+#[test]
+fn weights_published_before_join_reach_an_in_process_actor() {
+    let run = run_name("late");
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let (mean, std) = (vec![0.0; OBS], vec![1.0; OBS]);
+    for v in 1..=3 {
+        learner.publish_weights(v, &params(v), &mean, &std).unwrap();
+    }
+    let mut actor = ActorPorts::open(&run, 2, max_chunk()).unwrap();
+    learner.poll().unwrap();
+    let w = actor
+        .wait_weights(None, Duration::from_secs(5))
+        .unwrap()
+        .unwrap();
+    assert_eq!(w.version(), 3);
+    assert_eq!(w.params(), params(3).as_slice());
+    // No newer weights: a timed wait returns None.
+    assert!(
+        actor
+            .wait_weights(Some(3), Duration::from_millis(50))
+            .unwrap()
+            .is_none()
+    );
+    // Wrong sizes are refused before anything is published.
+    assert!(
+        learner
+            .publish_weights(4, &params(4)[..3], &mean, &std)
+            .is_err()
+    );
+}
+
+fn shm_files() -> std::collections::HashMap<String, u32> {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| {
+            let e = e.ok()?;
+            let name = e.file_name().to_string_lossy().into_owned();
+            let mode = e.metadata().ok()?.permissions().mode();
+            name.starts_with("iox2_").then_some((name, mode))
+        })
+        .collect()
+}
+
+#[test]
+fn shared_memory_segments_are_owner_only() {
+    let before = shm_files();
+    let run = run_name("perm");
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let mut actor = ActorPorts::open(&run, 3, max_chunk()).unwrap();
+    learner
+        .publish_weights(1, &params(1), &[0.0; OBS], &[1.0; OBS])
+        .unwrap();
+    let c = actor.loan_chunk(2).unwrap();
+    actor.send_chunk(c).unwrap();
+    let after = shm_files();
+    let new: Vec<_> = after
+        .iter()
+        .filter(|(n, _)| !before.contains_key(*n))
+        .collect();
+    assert!(
+        new.len() >= 4,
+        "expected new iceoryx2 segments, got {new:?}"
+    );
+    for (name, mode) in new {
+        assert_eq!(
+            mode & 0o077,
+            0,
+            "/dev/shm/{name} has mode {:o}: group/other access",
+            mode & 0o777
+        );
+    }
+}
