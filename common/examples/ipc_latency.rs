@@ -123,12 +123,10 @@ fn main() {
     for v in 1..=iterations {
         let t0 = Instant::now();
         learner.publish_weights(v, &params, &mean, &std).unwrap();
-        let chunk = loop {
-            match learner.wait_chunk(TIMEOUT).unwrap() {
-                Some(c) => break c,
-                None => panic!("no chunk for version {v}"),
-            }
-        };
+        let chunk = learner
+            .wait_chunk(TIMEOUT)
+            .unwrap()
+            .unwrap_or_else(|| panic!("no chunk for version {v}"));
         let got = now_ns();
         receipt.push(got.saturating_sub(chunk.header().sent_at_ns) as f64 / 1e3);
         round.push(t0.elapsed().as_secs_f64() * 1e6);
