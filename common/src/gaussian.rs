@@ -199,7 +199,7 @@ mod tests {
         for _ in 0..n {
             for j in 0..2 {
                 let z: f64 = rng.sample(StandardNormal);
-                x[j] = mp[j] + (lsp[j] as f64).exp() * z;
+                x[j] = mp[j] + f64::exp(lsp[j]) * z;
             }
             acc += log_prob(&x, &mp, &lsp) - log_prob(&x, &mq, &lsq);
         }

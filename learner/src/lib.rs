@@ -8,3 +8,4 @@ pub mod fvp;
 pub mod plot;
 pub mod value_fit;
 pub mod update;
+pub mod bench;

@@ -1,1 +1,47 @@
-fn main() {}
+//! The learner binary. Each subcommand is one enum variant whose arguments live in the
+//! module that implements it, and one match arm calling that module's `run`.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "learner", about = "Residual TRPO learner for the Go1")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Time one full update and one Fisher-vector product on a synthetic batch.
+    Bench(learner::bench::BenchArgs),
+    /// Train: start and supervise the actors, run TRPO, log metrics, checkpoint.
+    Train(learner::runner::TrainArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Bench(args) => learner::bench::run(&args),
+        Command::Train(args) => train(&args),
+    };
+    if let Err(e) = result {
+        eprintln!("learner: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// SIGINT/SIGTERM: the first finishes or abandons the iteration in flight, writes a
+/// checkpoint and stops the actors; a second exits at once.
+fn train(args: &learner::runner::TrainArgs) -> Result<(), String> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+    let term = Arc::new(AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 130, term.clone()).map_err(|e| e.to_string())?;
+        signal_hook::flag::register(sig, term.clone()).map_err(|e| e.to_string())?;
+    }
+    let summary = learner::runner::train(args, term)?;
+    println!("{}", serde_json::to_string(&summary).map_err(|e| e.to_string())?);
+    Ok(())
+}

@@ -131,7 +131,11 @@ pub struct Learner {
 impl Learner {
     /// Fresh networks from `cfg` (sizes, init log σ, normalizer), seeded by `cfg.run.seed`.
     pub fn new(cfg: &Config) -> Self {
-        let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
+        Self::with_dims(cfg, cfg.obs_dim(), cfg.act_dim())
+    }
+
+    /// As [`Learner::new`] with other observation and action sizes (small test problems).
+    pub fn with_dims(cfg: &Config, obs_dim: usize, act_dim: usize) -> Self {
         let policy = GaussianPolicy::from_config(obs_dim, act_dim, &cfg.policy);
         let value = Mlp::new(obs_dim, &cfg.value.hidden, 1);
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed);
@@ -279,23 +283,7 @@ pub fn explained_variance(y: &[f64], pred: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::Rng;
-
-    /// A synthetic batch with the shapes of `cfg`.
-    pub(crate) fn random_batch(cfg: &Config, n: usize, seed: u64) -> Batch {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (d, a) = (cfg.obs_dim(), cfg.act_dim());
-        Batch {
-            obs: Mat::from_fn(n, d, |_, _| rng.random_range(-1.0..1.0)),
-            next_obs: Mat::from_fn(n, d, |_, _| rng.random_range(-1.0..1.0)),
-            actions: Mat::from_fn(n, a, |_, _| rng.random_range(-0.3..0.3)),
-            behaviour_logp: vec![0.0; n],
-            rewards: (0..n).map(|_| rng.random_range(0.0..2.5)).collect(),
-            terminated: (0..n).map(|i| i % 97 == 96).collect(),
-            truncated: vec![false; n],
-            chunk_end: (0..n).map(|i| i % 50 == 49).collect(),
-        }
-    }
+    use crate::bench::synthetic_batch;
 
     fn small_config() -> Config {
         let mut cfg = Config::default();
@@ -307,7 +295,7 @@ mod tests {
     #[test]
     fn update_is_deterministic_for_a_seed_and_state_round_trips() {
         let cfg = small_config();
-        let batch = random_batch(&cfg, 200, 1);
+        let batch = synthetic_batch(&cfg, 200, 1);
         let mut a = Learner::new(&cfg);
         let mut b = Learner::new(&cfg);
         let sa = a.update(&batch);
@@ -323,7 +311,7 @@ mod tests {
         let (state, _): (LearnerState, usize) =
             bincode::serde::decode_from_slice(&bytes, c).unwrap();
         let mut resumed = Learner::from_state(&cfg, state).unwrap();
-        let batch2 = random_batch(&cfg, 200, 2);
+        let batch2 = synthetic_batch(&cfg, 200, 2);
         assert_eq!(resumed.update(&batch2), a.update(&batch2));
         assert_eq!(resumed.state, a.state);
         // a different seed gives different networks
@@ -339,7 +327,7 @@ mod tests {
     fn behaviour_logp_gap_and_validation() {
         let cfg = small_config();
         let mut l = Learner::new(&cfg);
-        let mut batch = random_batch(&cfg, 64, 3);
+        let mut batch = synthetic_batch(&cfg, 64, 3);
         // fill in the log-probs an actor with these parameters would have reported
         let mut tape = Tape::default();
         let (net, ls) = l.policy.split(&l.state.policy_params);

@@ -1,0 +1,166 @@
+//! `learner bench`: wall-clock cost of one full update (GAE + value fit + TRPO step) and of
+//! one Fisher-vector product on a synthetic batch with the configured (paper) networks.
+
+use crate::fvp::Fisher;
+use crate::trpo::trpo_step;
+use crate::update::{Batch, Learner};
+use crate::value_fit::fit_value;
+use common::config::Config;
+use faer::Mat;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Samples in the synthetic batch.
+    #[arg(long, default_value_t = 800)]
+    pub batch: usize,
+    /// Timed repetitions (the median is reported).
+    #[arg(long, default_value_t = 7)]
+    pub repeats: usize,
+    /// Config file for network sizes and hyperparameters (default: the paper's values).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// A batch of `n` random transitions shaped for `cfg`: observations in ±1 (as normalized),
+/// actions of the size of the residual, rewards like eq. 15, a fall every 97 steps and a
+/// chunk end every 400.
+pub fn synthetic_batch(cfg: &Config, n: usize, seed: u64) -> Batch {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (d, a) = (cfg.obs_dim(), cfg.act_dim());
+    Batch {
+        obs: Mat::from_fn(n, d, |_, _| rng.random_range(-1.0..1.0)),
+        next_obs: Mat::from_fn(n, d, |_, _| rng.random_range(-1.0..1.0)),
+        actions: Mat::from_fn(n, a, |_, _| rng.random_range(-0.3..0.3)),
+        behaviour_logp: vec![0.0; n],
+        rewards: (0..n).map(|_| rng.random_range(0.5..2.5)).collect(),
+        terminated: (0..n).map(|i| i % 97 == 96).collect(),
+        truncated: vec![false; n],
+        chunk_end: (0..n).map(|i| i % 400 == 399 || i + 1 == n).collect(),
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn time<T>(f: impl FnOnce() -> T) -> (f64, T) {
+    let t = Instant::now();
+    let r = f();
+    (t.elapsed().as_secs_f64(), r)
+}
+
+pub fn run(args: &BenchArgs) -> Result<(), String> {
+    let cfg = match &args.config {
+        Some(p) => Config::load(p).map_err(|e| e.to_string())?,
+        None => Config::default(),
+    };
+    if args.batch == 0 || args.repeats == 0 {
+        return Err("--batch and --repeats must be at least 1".into());
+    }
+    let batch = synthetic_batch(&cfg, args.batch, 1);
+    let fresh = Learner::new(&cfg);
+    let n_params = fresh.policy.num_params();
+
+    // Full update, each repetition from the same fresh state (identical work).
+    let mut t_update = Vec::new();
+    let mut last = None;
+    for _ in 0..args.repeats {
+        let mut l = fresh.clone();
+        let (dt, st) = time(|| l.update(&batch));
+        t_update.push(dt);
+        last = Some(st);
+    }
+    let st = last.expect("repeats >= 1");
+
+    // Pieces, for the breakdown.
+    let mut t_value = Vec::new();
+    let mut t_trpo = Vec::new();
+    let targets: Vec<f64> = batch.rewards.iter().map(|r| 50.0 * r).collect();
+    let adv: Vec<f64> = batch.rewards.iter().map(|r| r - 1.5).collect();
+    let mut tape = common::mlp::Tape::default();
+    let (net, ls) = fresh.policy.split(&fresh.state.policy_params);
+    let mean = fresh
+        .policy
+        .mlp()
+        .forward(net, batch.obs.as_ref(), &mut tape);
+    let mut old_logp = vec![0.0; batch.len()];
+    crate::surrogate::log_probs(mean, ls, batch.actions.as_ref(), &mut old_logp);
+    for _ in 0..args.repeats {
+        let mut l = fresh.clone();
+        let s = &mut l.state;
+        let (dt, _) = time(|| {
+            fit_value(
+                &l.value,
+                &mut s.value_params,
+                &mut s.value_adam,
+                batch.obs.as_ref(),
+                &targets,
+                cfg.value.epochs,
+                cfg.value.minibatch,
+                &mut s.rng,
+            )
+        });
+        t_value.push(dt);
+        let pb = crate::surrogate::PolicyBatch {
+            obs: batch.obs.as_ref(),
+            actions: batch.actions.as_ref(),
+            old_logp: &old_logp,
+            advantages: &adv,
+        };
+        let (dt, _) = time(|| trpo_step(&l.policy, &mut s.policy_params, &pb, &cfg.trpo));
+        t_trpo.push(dt);
+    }
+
+    // One FVP (the forward pass at θ_old is shared by all FVPs of a step, so not timed).
+    let params = &fresh.state.policy_params;
+    let mut fisher = Fisher::new(
+        &fresh.policy,
+        params,
+        batch.obs.as_ref(),
+        cfg.trpo.cg_damping,
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let v: Vec<f64> = (0..n_params).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let mut out = vec![0.0; n_params];
+    let mut t_fvp = Vec::new();
+    for _ in 0..args.repeats.max(10) {
+        let (dt, _) = time(|| fisher.apply(&v, &mut out));
+        t_fvp.push(dt);
+    }
+
+    let (su, sf) = (median(t_update), median(t_fvp));
+    println!(
+        "policy {:?} -> {} params (+{} value params), batch {}",
+        fresh.policy.mlp().sizes(),
+        n_params,
+        fresh.value.num_params(),
+        args.batch
+    );
+    println!(
+        "median over {}: update {:.4} s (value fit {:.4} s, TRPO step {:.4} s), FVP {:.5} s",
+        args.repeats,
+        su,
+        median(t_value),
+        median(t_trpo),
+        sf
+    );
+    println!(
+        "last update: accepted {}, kl {:.5}, line-search steps {}, cg iterations {}",
+        st.trpo.accepted, st.trpo.kl, st.trpo.line_search_steps, st.trpo.cg_iterations
+    );
+    println!(
+        "{}",
+        serde_json::json!({
+            "batch": args.batch,
+            "params": n_params,
+            "seconds_per_update": su,
+            "seconds_per_fvp": sf,
+        })
+    );
+    Ok(())
+}
