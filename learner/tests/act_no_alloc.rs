@@ -58,6 +58,6 @@ fn control_step_allocates_nothing() {
         after - before
     );
     // the counter works
-    let v = vec![1u8; 10];
-    assert!(ALLOCS.with(|c| c.get()) > after && v.len() == 10);
+    let v: Vec<u8> = std::hint::black_box(Vec::with_capacity(10));
+    assert!(ALLOCS.with(|c| c.get()) > after && v.capacity() >= 10);
 }
