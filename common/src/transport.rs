@@ -28,6 +28,8 @@
 //!
 //! Shared memory is created by iceoryx2 with owner-only permissions (`0600` under `/dev/shm`;
 //! the crate's `dev_permissions` feature, which would open them to everyone, is not enabled).
+//! The exception is iceoryx2's machine-wide node-id counter `/dev/shm/iox2_*_node.*.global_mgmt`,
+//! which iceoryx2 0.10 always creates world read/write; it holds a counter, never payload.
 
 use crate::msg::{
     ChunkError, ChunkExpect, ChunkHeader, ChunkLayout, ChunkView, ChunkViewMut, Heartbeat,
@@ -60,7 +62,9 @@ pub const EVENT_JOIN: EventId = EventId::new(2);
 pub const EVENT_WEIGHTS: EventId = EventId::new(1);
 
 const CHUNK_BUFFER: usize = 8;
-const CHUNK_BORROWED: usize = 4;
+const CHUNK_BORROWED: usize = MAX_HELD_CHUNKS;
+/// How many [`ReceivedChunk`]s the learner may hold at once.
+pub const MAX_HELD_CHUNKS: usize = 4;
 const CHUNK_SUBSCRIBERS: usize = 2;
 
 /// A failure of the message layer, with the operation that failed.
@@ -478,6 +482,8 @@ impl LearnerPorts {
 
     /// Waits up to `timeout` for the next chunk (of any version; validate it). Returns `None` on
     /// timeout or when a signal interrupted the wait. Serves actors that join meanwhile.
+    /// At most [`MAX_HELD_CHUNKS`] received chunks may be alive at once: copy each into the batch
+    /// and drop it.
     pub fn wait_chunk(&self, timeout: Duration) -> Result<Option<ReceivedChunk>, IpcError> {
         let deadline = Instant::now() + timeout;
         loop {

@@ -287,19 +287,25 @@ fn weights_published_before_join_reach_an_in_process_actor() {
     );
 }
 
-fn shm_files() -> std::collections::HashMap<String, u32> {
+/// iceoryx2 files under /dev/shm: name → (mode, size).
+fn shm_files() -> std::collections::HashMap<String, (u32, u64)> {
     use std::os::unix::fs::PermissionsExt;
     std::fs::read_dir("/dev/shm")
         .unwrap()
         .filter_map(|e| {
             let e = e.ok()?;
             let name = e.file_name().to_string_lossy().into_owned();
-            let mode = e.metadata().ok()?.permissions().mode();
-            name.starts_with("iox2_").then_some((name, mode))
+            let meta = e.metadata().ok()?;
+            name.starts_with("iox2_")
+                .then_some((name, (meta.permissions().mode(), meta.len())))
         })
         .collect()
 }
 
+/// Every segment our services create (data, management, dynamic config, connections, events) is
+/// owner-only. The one exception is iceoryx2's machine-wide node-id counter (`*.global_mgmt`),
+/// which iceoryx2 0.10 always creates world read/write (`enable_global_access(true)`, not
+/// configurable); it holds a counter only, never payload, and this test checks that it stays tiny.
 #[test]
 fn shared_memory_segments_are_owner_only() {
     let before = shm_files();
@@ -312,20 +318,25 @@ fn shared_memory_segments_are_owner_only() {
     let c = actor.loan_chunk(2).unwrap();
     actor.send_chunk(c).unwrap();
     let after = shm_files();
-    let new: Vec<_> = after
-        .iter()
-        .filter(|(n, _)| !before.contains_key(*n))
-        .collect();
-    assert!(
-        new.len() >= 4,
-        "expected new iceoryx2 segments, got {new:?}"
-    );
-    for (name, mode) in new {
+    let mut checked = 0;
+    for (name, (mode, size)) in &after {
+        if name.ends_with(".global_mgmt") {
+            assert!(*size <= 64, "/dev/shm/{name} holds {size} bytes");
+            continue;
+        }
+        if before.contains_key(name) {
+            continue;
+        }
         assert_eq!(
             mode & 0o077,
             0,
             "/dev/shm/{name} has mode {:o}: group/other access",
             mode & 0o777
         );
+        checked += 1;
     }
+    assert!(
+        checked >= 4,
+        "expected new iceoryx2 segments, saw {checked}"
+    );
 }
