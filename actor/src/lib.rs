@@ -9,3 +9,4 @@ pub mod observation;
 pub mod pd;
 pub mod plots;
 pub mod reward;
+pub mod worker;

@@ -1,11 +1,13 @@
 //! `actor`: the Go1 environment's command line — the prior baseline, the speed
 //! benchmark, and (later) the rollout worker and evaluation.
 
-use actor::{bench, episodes};
+use actor::{bench, episodes, worker};
 use clap::{Parser, Subcommand};
 use common::config::{ActionMode, Config};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 #[derive(Parser)]
 #[command(
@@ -34,6 +36,22 @@ enum Cmd {
         /// Threads (default: the number of cores).
         #[arg(long)]
         threads: Option<usize>,
+    },
+    /// One rollout worker of a running learner (`learner train` starts these itself;
+    /// start more by hand to add cores to a running training).
+    Run {
+        /// Run name (the learner prints it; services are named per run).
+        #[arg(long)]
+        run: String,
+        /// Actor id, unique within the run.
+        #[arg(long)]
+        id: u32,
+        /// Seed of this actor's environment and action noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Experiment config; default: the one the learner of this run published.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Measure env steps/s against bare mj_step/s of the same model; prints JSON.
     Bench {
@@ -76,6 +94,24 @@ fn run(cli: Cli) -> Result<(), String> {
             let mut json = serde_json::to_value(&stats).map_err(|e| e.to_string())?;
             json["env_steps_per_sec"] = (steps as f64 / secs).into();
             println!("{json}");
+        }
+        Cmd::Run {
+            run,
+            id,
+            seed,
+            config,
+        } => {
+            let path = config.unwrap_or_else(|| common::config::run_config_path(&run));
+            let cfg = Config::load(&path).map_err(|e| e.to_string())?;
+            let stop = Arc::new(AtomicBool::new(false));
+            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register(sig, stop.clone()).map_err(|e| e.to_string())?;
+            }
+            let fail_after = std::env::var("GO1TRPO_FAIL_AFTER_CHUNKS")
+                .ok()
+                .and_then(|v| v.parse().ok());
+            let exit = worker::run_worker(&cfg, &run, id, seed, stop, fail_after)?;
+            eprintln!("actor {id}: exiting ({exit:?})");
         }
         Cmd::Bench { config, seconds } => {
             let cfg = Config::load(&config).map_err(|e| e.to_string())?;

@@ -454,6 +454,15 @@ impl Config {
     }
 }
 
+/// Where the learner of run `run` publishes its config for actors that join by hand
+/// (`actor run --run NAME` without `--config`): `$TMPDIR/go1trpo/<run>/config.toml`.
+pub fn run_config_path(run: &str) -> PathBuf {
+    std::env::temp_dir()
+        .join("go1trpo")
+        .join(run)
+        .join("config.toml")
+}
+
 /// The workspace root: where `Cargo.toml` of the workspace lives. Binaries find it
 /// from their compile-time manifest directory, so they work from any directory.
 pub fn workspace_root() -> PathBuf {

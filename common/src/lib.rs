@@ -7,3 +7,4 @@ pub mod msg;
 pub mod normalizer;
 pub mod prior;
 pub mod transport;
+pub mod policy_snapshot;

@@ -1,11 +1,15 @@
 //! TRPO, GAE, value fit, supervision and checkpoints.
-pub mod trpo;
 pub mod adam;
-pub mod cg;
-pub mod gae;
-pub mod surrogate;
-pub mod fvp;
-pub mod plot;
-pub mod value_fit;
-pub mod update;
 pub mod bench;
+pub mod cg;
+pub mod fvp;
+pub mod gae;
+pub mod metrics;
+pub mod plot;
+pub mod rollout_buffer;
+pub mod runner;
+pub mod supervisor;
+pub mod surrogate;
+pub mod trpo;
+pub mod update;
+pub mod value_fit;

@@ -1,0 +1,222 @@
+//! The rollout worker behind `actor run`: waits for weights, collects its share of the
+//! batch with the current policy version straight into a loaned iceoryx2 sample, sends
+//! it, and repeats. Episodes continue across chunks.
+
+use crate::env::Go1Env;
+use common::config::Config;
+use common::gaussian::GaussianPolicy;
+use common::msg::{ChunkLayout, WEIGHTS_FLAG_STOP};
+use common::transport::ActorPorts;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long an actor keeps waiting without seeing a live learner before it exits.
+pub const LEARNER_GRACE: Duration = Duration::from_secs(10);
+
+/// Policy weights of one version, copied out of shared memory once per iteration.
+struct Weights {
+    version: u64,
+    steps: usize,
+    params: Vec<f64>,
+    mean: Vec<f64>,
+    std: Vec<f64>,
+}
+
+/// An episode in progress (it may span several chunks).
+#[derive(Default)]
+struct Episode {
+    ret: f64,
+    vel_sum: f64,
+    steps: usize,
+}
+
+/// Why the worker stopped.
+#[derive(Debug, PartialEq, Eq)]
+pub enum WorkerExit {
+    /// SIGINT/SIGTERM.
+    Signal,
+    /// The learner published the stop flag.
+    LearnerStopped,
+    /// No live learner for [`LEARNER_GRACE`].
+    LearnerGone,
+}
+
+/// Run actor `id` of run `run` until the learner stops or goes away, or a signal
+/// arrives. `fail_after_chunks` makes the worker panic (test hook for crash recovery).
+pub fn run_worker(
+    cfg: &Config,
+    run: &str,
+    id: u32,
+    seed: u64,
+    stop: Arc<AtomicBool>,
+    fail_after_chunks: Option<u64>,
+) -> Result<WorkerExit, String> {
+    let obs_dim = cfg.obs_dim();
+    let act_dim = cfg.act_dim();
+    let policy = GaussianPolicy::from_config(obs_dim, act_dim, &cfg.policy);
+    let max_chunk = ChunkLayout {
+        steps: cfg.trpo.batch_steps,
+        obs_dim,
+        act_dim,
+    };
+    let mut ports = ActorPorts::open(run, id, max_chunk).map_err(|e| e.to_string())?;
+    let mut env = Go1Env::new(cfg, seed)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
+    let mut ws = policy.workspace();
+    let mut norm_obs = vec![0.0; obs_dim];
+    let mut episode = Episode::default();
+    let mut weights: Option<Weights> = None;
+    let mut env_steps: u64 = 0;
+    let mut chunks_sent: u64 = 0;
+    let mut last_learner_seen = Instant::now();
+    let mut last_liveness_check = Instant::now();
+    eprintln!(
+        "actor {id}: joined run {run} (pid {}, seed {seed})",
+        std::process::id()
+    );
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(WorkerExit::Signal);
+        }
+        let newer_than = weights.as_ref().map(|w| w.version);
+        let got = ports
+            .wait_weights(newer_than, Duration::from_millis(500))
+            .map_err(|e| e.to_string())?;
+        let Some(w) = got else {
+            // Idle: tell the learner we are alive, and check that it is.
+            let version = weights.as_ref().map_or(0, |w| w.version);
+            ports
+                .heartbeat(version, env_steps)
+                .map_err(|e| e.to_string())?;
+            if last_liveness_check.elapsed() >= Duration::from_secs(1) {
+                last_liveness_check = Instant::now();
+                if ports.learner_alive().map_err(|e| e.to_string())? {
+                    last_learner_seen = Instant::now();
+                } else if last_learner_seen.elapsed() >= LEARNER_GRACE {
+                    return Ok(WorkerExit::LearnerGone);
+                }
+            }
+            continue;
+        };
+        last_learner_seen = Instant::now();
+        if w.header().flags & WEIGHTS_FLAG_STOP != 0 {
+            return Ok(WorkerExit::LearnerStopped);
+        }
+        if !w.is_consistent()
+            || w.params().len() != policy.num_params()
+            || w.obs_mean().len() != obs_dim
+        {
+            eprintln!(
+                "actor {id}: ignoring weights version {} with a layout that does not fit this config",
+                w.version()
+            );
+            weights = Some(Weights {
+                version: w.version(),
+                steps: 0,
+                params: Vec::new(),
+                mean: Vec::new(),
+                std: Vec::new(),
+            });
+            continue;
+        }
+        let cur = Weights {
+            version: w.version(),
+            steps: w.header().steps_per_actor as usize,
+            params: w.params().to_vec(),
+            mean: w.obs_mean().to_vec(),
+            std: w.obs_std().to_vec(),
+        };
+        if cur.steps == 0 {
+            weights = Some(cur);
+            continue;
+        }
+        let mut chunk = ports.loan_chunk(cur.steps).map_err(|e| e.to_string())?;
+        let mut stats = ChunkStats::default();
+        {
+            let mut b = chunk.blocks_mut();
+            for t in 0..cur.steps {
+                let obs = env.obs();
+                normalize(cfg, obs, &cur.mean, &cur.std, &mut norm_obs);
+                b.obs_row(t).copy_from_slice(obs);
+                let logp = policy.act(
+                    &cur.params,
+                    &norm_obs,
+                    &mut ws,
+                    &mut rng,
+                    true,
+                    b.action_row(t),
+                );
+                b.logp[t] = logp;
+                let out = env.step(&b.actions[t * act_dim..(t + 1) * act_dim]);
+                b.next_obs_row(t).copy_from_slice(env.obs());
+                b.rewards[t] = out.reward;
+                b.terminated[t] = if out.terminated { 1.0 } else { 0.0 };
+                b.truncated[t] = if out.truncated { 1.0 } else { 0.0 };
+                episode.ret += out.reward;
+                episode.vel_sum += out.forward_velocity;
+                episode.steps += 1;
+                if out.done() {
+                    stats.finish(&episode, out.terminated);
+                    episode = Episode::default();
+                    env.reset();
+                }
+            }
+        }
+        env_steps += cur.steps as u64;
+        let h = chunk.header_mut();
+        h.policy_version = cur.version;
+        h.episodes_finished = stats.falls + stats.truncations;
+        h.falls = stats.falls;
+        h.truncations = stats.truncations;
+        h.sum_episode_return = stats.sum_return;
+        h.sum_episode_forward_velocity = stats.sum_velocity;
+        ports.send_chunk(chunk).map_err(|e| e.to_string())?;
+        ports
+            .heartbeat(cur.version, env_steps)
+            .map_err(|e| e.to_string())?;
+        chunks_sent += 1;
+        weights = Some(cur);
+        if fail_after_chunks.is_some_and(|n| chunks_sent >= n) {
+            panic!(
+                "actor {id}: injected failure after {chunks_sent} chunks (GO1TRPO_FAIL_AFTER_CHUNKS)"
+            );
+        }
+    }
+}
+
+/// Episode statistics of one chunk (episodes that finished inside it).
+#[derive(Default)]
+struct ChunkStats {
+    falls: u32,
+    truncations: u32,
+    sum_return: f64,
+    sum_velocity: f64,
+}
+
+impl ChunkStats {
+    fn finish(&mut self, e: &Episode, fell: bool) {
+        if fell {
+            self.falls += 1;
+        } else {
+            self.truncations += 1;
+        }
+        self.sum_return += e.ret;
+        self.sum_velocity += e.vel_sum / e.steps.max(1) as f64;
+    }
+}
+
+/// The learner's normalization, from the statistics shipped with the weights:
+/// clip((raw − μ)/σ, ±clip), or the raw state when normalization is off.
+pub fn normalize(cfg: &Config, raw: &[f64], mean: &[f64], std: &[f64], out: &mut [f64]) {
+    if !cfg.obs_norm.enabled {
+        out.copy_from_slice(raw);
+        return;
+    }
+    let clip = cfg.obs_norm.clip;
+    for j in 0..raw.len() {
+        out[j] = ((raw[j] - mean[j]) / std[j]).clamp(-clip, clip);
+    }
+}

@@ -1,0 +1,486 @@
+//! `learner train`: the orchestration of a run. Publishes weights, gathers one batch of
+//! the current policy version from the actors, runs the update (GAE, value fit, TRPO),
+//! logs metrics, checkpoints, and supervises the actor processes. Reads top to bottom
+//! like Algorithm 1, with the process plumbing around it.
+
+use crate::metrics::{MetricsWriter, Row};
+use crate::rollout_buffer::RolloutBuffer;
+use crate::supervisor::{ActorEvent, Supervisor, actor_binary};
+use crate::update::{Learner, LearnerState};
+use common::checkpoint;
+use common::config::{Config, run_config_path};
+use common::msg::{ChunkExpect, ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, WeightsLayout};
+use common::policy_snapshot::PolicySnapshot;
+use common::transport::{LearnerPorts, cleanup_dead_nodes};
+use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Episodes in the moving window behind the progress line's return, velocity and
+/// fall rate.
+pub const EPISODE_WINDOW: usize = 20;
+
+/// A hand-started actor is considered gone after this long without a heartbeat.
+pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Counters that survive a resume.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    pub iteration: u64,
+    pub env_steps: u64,
+    pub policy_version: u64,
+    pub wall_time_s: f64,
+    pub actor_seed_next: u64,
+    pub actor_restarts: u64,
+    pub actors_lost: u64,
+    pub stale_chunks_dropped: u64,
+    pub malformed_chunks_dropped: u64,
+    /// (return, mean forward velocity, fell) of the most recent episodes.
+    pub recent_episodes: VecDeque<(f64, f64, bool)>,
+}
+
+/// A training checkpoint. The policy snapshot comes first so that `actor eval` can
+/// read it alone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainCheckpoint {
+    pub policy: PolicySnapshot,
+    pub learner: LearnerState,
+    pub progress: Progress,
+}
+
+/// Arguments of `learner train`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    /// Experiment config (TOML). With --resume, the checkpoint's config is used.
+    #[arg(long, required_unless_present = "resume")]
+    pub config: Option<PathBuf>,
+    /// Actor processes to start and supervise (default: the number of cores).
+    #[arg(long)]
+    pub actors: Option<usize>,
+    /// Total iterations of the run (default: the config's trpo.iterations).
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Where metrics.csv, checkpoint.ckpt, config.toml and actor logs go.
+    #[arg(long, default_value = "runs/default")]
+    pub run_dir: PathBuf,
+    /// Continue from DIR/checkpoint.ckpt.
+    #[arg(long)]
+    pub resume: bool,
+    /// Seed (overrides run.seed of the config; ignored with --resume).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Write progress only every this many seconds (0: every iteration).
+    #[arg(long, default_value_t = 1.0)]
+    pub progress_every: f64,
+}
+
+/// The run's JSON summary (last line printed).
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub run: String,
+    pub run_dir: PathBuf,
+    pub iterations: u64,
+    pub env_steps: u64,
+    pub wall_time_s: f64,
+    pub mean_return: Option<f64>,
+    pub mean_forward_velocity: Option<f64>,
+    pub fall_rate: Option<f64>,
+    pub first_mean_return: Option<f64>,
+    pub actor_restarts: u64,
+    pub actors_lost: u64,
+    pub stale_chunks_dropped: u64,
+    pub malformed_chunks_dropped: u64,
+    pub interrupted: bool,
+    pub checkpoint: PathBuf,
+}
+
+/// The iceoryx2 run name of a run directory: its name plus a hash of its full path,
+/// so two runs never share services and a resumed run finds its own.
+pub fn run_name(run_dir: &Path) -> String {
+    let full = std::fs::canonicalize(run_dir).unwrap_or_else(|_| run_dir.to_path_buf());
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325; // FNV-1a
+    for b in full.to_string_lossy().bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    let base: String = full
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .take(40)
+        .collect();
+    format!("{base}-{:08x}", h as u32)
+}
+
+fn window_stats(p: &Progress) -> (Option<f64>, Option<f64>, Option<f64>) {
+    let n = p.recent_episodes.len();
+    if n == 0 {
+        return (None, None, None);
+    }
+    let r = p.recent_episodes.iter().map(|e| e.0).sum::<f64>() / n as f64;
+    let v = p.recent_episodes.iter().map(|e| e.1).sum::<f64>() / n as f64;
+    let f = p.recent_episodes.iter().filter(|e| e.2).count() as f64 / n as f64;
+    (Some(r), Some(v), Some(f))
+}
+
+fn fmt_opt(x: Option<f64>, prec: usize) -> String {
+    x.map(|v| format!("{v:.prec$}"))
+        .unwrap_or_else(|| "-".into())
+}
+
+fn save(path: &Path, cfg: &Config, learner: &Learner, progress: &Progress) -> Result<(), String> {
+    let ck = TrainCheckpoint {
+        policy: PolicySnapshot {
+            config: cfg.clone(),
+            iteration: progress.iteration,
+            env_steps: progress.env_steps,
+            policy_params: learner.state.policy_params.clone(),
+            obs_norm: learner.state.obs_norm.clone(),
+        },
+        learner: learner.state.clone(),
+        progress: progress.clone(),
+    };
+    checkpoint::save_atomic(path, &ck).map_err(|e| e.to_string())
+}
+
+/// Load and cross-check a training checkpoint.
+pub fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
+    let ck: TrainCheckpoint = checkpoint::load(path).map_err(|e| e.to_string())?;
+    if ck.policy.policy_params != ck.learner.policy_params
+        || ck.policy.obs_norm != ck.learner.obs_norm
+    {
+        return Err(format!(
+            "checkpoint {}: policy snapshot and learner state disagree",
+            path.display()
+        ));
+    }
+    Ok(ck)
+}
+
+/// Run a training. `term` is set by SIGINT/SIGTERM.
+pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String> {
+    let run_dir = &args.run_dir;
+    let ckpt_path = run_dir.join("checkpoint.ckpt");
+    // ---- config and state: fresh or resumed; refuse before touching anything ----
+    let (cfg, mut learner, mut progress) = if args.resume {
+        if !ckpt_path.exists() {
+            return Err(format!(
+                "--resume: no checkpoint at {}",
+                ckpt_path.display()
+            ));
+        }
+        let ck = load_checkpoint(&ckpt_path)?;
+        let cfg = ck.policy.config.clone();
+        let learner = Learner::from_state(&cfg, ck.learner)
+            .map_err(|e| format!("checkpoint {}: {e}", ckpt_path.display()))?;
+        (cfg, learner, ck.progress)
+    } else {
+        let path = args.config.as_ref().ok_or("--config is required")?;
+        let mut cfg = Config::load(path).map_err(|e| e.to_string())?;
+        if let Some(s) = args.seed {
+            cfg.run.seed = s;
+        }
+        if ckpt_path.exists() {
+            return Err(format!(
+                "{} already holds a checkpoint: pass --resume to continue it, or choose another --run-dir",
+                run_dir.display()
+            ));
+        }
+        let progress = Progress {
+            actor_seed_next: cfg.run.seed.wrapping_mul(1000).wrapping_add(1),
+            ..Default::default()
+        };
+        (cfg.clone(), Learner::new(&cfg), progress)
+    };
+    let total_iterations = args.iterations.unwrap_or(cfg.trpo.iterations) as u64;
+    let actors = args
+        .actors
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
+        .max(if args.actors == Some(0) { 0 } else { 1 });
+    std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
+    let run = run_name(run_dir);
+
+    // ---- publish the config for actors ----
+    let cfg_text = toml::to_string(&cfg).map_err(|e| format!("cannot write the config: {e}"))?;
+    let run_cfg = run_dir.join("config.toml");
+    std::fs::write(&run_cfg, &cfg_text).map_err(|e| format!("{}: {e}", run_cfg.display()))?;
+    let shared_cfg = run_config_path(&run);
+    if let Some(d) = shared_cfg.parent() {
+        std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+    }
+    std::fs::write(&shared_cfg, &cfg_text).map_err(|e| format!("{}: {e}", shared_cfg.display()))?;
+
+    // ---- shared memory: clean up after dead processes, then open our ports ----
+    let (cleaned, _) = cleanup_dead_nodes().map_err(|e| e.to_string())?;
+    if cleaned > 0 {
+        eprintln!("learner: removed stale shared-memory resources of {cleaned} dead node(s)");
+    }
+    let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
+    let n_params = learner.policy.num_params();
+    let ports = LearnerPorts::open(
+        &run,
+        WeightsLayout {
+            n_policy_params: n_params,
+            obs_dim,
+        },
+        ChunkLayout {
+            steps: cfg.trpo.batch_steps,
+            obs_dim,
+            act_dim,
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    let mut metrics = MetricsWriter::open(
+        &run_dir.join("metrics.csv"),
+        args.resume.then_some(progress.iteration),
+    )?;
+
+    // ---- actors ----
+    let mut sup = Supervisor::new(
+        actor_binary()?,
+        &run,
+        &run_cfg,
+        &run_dir.join("logs"),
+        actors,
+        progress.actor_seed_next,
+    );
+    for e in sup.start_missing()? {
+        log_event(&e);
+    }
+    eprintln!(
+        "learner: run {run} in {} with {actors} actor(s); iterations {}..{total_iterations}; more actors: actor run --run {run} --id <K>",
+        run_dir.display(),
+        progress.iteration + 1
+    );
+
+    let mut foreign: HashMap<u32, (u32, Instant)> = HashMap::new(); // pid -> (id, last heartbeat)
+    let mut buffer = RolloutBuffer::new(obs_dim, act_dim);
+    let started = Instant::now();
+    let wall_before = progress.wall_time_s;
+    let mut last_print: Option<Instant> = None;
+    let mut first_return: Option<f64> = None;
+    let mut interrupted = false;
+    let checkpoint_every = cfg.run.checkpoint_every as u64;
+
+    'training: while progress.iteration < total_iterations {
+        // ---- line 4: collect trajectories with the current policy ----
+        let iter_start = Instant::now();
+        progress.policy_version += 1;
+        let version = progress.policy_version;
+        let live = (sup.live() + foreign.len()).max(1);
+        let steps_per_actor = cfg.trpo.batch_steps.div_ceil(live);
+        let mean = PolicySnapshot::obs_mean(&learner.state.obs_norm);
+        let std = PolicySnapshot::obs_std(&learner.state.obs_norm);
+        ports
+            .publish_weights_with(
+                WeightsHeader {
+                    version,
+                    steps_per_actor: steps_per_actor as u32,
+                    ..Default::default()
+                },
+                &learner.state.policy_params,
+                &mean,
+                &std,
+            )
+            .map_err(|e| e.to_string())?;
+        let expect = ChunkExpect {
+            policy_version: version,
+            obs_dim,
+            act_dim,
+            max_steps: cfg.trpo.batch_steps,
+        };
+        buffer.clear();
+        while buffer.len() < cfg.trpo.batch_steps {
+            if term.load(Ordering::Relaxed) {
+                eprintln!(
+                    "learner: signal received; abandoning iteration {}",
+                    progress.iteration + 1
+                );
+                interrupted = true;
+                break 'training;
+            }
+            for e in sup.poll()? {
+                if matches!(e, ActorEvent::Died { .. }) {
+                    progress.actor_restarts += 1;
+                }
+                log_event(&e);
+            }
+            let own = sup.pids();
+            ports
+                .drain_heartbeats(|hb| {
+                    if !own.contains(&hb.pid) {
+                        foreign.insert(hb.pid, (hb.actor_id, Instant::now()));
+                    }
+                })
+                .map_err(|e| e.to_string())?;
+            foreign.retain(|pid, (id, seen)| {
+                let alive = seen.elapsed() < HEARTBEAT_TIMEOUT;
+                if !alive {
+                    eprintln!("learner: actor {id} (pid {pid}, started by hand) missed its heartbeats; counted as lost");
+                    progress.actors_lost += 1;
+                }
+                alive
+            });
+            let Some(chunk) = ports
+                .wait_chunk(Duration::from_millis(200))
+                .map_err(|e| e.to_string())?
+            else {
+                continue;
+            };
+            match chunk.validate(&expect) {
+                Ok(view) => {
+                    let h = chunk.header();
+                    buffer.push(
+                        &view,
+                        h.episodes_finished as u64,
+                        h.falls as u64,
+                        h.sum_episode_return,
+                        h.sum_episode_forward_velocity,
+                    );
+                }
+                Err(e) if e.is_stale() => progress.stale_chunks_dropped += 1,
+                Err(e) => {
+                    progress.malformed_chunks_dropped += 1;
+                    eprintln!(
+                        "learner: dropped a malformed chunk from actor {} (pid {}): {e}",
+                        chunk.header().actor_id,
+                        chunk.header().actor_pid
+                    );
+                }
+            }
+        }
+
+        // ---- lines 5–9: GAE, value fit, TRPO step ----
+        let batch = buffer.to_batch(&learner.state.obs_norm);
+        let stats = learner.update(&batch);
+        learner.state.obs_norm.update(buffer.raw_obs());
+        progress.iteration += 1;
+        progress.env_steps += buffer.len() as u64;
+
+        // ---- bookkeeping: episodes, metrics, progress, checkpoint ----
+        let ep = buffer.episodes;
+        if ep.episodes > 0 {
+            // chunk headers carry sums; spread them evenly over the finished episodes
+            let r = ep.sum_return / ep.episodes as f64;
+            let v = ep.sum_forward_velocity / ep.episodes as f64;
+            for k in 0..ep.episodes {
+                progress.recent_episodes.push_back((r, v, k < ep.falls));
+                if progress.recent_episodes.len() > EPISODE_WINDOW {
+                    progress.recent_episodes.pop_front();
+                }
+            }
+        }
+        let (mean_return, mean_vel, fall_rate) = window_stats(&progress);
+        if first_return.is_none() {
+            first_return = mean_return;
+        }
+        progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+        progress.actor_seed_next = sup.next_seed();
+        let steps_per_sec = buffer.len() as f64 / iter_start.elapsed().as_secs_f64();
+        metrics.append(&Row {
+            iteration: progress.iteration,
+            env_steps: progress.env_steps,
+            wall_time_s: progress.wall_time_s,
+            steps_per_sec,
+            episodes: ep.episodes,
+            mean_return,
+            mean_forward_velocity: mean_vel,
+            fall_rate,
+            kl: stats.trpo.kl,
+            surrogate_improvement: stats.trpo.improvement,
+            line_search_steps: stats.trpo.line_search_steps,
+            step_accepted: stats.trpo.accepted,
+            value_loss: stats.value.loss_after,
+            entropy: stats.trpo.entropy,
+            explained_variance: stats.explained_variance,
+            batch_steps: buffer.len(),
+            chunks: buffer.chunks,
+            stale_chunks_dropped: progress.stale_chunks_dropped,
+            malformed_chunks_dropped: progress.malformed_chunks_dropped,
+            actor_restarts: progress.actor_restarts,
+            actors_lost: progress.actors_lost,
+            logp_gap: stats.behaviour_logp_gap,
+        })?;
+        let due = last_print.is_none_or(|t| t.elapsed().as_secs_f64() >= args.progress_every)
+            || progress.iteration == total_iterations;
+        if due {
+            last_print = Some(Instant::now());
+            println!(
+                "iter {:>5}/{total_iterations}  steps {:>9}  {:>6.0} steps/s  return {:>7}  vel {:>6}  falls {:>5}  kl {:.4}  actors {}",
+                progress.iteration,
+                progress.env_steps,
+                steps_per_sec,
+                fmt_opt(mean_return, 1),
+                fmt_opt(mean_vel, 3),
+                fmt_opt(fall_rate, 2),
+                stats.trpo.kl,
+                sup.live() + foreign.len(),
+            );
+        }
+        if progress.iteration % checkpoint_every == 0 {
+            save(&ckpt_path, &cfg, &learner, &progress)?;
+        }
+    }
+
+    // ---- shutdown: checkpoint, stop the actors ----
+    progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+    progress.actor_seed_next = sup.next_seed();
+    save(&ckpt_path, &cfg, &learner, &progress)?;
+    let mean = PolicySnapshot::obs_mean(&learner.state.obs_norm);
+    let std = PolicySnapshot::obs_std(&learner.state.obs_norm);
+    let _ = ports.publish_weights_with(
+        WeightsHeader {
+            version: progress.policy_version + 1,
+            flags: WEIGHTS_FLAG_STOP,
+            ..Default::default()
+        },
+        &learner.state.policy_params,
+        &mean,
+        &std,
+    );
+    sup.stop_all(Duration::from_secs(3));
+    let _ = std::fs::remove_file(&shared_cfg);
+    let (mean_return, mean_forward_velocity, fall_rate) = window_stats(&progress);
+    Ok(Summary {
+        run,
+        run_dir: run_dir.clone(),
+        iterations: progress.iteration,
+        env_steps: progress.env_steps,
+        wall_time_s: progress.wall_time_s,
+        mean_return,
+        mean_forward_velocity,
+        fall_rate,
+        first_mean_return: first_return,
+        actor_restarts: progress.actor_restarts,
+        actors_lost: progress.actors_lost,
+        stale_chunks_dropped: progress.stale_chunks_dropped,
+        malformed_chunks_dropped: progress.malformed_chunks_dropped,
+        interrupted,
+        checkpoint: ckpt_path,
+    })
+}
+
+fn log_event(e: &ActorEvent) {
+    match e {
+        ActorEvent::Started { id, pid, seed } => {
+            eprintln!("learner: started actor {id} (pid {pid}, seed {seed})")
+        }
+        ActorEvent::Died { id, pid, status } => {
+            eprintln!("learner: actor {id} (pid {pid}) died ({status}); starting a replacement")
+        }
+    }
+}
