@@ -178,6 +178,23 @@ pub fn load_with_version<T: DeserializeOwned>(
     path: &Path,
     version: u32,
 ) -> Result<T, CheckpointError> {
+    load_impl(path, version, false)
+}
+
+/// Reads the leading fields of a checkpoint's payload as `T` (header, checksum and
+/// version are checked as in [`load`]; bytes after `T` are allowed). The payload is
+/// encoded field after field, so a struct whose fields are a prefix of the stored
+/// one decodes: `actor eval` reads the policy snapshot at the front of a training
+/// checkpoint this way.
+pub fn load_prefix<T: DeserializeOwned>(path: &Path) -> Result<T, CheckpointError> {
+    load_impl(path, FORMAT_VERSION, true)
+}
+
+fn load_impl<T: DeserializeOwned>(
+    path: &Path,
+    version: u32,
+    allow_trailing: bool,
+) -> Result<T, CheckpointError> {
     let bytes = fs::read(path).map_err(|source| CheckpointError::Io {
         path: path.to_owned(),
         op: "read",
@@ -251,7 +268,7 @@ pub fn load_with_version<T: DeserializeOwned>(
                 reason: e.to_string(),
             },
         )?;
-    if used != payload.len() {
+    if used != payload.len() && !allow_trailing {
         return Err(CheckpointError::Decode {
             path: p(),
             reason: format!(
