@@ -10,3 +10,4 @@ pub mod pd;
 pub mod plots;
 pub mod reward;
 pub mod worker;
+pub mod eval;

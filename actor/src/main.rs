@@ -1,7 +1,7 @@
 //! `actor`: the Go1 environment's command line — the prior baseline, the speed
 //! benchmark, and (later) the rollout worker and evaluation.
 
-use actor::{bench, episodes, worker};
+use actor::{bench, episodes, eval, worker};
 use clap::{Parser, Subcommand};
 use common::config::{ActionMode, Config};
 use std::path::PathBuf;
@@ -61,6 +61,39 @@ enum Cmd {
         #[arg(long, default_value_t = 5.0)]
         seconds: f64,
     },
+    /// Evaluate a training checkpoint (its mean action unless --stochastic), or the prior
+    /// alone with --prior-only: Table I statistics, gait metrics and, with
+    /// --push-newtons, the push survival rate; the last line printed is one JSON object.
+    Eval {
+        /// Training checkpoint (RUN_DIR/checkpoint.ckpt); its config is used.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Number of episodes.
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// Seed of the first episode (episode k uses seed + k).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Sample Δa from the policy instead of taking its mean.
+        #[arg(long)]
+        stochastic: bool,
+        /// Push the trunk with this force (N): random forward/backward/left/right pushes
+        /// of 0.2 s every 2–4 s.
+        #[arg(long)]
+        push_newtons: Option<f64>,
+        /// Evaluate the prior alone (Δa = 0): with --config, or with a checkpoint's config.
+        #[arg(long)]
+        prior_only: bool,
+        /// Experiment config (TOML), with --prior-only.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Threads (default: the number of cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Write gait_diagram.png and joint_trajectories.png of the first episode here.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+    },
 }
 
 fn cores() -> usize {
@@ -112,6 +145,33 @@ fn run(cli: Cli) -> Result<(), String> {
                 .and_then(|v| v.parse().ok());
             let exit = worker::run_worker(&cfg, &run, id, seed, stop, fail_after)?;
             eprintln!("actor {id}: exiting ({exit:?})");
+        }
+        Cmd::Eval {
+            checkpoint,
+            episodes,
+            seed,
+            stochastic,
+            push_newtons,
+            prior_only,
+            config,
+            threads,
+            plots,
+        } => {
+            let (cfg, policy) =
+                eval::resolve(checkpoint.as_deref(), config.as_deref(), prior_only)?;
+            let opts = eval::EvalOptions {
+                episodes,
+                seed,
+                stochastic,
+                push_newtons,
+                threads: threads.unwrap_or_else(cores),
+                plots,
+            };
+            let report = eval::evaluate(&cfg, policy.as_ref(), &opts)?;
+            println!(
+                "{}",
+                serde_json::to_string(&report).map_err(|e| e.to_string())?
+            );
         }
         Cmd::Bench { config, seconds } => {
             let cfg = Config::load(&config).map_err(|e| e.to_string())?;

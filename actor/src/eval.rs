@@ -1,0 +1,513 @@
+//! Evaluation behind `actor eval`: a trained policy (its mean action, or sampled with
+//! `stochastic`) or the prior alone, run for N episodes spread over threads, reduced to the
+//! paper's Table I statistics, the gait metrics of [`crate::gait_metrics`] and, with pushes,
+//! the push survival rate.
+//!
+//! Episode k uses the environment seed `seed + k`, and its action noise and push schedule are
+//! drawn from generators seeded from that same number, so a report depends on the seed only,
+//! not on the number of threads.
+//!
+//! Pushes (our definition; the paper only says "gentle pushes"): in each episode, the first push
+//! starts at a uniform random time in [`PUSH_INTERVAL_S`] and each next one that long again after
+//! the previous start; a push holds a horizontal force of the given magnitude on the trunk for
+//! [`PUSH_DURATION_S`], pointing forward, backward, left or right of the trunk's heading at the
+//! push's start (one of the four, uniformly). An episode survives if it does not fall.
+
+use crate::env::Go1Env;
+use crate::episodes::{Controller, EpisodeSummary, TableStats, table_stats};
+use crate::gait_metrics::{GaitMetrics, mean_over_episodes};
+use crate::observation::QUAT;
+use crate::plots::{gait_diagram, joint_trajectories};
+use crate::worker::normalize;
+use common::config::{ActionMode, Config};
+use common::gaussian::GaussianPolicy;
+use common::mlp::Workspace;
+use common::policy_snapshot::PolicySnapshot;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Range of the time between push starts (and of the first push's start), s.
+pub const PUSH_INTERVAL_S: (f64, f64) = (2.0, 4.0);
+/// How long a push lasts, s.
+pub const PUSH_DURATION_S: f64 = 0.2;
+/// Seconds of the first episode drawn by `--plots`.
+pub const PLOT_SECONDS: f64 = 5.0;
+
+/// Salts that make the noise and push generators independent of the reset-noise generator,
+/// which the environment seeds with the plain episode seed.
+const NOISE_SALT: u64 = 0x6a09_e667_f3bc_c908;
+const PUSH_SALT: u64 = 0xbb67_ae85_84ca_a73b;
+
+/// A trained policy ready to act: network, flat parameters and the normalizer statistics the
+/// actors used during training.
+pub struct TrainedPolicy {
+    pub policy: GaussianPolicy,
+    pub params: Vec<f64>,
+    pub obs_mean: Vec<f64>,
+    pub obs_std: Vec<f64>,
+    /// Training iterations and env steps behind the snapshot.
+    pub iteration: u64,
+    pub env_steps: u64,
+}
+
+/// Read the policy snapshot at the front of a training checkpoint: its config and policy.
+pub fn load_policy(checkpoint: &Path) -> Result<(Config, TrainedPolicy), String> {
+    let snap: PolicySnapshot =
+        common::checkpoint::load_prefix(checkpoint).map_err(|e| e.to_string())?;
+    let cfg = snap.config;
+    let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
+    if snap.policy_params.len() != policy.num_params() {
+        return Err(format!(
+            "checkpoint {}: {} policy parameters, but its config's network has {}",
+            checkpoint.display(),
+            snap.policy_params.len(),
+            policy.num_params()
+        ));
+    }
+    let obs_mean = PolicySnapshot::obs_mean(&snap.obs_norm);
+    let obs_std = PolicySnapshot::obs_std(&snap.obs_norm);
+    if obs_mean.len() != cfg.obs_dim() {
+        return Err(format!(
+            "checkpoint {}: normalizer of dimension {}, observation of {}",
+            checkpoint.display(),
+            obs_mean.len(),
+            cfg.obs_dim()
+        ));
+    }
+    Ok((
+        cfg,
+        TrainedPolicy {
+            policy,
+            params: snap.policy_params,
+            obs_mean,
+            obs_std,
+            iteration: snap.iteration,
+            env_steps: snap.env_steps,
+        },
+    ))
+}
+
+/// What to evaluate and how.
+#[derive(Debug, Clone)]
+pub struct EvalOptions {
+    pub episodes: usize,
+    /// Seed of episode 0 (episode k uses seed + k).
+    pub seed: u64,
+    /// Sample Δa from the policy instead of taking its mean.
+    pub stochastic: bool,
+    /// Push force in N; `None`: no pushes.
+    pub push_newtons: Option<f64>,
+    pub threads: usize,
+    /// Write gait_diagram.png and joint_trajectories.png of episode 0 here.
+    pub plots: Option<PathBuf>,
+}
+
+/// One push: the force (world frame, N) is applied from control step `start` up to, not
+/// including, step `end`. `heading_relative` is the direction in the trunk's heading frame
+/// (x forward, y left); the world force is fixed when the push starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Push {
+    pub start: usize,
+    pub end: usize,
+    pub heading_relative: [f64; 2],
+}
+
+/// The push schedule of one episode of `episode_steps` control steps of `dt` seconds.
+pub fn push_schedule(episode_seed: u64, episode_steps: usize, dt: f64, force: f64) -> Vec<Push> {
+    let mut rng = ChaCha8Rng::seed_from_u64(episode_seed ^ PUSH_SALT);
+    let duration = ((PUSH_DURATION_S / dt).round() as usize).max(1);
+    let directions = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]];
+    let mut pushes = Vec::new();
+    let mut t = 0.0;
+    loop {
+        t += rng.random_range(PUSH_INTERVAL_S.0..PUSH_INTERVAL_S.1);
+        let start = (t / dt).round() as usize;
+        if start >= episode_steps {
+            break;
+        }
+        let d = directions[rng.random_range(0..directions.len())];
+        pushes.push(Push {
+            start,
+            end: (start + duration).min(episode_steps),
+            heading_relative: [force * d[0], force * d[1]],
+        });
+    }
+    pushes
+}
+
+/// Heading (yaw, rad) of the trunk from the quaternion (w, x, y, z) of the observation.
+pub fn heading_yaw(obs: &[f64]) -> f64 {
+    let q = &obs[QUAT];
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// Per-step record of an episode, sampled after each control step.
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    pub contacts: Vec<[bool; 4]>,
+    pub joint_pos: Vec<[f64; 12]>,
+    pub base_xy: Vec<[f64; 2]>,
+    pub prior_targets: Vec<[f64; 12]>,
+    pub executed_targets: Vec<[f64; 12]>,
+}
+
+/// The evaluated controller: the trained policy (or Δa = 0 without one), recording a
+/// [`Trace`] through [`Controller::observe`].
+pub struct EvalController<'a> {
+    policy: Option<&'a TrainedPolicy>,
+    cfg: &'a Config,
+    stochastic: bool,
+    rng: ChaCha8Rng,
+    ws: Option<Workspace>,
+    norm_obs: Vec<f64>,
+    pub trace: Trace,
+}
+
+impl<'a> EvalController<'a> {
+    /// The controller of the episode whose environment seed is `episode_seed`.
+    pub fn new(
+        cfg: &'a Config,
+        policy: Option<&'a TrainedPolicy>,
+        stochastic: bool,
+        episode_seed: u64,
+    ) -> Self {
+        Self {
+            policy,
+            cfg,
+            stochastic,
+            rng: ChaCha8Rng::seed_from_u64(episode_seed ^ NOISE_SALT),
+            ws: policy.map(|p| p.policy.workspace()),
+            norm_obs: vec![0.0; cfg.obs_dim()],
+            trace: Trace::default(),
+        }
+    }
+}
+
+impl Controller for EvalController<'_> {
+    fn act(&mut self, obs: &[f64], delta: &mut [f64]) {
+        let (Some(p), Some(ws)) = (self.policy, self.ws.as_mut()) else {
+            delta.fill(0.0);
+            return;
+        };
+        normalize(self.cfg, obs, &p.obs_mean, &p.obs_std, &mut self.norm_obs);
+        p.policy.act(
+            &p.params,
+            &self.norm_obs,
+            ws,
+            &mut self.rng,
+            self.stochastic,
+            delta,
+        );
+    }
+
+    fn observe(&mut self, env: &Go1Env) {
+        let t = &mut self.trace;
+        t.contacts.push(env.foot_contacts());
+        let mut q = [0.0; 12];
+        q.copy_from_slice(env.joint_positions());
+        t.joint_pos.push(q);
+        let b = env.base_position();
+        t.base_xy.push([b[0], b[1]]);
+        let (prior, executed) = env.last_targets();
+        t.prior_targets.push(*prior);
+        t.executed_targets.push(*executed);
+    }
+}
+
+/// One episode from a reset to its end, applying `pushes` (sorted by start). Without pushes
+/// this is exactly [`crate::episodes::run_episode`]. Returns the summary and the number of
+/// pushes that started.
+pub fn run_pushed_episode(
+    env: &mut Go1Env,
+    ctrl: &mut dyn Controller,
+    pushes: &[Push],
+) -> (EpisodeSummary, usize) {
+    let mut delta = vec![0.0; env.config().act_dim()];
+    let mut obs = env.reset().to_vec();
+    let mut s = EpisodeSummary::default();
+    let mut vel_sum = 0.0;
+    let mut next = 0;
+    let mut active: Option<Push> = None;
+    loop {
+        let step = env.step_count();
+        if active.is_some_and(|p| step >= p.end) {
+            env.set_push([0.0; 3]);
+            active = None;
+        }
+        if active.is_none() && next < pushes.len() && step >= pushes[next].start {
+            let p = pushes[next];
+            let (sin, cos) = heading_yaw(&obs).sin_cos();
+            let [f, l] = p.heading_relative;
+            env.set_push([f * cos - l * sin, f * sin + l * cos, 0.0]);
+            active = Some(p);
+            next += 1;
+        }
+        ctrl.act(&obs, &mut delta);
+        let out = env.step(&delta);
+        ctrl.observe(env);
+        s.episode_return += out.reward;
+        vel_sum += out.forward_velocity;
+        s.steps += 1;
+        obs.copy_from_slice(env.obs());
+        if out.done() {
+            s.fell = out.terminated;
+            s.diverged = out.diverged;
+            break;
+        }
+    }
+    s.mean_forward_velocity = vel_sum / s.steps as f64;
+    (s, next)
+}
+
+/// Result of one evaluated episode.
+struct EpisodeResult {
+    summary: EpisodeSummary,
+    gait: GaitMetrics,
+    pushes: usize,
+    /// Kept for episode 0 only (the plots).
+    trace: Option<Trace>,
+}
+
+/// The report `actor eval` prints as JSON.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    /// `trained` or `prior_only`.
+    pub controller: &'static str,
+    pub seed: u64,
+    pub stochastic: bool,
+    #[serde(flatten)]
+    pub table: TableStats,
+    /// Gait metrics, each the mean over episodes (see `gait_metrics`).
+    #[serde(flatten)]
+    pub gait: GaitMetrics,
+    /// Episodes that ended by divergence (counted as falls too).
+    pub diverged: usize,
+    pub mean_episode_steps: f64,
+    pub push_newtons: Option<f64>,
+    /// Fraction of episodes that did not fall, with pushes.
+    pub push_survival_rate: Option<f64>,
+    pub mean_pushes_per_episode: Option<f64>,
+    /// Training iterations and env steps of the checkpoint (none for the prior alone).
+    pub checkpoint_iteration: Option<u64>,
+    pub checkpoint_env_steps: Option<u64>,
+    pub env_steps_per_sec: f64,
+}
+
+/// Run `episode_fn(k)` for k in 0..episodes over `threads` threads; results in order of k.
+fn spread<T: Send>(
+    episodes: usize,
+    threads: usize,
+    episode_fn: impl Fn(usize) -> Result<T, String> + Sync,
+) -> Result<Vec<T>, String> {
+    let threads = threads.clamp(1, episodes.max(1));
+    let per_thread: Vec<Result<Vec<(usize, T)>, String>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let f = &episode_fn;
+                scope.spawn(move || {
+                    (t..episodes)
+                        .step_by(threads)
+                        .map(|k| f(k).map(|r| (k, r)))
+                        .collect()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err("an evaluation thread panicked".into()))
+            })
+            .collect()
+    });
+    let mut all = Vec::with_capacity(episodes);
+    for r in per_thread {
+        all.extend(r?);
+    }
+    all.sort_by_key(|(k, _)| *k);
+    Ok(all.into_iter().map(|(_, r)| r).collect())
+}
+
+/// Evaluate `policy` (or, with `None`, Δa = 0 in the config's mode) under `cfg`.
+pub fn evaluate(
+    cfg: &Config,
+    policy: Option<&TrainedPolicy>,
+    opts: &EvalOptions,
+) -> Result<EvalReport, String> {
+    if opts.episodes == 0 {
+        return Err("--episodes must be at least 1".into());
+    }
+    if let Some(f) = opts.push_newtons
+        && !(f.is_finite() && f >= 0.0)
+    {
+        return Err(format!("--push-newtons must be finite and >= 0, got {f}"));
+    }
+    let dt = cfg.control_dt();
+    let t0 = std::time::Instant::now();
+    let results = spread(opts.episodes, opts.threads, |k| {
+        let episode_seed = opts.seed.wrapping_add(k as u64);
+        let mut env = Go1Env::new(cfg, episode_seed)?;
+        let mut ctrl = EvalController::new(cfg, policy, opts.stochastic, episode_seed);
+        let pushes = opts.push_newtons.map_or_else(Vec::new, |f| {
+            push_schedule(episode_seed, cfg.sim.episode_steps, dt, f)
+        });
+        let (summary, pushes) = run_pushed_episode(&mut env, &mut ctrl, &pushes);
+        let t = ctrl.trace;
+        let gait = GaitMetrics::of_episode(&t.contacts, &t.joint_pos, &t.base_xy, dt);
+        Ok(EpisodeResult {
+            summary,
+            gait,
+            pushes,
+            trace: (k == 0).then_some(t),
+        })
+    })?;
+    let secs = t0.elapsed().as_secs_f64();
+    let summaries: Vec<EpisodeSummary> = results.iter().map(|r| r.summary).collect();
+    let gaits: Vec<GaitMetrics> = results.iter().map(|r| r.gait).collect();
+    let steps: usize = summaries.iter().map(|s| s.steps).sum();
+    let table = table_stats(&summaries);
+    let n = results.len() as f64;
+    if let Some(dir) = &opts.plots
+        && let Some(trace) = results[0].trace.as_ref()
+    {
+        write_plots(dir, trace, dt)?;
+    }
+    Ok(EvalReport {
+        controller: if policy.is_some() {
+            "trained"
+        } else {
+            "prior_only"
+        },
+        seed: opts.seed,
+        stochastic: opts.stochastic,
+        push_survival_rate: opts.push_newtons.map(|_| 1.0 - table.fall_rate),
+        mean_pushes_per_episode: opts
+            .push_newtons
+            .map(|_| results.iter().map(|r| r.pushes).sum::<usize>() as f64 / n),
+        push_newtons: opts.push_newtons,
+        table,
+        gait: mean_over_episodes(&gaits).expect("at least one episode"),
+        diverged: summaries.iter().filter(|s| s.diverged).count(),
+        mean_episode_steps: steps as f64 / n,
+        checkpoint_iteration: policy.map(|p| p.iteration),
+        checkpoint_env_steps: policy.map(|p| p.env_steps),
+        env_steps_per_sec: steps as f64 / secs,
+    })
+}
+
+/// gait_diagram.png (first [`PLOT_SECONDS`]) and joint_trajectories.png (FR leg: prior,
+/// executed target and measured angle, same span) of one episode.
+pub fn write_plots(dir: &Path, trace: &Trace, dt: f64) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    gait_diagram(
+        &dir.join("gait_diagram.png"),
+        &trace.contacts,
+        dt,
+        PLOT_SECONDS,
+    )
+    .map_err(|e| e.to_string())?;
+    let n = ((PLOT_SECONDS / dt).round() as usize).min(trace.joint_pos.len());
+    let leg =
+        |v: &[[f64; 12]]| -> Vec<[f64; 3]> { v[..n].iter().map(|q| [q[0], q[1], q[2]]).collect() };
+    joint_trajectories(
+        &dir.join("joint_trajectories.png"),
+        dt,
+        &leg(&trace.prior_targets),
+        &leg(&trace.executed_targets),
+        Some(&leg(&trace.joint_pos)),
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// Config and policy of an `actor eval` invocation: from the checkpoint, or the prior alone
+/// (mode [`ActionMode::PriorOnly`]) under the checkpoint's or the given config.
+pub fn resolve(
+    checkpoint: Option<&Path>,
+    config: Option<&Path>,
+    prior_only: bool,
+) -> Result<(Config, Option<TrainedPolicy>), String> {
+    match (checkpoint, config, prior_only) {
+        (Some(ck), None, false) => {
+            let (cfg, p) = load_policy(ck)?;
+            Ok((cfg, Some(p)))
+        }
+        (Some(ck), None, true) => {
+            let (mut cfg, _) = load_policy(ck)?;
+            cfg.policy.mode = ActionMode::PriorOnly;
+            Ok((cfg, None))
+        }
+        (None, Some(path), true) => {
+            let mut cfg = Config::load(path).map_err(|e| e.to_string())?;
+            cfg.policy.mode = ActionMode::PriorOnly;
+            Ok((cfg, None))
+        }
+        (None, Some(_), false) => {
+            Err("--config is only for --prior-only; a checkpoint carries its own config".into())
+        }
+        (Some(_), Some(_), _) => {
+            Err("give --checkpoint or --config, not both (a checkpoint carries its config)".into())
+        }
+        (None, None, _) => Err("give --checkpoint FILE, or --prior-only --config FILE".into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heading_yaw_of_a_rotation_about_z() {
+        for yaw in [-3.0, -1.2, 0.0, 0.4, 2.5] {
+            let h: f64 = 0.5 * yaw;
+            let mut obs = vec![0.0; 34];
+            obs[QUAT].copy_from_slice(&[h.cos(), 0.0, 0.0, h.sin()]);
+            assert!((heading_yaw(&obs) - yaw).abs() < 1e-12, "yaw {yaw}");
+        }
+        // a pitch of the trunk does not change its heading
+        let (p, y): (f64, f64) = (0.15, 0.9);
+        let (cp, sp, cy, sy) = (
+            (0.5 * p).cos(),
+            (0.5 * p).sin(),
+            (0.5 * y).cos(),
+            (0.5 * y).sin(),
+        );
+        // q = q_yaw * q_pitch
+        let mut obs = vec![0.0; 34];
+        obs[QUAT].copy_from_slice(&[cy * cp, -sy * sp, cy * sp, sy * cp]);
+        assert!((heading_yaw(&obs) - y).abs() < 1e-12);
+    }
+
+    #[test]
+    fn push_schedule_spacing_duration_force_and_seed() {
+        let dt = 0.05;
+        let a = push_schedule(7, 1000, dt, 25.0);
+        assert_eq!(a, push_schedule(7, 1000, dt, 25.0));
+        assert_ne!(a, push_schedule(8, 1000, dt, 25.0));
+        // 50 s with 2-4 s between pushes: 12 to 25 pushes
+        assert!((12..=25).contains(&a.len()), "{} pushes", a.len());
+        let (lo, hi) = (
+            (PUSH_INTERVAL_S.0 / dt).round() as usize,
+            (PUSH_INTERVAL_S.1 / dt).round() as usize,
+        );
+        assert!((lo..=hi).contains(&a[0].start), "first at {}", a[0].start);
+        let mut dirs = std::collections::HashSet::new();
+        for (i, p) in a.iter().enumerate() {
+            assert!(p.end <= 1000);
+            if p.end < 1000 {
+                assert_eq!(p.end - p.start, 4, "0.2 s at 20 Hz");
+            }
+            if i > 0 {
+                let gap = p.start - a[i - 1].start;
+                assert!((lo - 1..=hi + 1).contains(&gap), "gap {gap}");
+            }
+            let [f, l] = p.heading_relative;
+            assert!((f.hypot(l) - 25.0).abs() < 1e-12);
+            assert!(f == 0.0 || l == 0.0, "longitudinal or lateral only");
+            dirs.insert(((f / 25.0) as i32, (l / 25.0) as i32));
+        }
+        assert_eq!(dirs.len(), 4, "all four directions occur: {dirs:?}");
+    }
+}
