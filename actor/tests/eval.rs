@@ -61,7 +61,7 @@ fn write_checkpoint(dir: &Path, cfg: &Config, scale: f64) -> PathBuf {
     let mut env = actor::env::Go1Env::new(cfg, 0).unwrap();
     let mut rows = Vec::new();
     for _ in 0..20 {
-        env.step(&vec![0.0; 12]);
+        env.step(&[0.0; 12]);
         rows.extend_from_slice(env.obs());
     }
     norm.update(&rows);
