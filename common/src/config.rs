@@ -188,6 +188,10 @@ pub struct TrpoConfig {
     /// Training iterations (paper: 5000).
     pub iterations: usize,
     pub normalize_advantages: bool,
+    /// The Fisher-vector products of CG use every k-th state of the batch (k = this
+    /// value, 1 = the whole batch); g, the surrogate and the line-search KL always use the
+    /// whole batch.
+    pub fisher_subsample: usize,
 }
 
 impl Default for TrpoConfig {
@@ -202,6 +206,7 @@ impl Default for TrpoConfig {
             batch_steps: 800,
             iterations: 5000,
             normalize_advantages: true,
+            fisher_subsample: 5,
         }
     }
 }
@@ -438,6 +443,7 @@ impl Config {
             ));
         }
         count("trpo.iterations", t.iterations)?;
+        count("trpo.fisher_subsample", t.fisher_subsample)?;
         let v = &self.value;
         if v.hidden.is_empty() || v.hidden.contains(&0) {
             return Err(bad(
@@ -514,6 +520,17 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("prior.abduction_sign"), "{e}");
+        let e = parse("[trpo]\nfisher_subsample = 0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("trpo.fisher_subsample"), "{e}");
+        assert_eq!(
+            parse("[trpo]\nfisher_subsample = 1\n")
+                .unwrap()
+                .trpo
+                .fisher_subsample,
+            1
+        );
     }
 
     #[test]
