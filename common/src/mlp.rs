@@ -62,15 +62,29 @@ fn add_bias(m: &mut Mat<f64>, bias: &[f64], relu: bool) {
 }
 
 /// Zero the entries of `m` where the ReLU output `act` is not positive (ReLU′(0) = 0).
+/// Branch-free so that it vectorizes (a data-dependent branch here cost as much as the
+/// matrix products at the paper's sizes).
 fn relu_mask(m: &mut Mat<f64>, act: &Mat<f64>) {
     for j in 0..m.ncols() {
         let a = act.col_as_slice(j);
-        m.col_as_slice_mut(j).iter_mut().zip(a).for_each(|(d, &y)| {
-            if y <= 0.0 {
-                *d = 0.0;
-            }
-        });
+        m.col_as_slice_mut(j)
+            .iter_mut()
+            .zip(a)
+            .for_each(|(d, &y)| *d = if y > 0.0 { *d } else { 0.0 });
     }
+}
+
+/// Σ x with 8 independent partial sums (vectorizable; a fixed order, so deterministic).
+fn sum(x: &[f64]) -> f64 {
+    let mut acc = [0.0; 8];
+    let chunks = x.chunks_exact(8);
+    let rest: f64 = chunks.remainder().iter().sum();
+    for c in chunks {
+        for (a, v) in acc.iter_mut().zip(c) {
+            *a += v;
+        }
+    }
+    acc.iter().sum::<f64>() + rest
 }
 
 impl Mlp {
@@ -269,7 +283,11 @@ impl Mlp {
                 Par::Seq,
             );
             for (j, g) in grad[br].iter_mut().enumerate() {
-                *g = dz.col(j).iter().sum();
+                let col = dz.col(j);
+                *g = match col.try_as_col_major() {
+                    Some(c) => sum(c.as_slice()),
+                    None => col.iter().sum(),
+                };
             }
             if l > 0 {
                 let dprev = &mut lower[l - 1];

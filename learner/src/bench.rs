@@ -116,24 +116,26 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         t_trpo.push(dt);
     }
 
-    // One FVP (the forward pass at θ_old is shared by all FVPs of a step, so not timed).
+    // One FVP as CG runs it (on every `fisher_subsample`-th state) and on the whole batch;
+    // the forward pass at θ_old is shared by all FVPs of a step, so not timed.
     let params = &fresh.state.policy_params;
-    let mut fisher = Fisher::new(
-        &fresh.policy,
-        params,
-        batch.obs.as_ref(),
-        cfg.trpo.cg_damping,
-    );
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let v: Vec<f64> = (0..n_params).map(|_| rng.random_range(-1.0..1.0)).collect();
     let mut out = vec![0.0; n_params];
-    let mut t_fvp = Vec::new();
-    for _ in 0..args.repeats.max(10) {
-        let (dt, _) = time(|| fisher.apply(&v, &mut out));
-        t_fvp.push(dt);
-    }
+    let mut time_fvp = |k: usize| {
+        let obs = batch.obs.as_ref();
+        let mut fisher = Fisher::subsampled(&fresh.policy, params, obs, cfg.trpo.cg_damping, k);
+        let mut t = Vec::new();
+        for _ in 0..args.repeats.max(10) {
+            let (dt, _) = time(|| fisher.apply(&v, &mut out));
+            t.push(dt);
+        }
+        median(t)
+    };
+    let sf = time_fvp(cfg.trpo.fisher_subsample);
+    let sf_full = time_fvp(1);
 
-    let (su, sf) = (median(t_update), median(t_fvp));
+    let su = median(t_update);
     println!(
         "policy {:?} -> {} params (+{} value params), batch {}",
         fresh.policy.mlp().sizes(),
@@ -142,12 +144,15 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         args.batch
     );
     println!(
-        "median over {}: update {:.4} s (value fit {:.4} s, TRPO step {:.4} s), FVP {:.5} s",
+        "median over {}: update {:.4} s (value fit {:.4} s, TRPO step {:.4} s), \
+         FVP {:.5} s (every {}th state; whole batch {:.5} s)",
         args.repeats,
         su,
         median(t_value),
         median(t_trpo),
-        sf
+        sf,
+        cfg.trpo.fisher_subsample,
+        sf_full
     );
     println!(
         "last update: accepted {}, kl {:.5}, line-search steps {}, cg iterations {}",

@@ -6,10 +6,28 @@
 //! F v = [ (1/N) J_μᵀ diag(1/σ²) J_μ v_net ; 2 v_logσ ]. J_μ v_net is one forward-mode pass
 //! and J_μᵀ u one reverse-mode pass over the batch, both reusing the forward pass at θ_old.
 //! Damping adds `damping · v`.
+//!
+//! # Subsampling
+//!
+//! [`Fisher::subsampled`] estimates F on the states 0, k, 2k, … of the batch only
+//! (`trpo.fisher_subsample` = k; the mean then runs over those ⌈N/k⌉ states), the standard
+//! TRPO practice (Schulman et al. 2015 compute the products on a fraction of the batch).
+//! F is an average over states of a positive semi-definite per-state term, so the
+//! subsample mean is an unbiased estimate of it and stays PSD (with damping: PD). Only the
+//! curvature model of CG is subsampled: the gradient g, the surrogate and the measured KL
+//! of the line search use the whole batch, so the accepted step still satisfies the KL
+//! limit on all states. k = 1 is the exact batch Fisher.
 
 use common::gaussian::GaussianPolicy;
 use common::mlp::Tape;
 use faer::{Mat, MatRef};
+
+/// Rows 0, k, 2k, … of `x` (⌈N/k⌉ of them).
+pub fn every_kth_row(x: MatRef<'_, f64>, k: usize) -> Mat<f64> {
+    assert!(k >= 1);
+    let rows = x.nrows().div_ceil(k);
+    Mat::from_fn(rows, x.ncols(), |i, j| x[(i * k, j)])
+}
 
 /// F (plus damping) at fixed parameters on a fixed batch of observations.
 pub struct Fisher<'a> {
@@ -33,6 +51,22 @@ impl<'a> Fisher<'a> {
         let mut tape = Tape::default();
         policy.mlp().forward(policy.split(params).0, obs, &mut tape);
         Self::from_forward(policy, params, tape, damping)
+    }
+
+    /// F on the rows 0, k, 2k, … of `obs` (see the module docs); k = 1 is [`Fisher::new`].
+    pub fn subsampled(
+        policy: &'a GaussianPolicy,
+        params: &'a [f64],
+        obs: MatRef<'_, f64>,
+        damping: f64,
+        k: usize,
+    ) -> Self {
+        assert!(k >= 1, "subsample step must be at least 1");
+        if k == 1 {
+            Self::new(policy, params, obs, damping)
+        } else {
+            Self::new(policy, params, every_kth_row(obs, k).as_ref(), damping)
+        }
     }
 
     /// Reuses `tape`, which must hold the forward pass of the mean network at `params`.
@@ -99,20 +133,22 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    #[test]
-    fn matches_explicit_fisher_from_per_sample_jacobians() {
-        let f = fixture(3, 6);
-        let pol = &f.policy;
+    /// F = (1/|S|) Σ_{i∈S} J_iᵀ M J_i from per-sample Jacobians, S = the rows `rows`.
+    fn explicit_fisher(
+        pol: &GaussianPolicy,
+        params: &[f64],
+        obs: MatRef<'_, f64>,
+        rows: &[usize],
+    ) -> Vec<Vec<f64>> {
         let mlp = pol.mlp();
-        let (net, ls) = pol.split(&f.params);
+        let (net, ls) = pol.split(params);
         let (k, p, a) = (mlp.num_params(), pol.num_params(), pol.act_dim());
-        let n = f.obs.nrows();
-        // explicit F = (1/N) Σ_i J_iᵀ M J_i
+        let n = rows.len();
         let mut fisher = vec![vec![0.0; p]; p];
         let mut tape = Tape::default();
         let mut row = vec![0.0; k];
-        for i in 0..n {
-            let x = Mat::from_fn(1, pol.obs_dim(), |_, c| f.obs[(i, c)]);
+        for &i in rows {
+            let x = Mat::from_fn(1, pol.obs_dim(), |_, c| obs[(i, c)]);
             mlp.forward(net, x.as_ref(), &mut tape);
             let mut jac = vec![vec![0.0; k]; a];
             for (j, jr) in jac.iter_mut().enumerate() {
@@ -132,20 +168,73 @@ mod tests {
         for j in 0..a {
             fisher[k + j][k + j] = 2.0;
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(4);
-        let v: Vec<f64> = (0..p).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let damping = 0.1;
-        let mut fv = vec![0.0; p];
-        Fisher::new(pol, &f.params, f.obs.as_ref(), damping).apply(&v, &mut fv);
-        for r in 0..p {
+        fisher
+    }
+
+    fn assert_applies(fisher: &[Vec<f64>], damping: f64, v: &[f64], fv: &[f64]) {
+        for r in 0..v.len() {
             let expect: f64 =
-                fisher[r].iter().zip(&v).map(|(x, y)| x * y).sum::<f64>() + damping * v[r];
+                fisher[r].iter().zip(v).map(|(x, y)| x * y).sum::<f64>() + damping * v[r];
             assert!(
                 (fv[r] - expect).abs() < 1e-11 * (1.0 + expect.abs()),
                 "row {r}: {} vs {expect}",
                 fv[r]
             );
         }
+    }
+
+    #[test]
+    fn matches_explicit_fisher_from_per_sample_jacobians() {
+        let f = fixture(3, 6);
+        let pol = &f.policy;
+        let all: Vec<usize> = (0..6).collect();
+        let fisher = explicit_fisher(pol, &f.params, f.obs.as_ref(), &all);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let v: Vec<f64> = (0..pol.num_params())
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let damping = 0.1;
+        let mut fv = vec![0.0; v.len()];
+        Fisher::new(pol, &f.params, f.obs.as_ref(), damping).apply(&v, &mut fv);
+        assert_applies(&fisher, damping, &v, &fv);
+    }
+
+    #[test]
+    fn subsampled_fisher_is_the_full_one_for_k1_and_the_explicit_subsample_one_otherwise() {
+        let f = fixture(11, 10);
+        let pol = &f.policy;
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let v: Vec<f64> = (0..pol.num_params())
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let damping = 0.1;
+        let apply = |k: usize| {
+            let mut fv = vec![0.0; v.len()];
+            Fisher::subsampled(pol, &f.params, f.obs.as_ref(), damping, k).apply(&v, &mut fv);
+            fv
+        };
+        // k = 1: bit for bit the full-batch product
+        let mut full = vec![0.0; v.len()];
+        Fisher::new(pol, &f.params, f.obs.as_ref(), damping).apply(&v, &mut full);
+        assert_eq!(apply(1), full);
+        // k = 3 on 10 states: rows 0, 3, 6, 9 (the last partial stride included)
+        let sub = explicit_fisher(pol, &f.params, f.obs.as_ref(), &[0, 3, 6, 9]);
+        let fv3 = apply(3);
+        assert_applies(&sub, damping, &v, &fv3);
+        // k = 4: rows 0, 4, 8; a different matrix, so the test can tell the two apart
+        let sub4 = explicit_fisher(pol, &f.params, f.obs.as_ref(), &[0, 4, 8]);
+        assert_applies(&sub4, damping, &v, &apply(4));
+        let mlp_k = pol.mlp().num_params();
+        assert!(
+            fv3[..mlp_k]
+                .iter()
+                .zip(&full[..mlp_k])
+                .any(|(a, b)| (a - b).abs() > 1e-6 * (1.0 + b.abs())),
+            "subsampling changed nothing: the test cannot tell"
+        );
+        // k ≥ N: only state 0
+        let one = explicit_fisher(pol, &f.params, f.obs.as_ref(), &[0]);
+        assert_applies(&one, damping, &v, &apply(25));
     }
 
     /// ∇_θ of the mean KL(π_old ‖ π_θ) by hand: ∂/∂μ = (μ − μ_old)/σ² / N,

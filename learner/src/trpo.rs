@@ -2,6 +2,10 @@
 //! gradient for F x = g, maximal step β = sqrt(2δ / xᵀF x) (eq. 5), and a backtracking line
 //! search that accepts θ_old + 2^{−k} β x only if the surrogate improves and the measured
 //! mean KL(π_old ‖ π_θ) ≤ δ (eq. 3). If no candidate passes, θ_old is restored exactly.
+//!
+//! The Fisher-vector products inside CG use every `trpo.fisher_subsample`-th state (see
+//! `fvp`); g, the surrogate and the line-search KL use the whole batch. Each line-search
+//! candidate costs one forward pass; π_old's means come from the pass that computed g.
 
 use crate::cg::conjugate_gradient;
 use crate::fvp::Fisher;
@@ -104,7 +108,12 @@ pub fn trpo_step(
     let mut x = vec![0.0; n_params];
     let mut fx = vec![0.0; n_params];
     let x_f_x = {
-        let mut fisher = Fisher::from_forward(policy, &old, tape, cfg.cg_damping);
+        let k = cfg.fisher_subsample;
+        let mut fisher = if k == 1 {
+            Fisher::from_forward(policy, &old, std::mem::take(&mut tape), cfg.cg_damping)
+        } else {
+            Fisher::subsampled(policy, &old, batch.obs, cfg.cg_damping, k)
+        };
         let cg = conjugate_gradient(
             |v, o| fisher.apply(v, o),
             &g,
@@ -115,7 +124,9 @@ pub fn trpo_step(
         stats.cg_iterations = cg.iterations;
         stats.cg_residual = cg.residual_sq.sqrt();
         fisher.apply(&x, &mut fx);
-        tape = fisher.into_tape();
+        if k == 1 {
+            tape = fisher.into_tape();
+        }
         dot(&x, &fx)
     };
     if !(x_f_x.is_finite() && x_f_x > 0.0) {
