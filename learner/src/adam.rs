@@ -36,6 +36,7 @@ impl Adam {
         let c1 = 1.0 - self.beta1.powf(self.t as f64);
         let c2 = 1.0 - self.beta2.powf(self.t as f64);
         let step = self.lr / c1;
+        let inv_c2 = 1.0 / c2;
         let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
         for (((p, &g), m), v) in params
             .iter_mut()
@@ -45,7 +46,7 @@ impl Adam {
         {
             *m = b1 * *m + (1.0 - b1) * g;
             *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= step * *m / ((*v / c2).sqrt() + eps);
+            *p -= step * *m / ((*v * inv_c2).sqrt() + eps);
         }
     }
 }

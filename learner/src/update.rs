@@ -220,40 +220,47 @@ impl Learner {
         if self.trpo.normalize_advantages {
             normalize_advantages(&mut g.advantages);
         }
-        // Line 6: value fit on the returns.
-        let st = &mut self.state;
-        st.value_adam.lr = self.value_cfg.learning_rate;
-        let value = fit_value(
-            &self.value,
-            &mut st.value_params,
-            &mut st.value_adam,
-            batch.obs.as_ref(),
-            &g.returns,
-            self.value_cfg.epochs,
-            self.value_cfg.minibatch,
-            &mut st.rng,
-        );
-        // Lines 7–9: TRPO step; π_old is the learner's current policy.
-        let (net, log_std) = self.policy.split(&st.policy_params);
-        let mean = self
-            .policy
-            .mlp()
-            .forward(net, batch.obs.as_ref(), &mut tape);
-        let mut old_logp = vec![0.0; n];
-        log_probs(mean, log_std, batch.actions.as_ref(), &mut old_logp);
-        let behaviour_logp_gap = old_logp
-            .iter()
-            .zip(&batch.behaviour_logp)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        let pb = PolicyBatch {
-            obs: batch.obs.as_ref(),
-            actions: batch.actions.as_ref(),
-            old_logp: &old_logp,
-            advantages: &g.advantages,
-        };
-        let trpo = trpo_step(&self.policy, &mut st.policy_params, &pb, &self.trpo);
-        st.iteration += 1;
+        let LearnerState {
+            iteration,
+            policy_params,
+            value_params,
+            value_adam,
+            rng,
+            ..
+        } = &mut self.state;
+        value_adam.lr = self.value_cfg.learning_rate;
+        // Line 6 (value fit on the returns) and lines 7–9 (TRPO step) read only the batch
+        // and the advantages and returns computed above, and write disjoint state (φ with
+        // its Adam moments and RNG; θ), so they run on two threads: same results bit for
+        // bit as one after the other, in the time of the slower one.
+        let (value, (trpo, behaviour_logp_gap)) = std::thread::scope(|scope| {
+            let value_job = scope.spawn(|| {
+                fit_value(
+                    &self.value,
+                    value_params,
+                    value_adam,
+                    batch.obs.as_ref(),
+                    &g.returns,
+                    self.value_cfg.epochs,
+                    self.value_cfg.minibatch,
+                    rng,
+                )
+            });
+            let policy = policy_step(
+                &self.policy,
+                &self.trpo,
+                policy_params,
+                batch,
+                &g.advantages,
+                &mut tape,
+            );
+            let value = value_job
+                .join()
+                .unwrap_or_else(|e| std::panic::resume_unwind(e));
+            (value, policy)
+        });
+        *iteration += 1;
+        let st = &self.state;
         UpdateStats {
             iteration: st.iteration,
             batch: n,
@@ -265,6 +272,34 @@ impl Learner {
             behaviour_logp_gap,
         }
     }
+}
+
+/// Lines 7–9: TRPO step with π_old = the current policy `params`; also returns the
+/// largest gap between the learner's and the actors' log-probabilities.
+fn policy_step(
+    policy: &GaussianPolicy,
+    cfg: &TrpoConfig,
+    params: &mut [f64],
+    batch: &Batch,
+    advantages: &[f64],
+    tape: &mut Tape,
+) -> (TrpoStats, f64) {
+    let (net, log_std) = policy.split(params);
+    let mean = policy.mlp().forward(net, batch.obs.as_ref(), tape);
+    let mut old_logp = vec![0.0; batch.len()];
+    log_probs(mean, log_std, batch.actions.as_ref(), &mut old_logp);
+    let gap = old_logp
+        .iter()
+        .zip(&batch.behaviour_logp)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    let pb = PolicyBatch {
+        obs: batch.obs.as_ref(),
+        actions: batch.actions.as_ref(),
+        old_logp: &old_logp,
+        advantages,
+    };
+    (trpo_step(policy, params, &pb, cfg), gap)
 }
 
 /// 1 − Var(y − ŷ) / Var(y) (NaN when y is constant).
@@ -321,6 +356,55 @@ mod tests {
             Learner::new(&other).state.policy_params,
             b.state.policy_params
         );
+    }
+
+    #[test]
+    fn threaded_update_equals_value_fit_then_trpo_step_in_sequence() {
+        let cfg = small_config();
+        let batch = synthetic_batch(&cfg, 150, 4);
+        let mut l = Learner::new(&cfg);
+        let mut seq = l.clone();
+        let stats = l.update(&batch);
+        // the same update by hand, one piece after the other on one thread
+        let mut tape = Tape::default();
+        let values = seq.values(batch.obs.as_ref(), &mut tape);
+        let next_values = seq.values(batch.next_obs.as_ref(), &mut tape);
+        let mut g = gae(
+            &Transitions {
+                rewards: &batch.rewards,
+                values: &values,
+                next_values: &next_values,
+                terminated: &batch.terminated,
+                truncated: &batch.truncated,
+                chunk_end: &batch.chunk_end,
+            },
+            cfg.trpo.gamma,
+            cfg.trpo.lambda,
+        );
+        normalize_advantages(&mut g.advantages);
+        let st = &mut seq.state;
+        let value = fit_value(
+            &seq.value,
+            &mut st.value_params,
+            &mut st.value_adam,
+            batch.obs.as_ref(),
+            &g.returns,
+            cfg.value.epochs,
+            cfg.value.minibatch,
+            &mut st.rng,
+        );
+        let (trpo, _) = policy_step(
+            &seq.policy,
+            &cfg.trpo,
+            &mut st.policy_params,
+            &batch,
+            &g.advantages,
+            &mut tape,
+        );
+        st.iteration += 1;
+        assert_eq!(stats.value, value);
+        assert_eq!(stats.trpo, trpo);
+        assert_eq!(l.state, seq.state);
     }
 
     #[test]

@@ -40,19 +40,56 @@ pub fn value_loss_and_grad(
     tape: &mut Tape,
     grad: &mut [f64],
 ) -> f64 {
+    let mut d = Mat::new();
+    loss_and_grad_into(mlp, params, x, targets, tape, &mut d, grad)
+}
+
+/// [`value_loss_and_grad`] with the output cotangent in a caller-owned buffer `d`
+/// (reshaped only when the row count changes).
+fn loss_and_grad_into(
+    mlp: &Mlp,
+    params: &[f64],
+    x: MatRef<'_, f64>,
+    targets: &[f64],
+    tape: &mut Tape,
+    d: &mut Mat<f64>,
+    grad: &mut [f64],
+) -> f64 {
     assert_eq!(mlp.output_dim(), 1);
     let n = targets.len();
     let v = mlp.forward(params, x, tape);
     let col = v.col(0);
-    let mut d = Mat::<f64>::zeros(n, 1);
+    if d.nrows() != n || d.ncols() != 1 {
+        *d = Mat::zeros(n, 1);
+    }
+    let dcol = d.col_as_slice_mut(0);
     let mut loss = 0.0;
     for i in 0..n {
         let e = col[i] - targets[i];
         loss += e * e;
-        d[(i, 0)] = 2.0 * e / n as f64;
+        dcol[i] = 2.0 * e / n as f64;
     }
     mlp.backward(params, tape, d.as_ref(), grad);
     loss / n as f64
+}
+
+/// Gathered minibatch rows, targets, output cotangent and tape, reused across steps.
+struct MinibatchBuffers {
+    x: Mat<f64>,
+    t: Vec<f64>,
+    d: Mat<f64>,
+    tape: Tape,
+}
+
+impl MinibatchBuffers {
+    fn new() -> Self {
+        Self {
+            x: Mat::new(),
+            t: Vec::new(),
+            d: Mat::new(),
+            tape: Tape::default(),
+        }
+    }
 }
 
 /// `epochs` passes over a fresh shuffle (from `rng`) in minibatches of `minibatch` rows
@@ -77,24 +114,34 @@ pub fn fit_value<R: Rng + ?Sized>(
     let mut grad = vec![0.0; mlp.num_params()];
     let mut steps = 0;
     let d = obs.ncols();
-    let mut xb = Mat::<f64>::zeros(0, d);
-    let mut tb = Vec::with_capacity(minibatch);
+    // Two sets of buffers, one for the full minibatches and one for the shorter last one,
+    // so that no step reallocates (a tape reshapes whenever its row count changes).
+    let mut bufs = [MinibatchBuffers::new(), MinibatchBuffers::new()];
     for _ in 0..epochs {
         idx.shuffle(rng);
         for chunk in idx.chunks(minibatch) {
-            if xb.nrows() != chunk.len() {
-                xb = Mat::zeros(chunk.len(), d);
+            let b = &mut bufs[usize::from(chunk.len() != minibatch)];
+            if b.x.nrows() != chunk.len() || b.x.ncols() != d {
+                b.x = Mat::zeros(chunk.len(), d);
             }
             for j in 0..d {
                 let src = obs.col(j);
-                let dst = xb.col_as_slice_mut(j);
+                let dst = b.x.col_as_slice_mut(j);
                 for (r, &i) in chunk.iter().enumerate() {
                     dst[r] = src[i];
                 }
             }
-            tb.clear();
-            tb.extend(chunk.iter().map(|&i| targets[i]));
-            value_loss_and_grad(mlp, params, xb.as_ref(), &tb, &mut tape, &mut grad);
+            b.t.clear();
+            b.t.extend(chunk.iter().map(|&i| targets[i]));
+            loss_and_grad_into(
+                mlp,
+                params,
+                b.x.as_ref(),
+                &b.t,
+                &mut b.tape,
+                &mut b.d,
+                &mut grad,
+            );
             adam.step(params, &grad);
             steps += 1;
         }
