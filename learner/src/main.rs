@@ -16,6 +16,16 @@ enum Command {
     Bench(learner::bench::BenchArgs),
     /// Train: start and supervise the actors, run TRPO, log metrics, checkpoint.
     Train(learner::runner::TrainArgs),
+    /// Draw learning curves (episode return against env steps, mean and min–max over the
+    /// seeds of each configuration) from run directories' metrics.csv, as in Fig. 2.
+    Plot {
+        /// Run directories; `NAME_seedK` (or `NAME/seedK`) directories form one curve NAME.
+        #[arg(long, num_args = 1.., required = true)]
+        runs: Vec<std::path::PathBuf>,
+        /// Output PNG.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
 }
 
 fn main() {
@@ -23,6 +33,10 @@ fn main() {
     let result = match cli.command {
         Command::Bench(args) => learner::bench::run(&args),
         Command::Train(args) => train(&args),
+        Command::Plot { runs, out } => {
+            learner::plot::learning_curves(&out, &learner::plot::label_runs(&runs))
+                .map_err(|e| e.to_string())
+        }
     };
     if let Err(e) = result {
         eprintln!("learner: {e}");
