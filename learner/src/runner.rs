@@ -26,6 +26,9 @@ pub const EPISODE_WINDOW: usize = 20;
 /// A hand-started actor is considered gone after this long without a heartbeat.
 pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(2);
 
+/// A batch that has not grown for this long is asked for again (top-up).
+pub const STALL_TOP_UP: Duration = Duration::from_secs(10);
+
 /// Counters that survive a resume.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Progress {
@@ -279,32 +282,35 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     'training: while progress.iteration < total_iterations {
         // ---- line 4: collect trajectories with the current policy ----
         let iter_start = Instant::now();
-        progress.policy_version += 1;
-        let version = progress.policy_version;
-        let live = (sup.live() + foreign.len()).max(1);
-        let steps_per_actor = cfg.trpo.batch_steps.div_ceil(live);
         let mean = PolicySnapshot::obs_mean(&learner.state.obs_norm);
         let std = PolicySnapshot::obs_std(&learner.state.obs_norm);
-        ports
-            .publish_weights_with(
+        // Every publication gets a new version. A top-up (more steps asked for the same
+        // parameters, after an actor was lost) gets one too, and chunks of every version
+        // since `first_version` are of the current parameters: on-policy.
+        let publish = |version: u64, need: usize, live: usize| {
+            ports.publish_weights_with(
                 WeightsHeader {
                     version,
-                    steps_per_actor: steps_per_actor as u32,
+                    steps_per_actor: need.div_ceil(live.max(1)) as u32,
                     ..Default::default()
                 },
                 &learner.state.policy_params,
                 &mean,
                 &std,
             )
-            .map_err(|e| e.to_string())?;
-        let expect = ChunkExpect {
-            policy_version: version,
-            obs_dim,
-            act_dim,
-            max_steps: cfg.trpo.batch_steps,
         };
+        progress.policy_version += 1;
+        let first_version = progress.policy_version;
+        publish(
+            first_version,
+            cfg.trpo.batch_steps,
+            sup.live() + foreign.len(),
+        )
+        .map_err(|e| e.to_string())?;
+        let mut last_progress = Instant::now();
         buffer.clear();
         while buffer.len() < cfg.trpo.batch_steps {
+            let mut lost_actor = false;
             if term.load(Ordering::Relaxed) {
                 eprintln!(
                     "learner: signal received; abandoning iteration {}",
@@ -332,14 +338,38 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
                 if !alive {
                     eprintln!("learner: actor {id} (pid {pid}, started by hand) missed its heartbeats; counted as lost");
                     progress.actors_lost += 1;
+                    lost_actor = true;
                 }
                 alive
             });
+            // A lost actor's share, or a batch that stopped growing, is asked for again.
+            if lost_actor || last_progress.elapsed() >= STALL_TOP_UP {
+                let need = cfg.trpo.batch_steps - buffer.len();
+                progress.policy_version += 1;
+                eprintln!(
+                    "learner: asking the actors for the missing {need} steps (version {})",
+                    progress.policy_version
+                );
+                publish(progress.policy_version, need, sup.live() + foreign.len())
+                    .map_err(|e| e.to_string())?;
+                last_progress = Instant::now();
+            }
             let Some(chunk) = ports
                 .wait_chunk(Duration::from_millis(200))
                 .map_err(|e| e.to_string())?
             else {
                 continue;
+            };
+            let got = chunk.header().policy_version;
+            let expect = ChunkExpect {
+                policy_version: if (first_version..=progress.policy_version).contains(&got) {
+                    got
+                } else {
+                    progress.policy_version
+                },
+                obs_dim,
+                act_dim,
+                max_steps: cfg.trpo.batch_steps,
             };
             match chunk.validate(&expect) {
                 Ok(view) => {
@@ -351,6 +381,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
                         h.sum_episode_return,
                         h.sum_episode_forward_velocity,
                     );
+                    last_progress = Instant::now();
                 }
                 Err(e) if e.is_stale() => progress.stale_chunks_dropped += 1,
                 Err(e) => {

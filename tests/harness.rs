@@ -1,0 +1,221 @@
+//! Helpers for the system tests: locate the built binaries, run them with captured
+//! output, write small configs, wait for conditions with deadlines.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// target/<profile>/ of the running test executable (which lives in .../deps/).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().unwrap().parent().unwrap().to_path_buf()
+}
+
+/// Path of a workspace binary; panics with advice when it was not built.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(
+        p.exists(),
+        "{} is missing: build the binaries first (scripts/test.sh does `cargo build --release --bins`)",
+        p.display()
+    );
+    p
+}
+
+/// A fresh temporary directory for one test.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("go1trpo-st-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The residual config with a smaller batch, for fast system tests.
+pub fn small_config(dir: &Path, batch_steps: usize) -> PathBuf {
+    let base = common::config::workspace_root().join("configs/residual_trpo.toml");
+    let text = std::fs::read_to_string(base).unwrap();
+    let text = text.replace("batch_steps = 800", &format!("batch_steps = {batch_steps}"));
+    let text = text.replace("checkpoint_every = 10", "checkpoint_every = 2");
+    let p = dir.join("small.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// A running process whose stdout and stderr lines are collected.
+pub struct Proc {
+    pub child: Child,
+    pub stdout: Arc<Mutex<Vec<String>>>,
+    pub stderr: Arc<Mutex<Vec<String>>>,
+}
+
+fn collect(r: impl std::io::Read + Send + 'static, into: Arc<Mutex<Vec<String>>>) {
+    std::thread::spawn(move || {
+        for line in BufReader::new(r).lines().map_while(Result::ok) {
+            into.lock().unwrap().push(line);
+        }
+    });
+}
+
+impl Proc {
+    pub fn spawn(program: &Path, args: &[&str]) -> Proc {
+        let mut child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
+        let stdout = Arc::new(Mutex::new(Vec::new()));
+        let stderr = Arc::new(Mutex::new(Vec::new()));
+        collect(child.stdout.take().unwrap(), stdout.clone());
+        collect(child.stderr.take().unwrap(), stderr.clone());
+        Proc {
+            child,
+            stdout,
+            stderr,
+        }
+    }
+
+    pub fn learner(args: &[&str]) -> Proc {
+        Proc::spawn(&bin("learner"), args)
+    }
+
+    /// Wait for exit with a deadline (kills the process and panics on timeout).
+    pub fn wait(&mut self, timeout: Duration) -> i32 {
+        let end = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                // let the reader threads drain the pipes
+                std::thread::sleep(Duration::from_millis(100));
+                return s.code().unwrap_or(-1);
+            }
+            if Instant::now() > end {
+                let _ = self.child.kill();
+                panic!(
+                    "process did not exit within {timeout:?}; stderr:\n{}",
+                    self.stderr_text()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Poll `cond` until it holds; panics at once if the process exits first, or at
+    /// `timeout`.
+    pub fn until(&mut self, timeout: Duration, mut cond: impl FnMut() -> bool) {
+        let end = Instant::now() + timeout;
+        while !cond() {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                std::thread::sleep(Duration::from_millis(100));
+                if cond() {
+                    return;
+                }
+                panic!(
+                    "process exited ({s}) before the condition held; stderr:\n{}",
+                    self.stderr_text()
+                );
+            }
+            if Instant::now() > end {
+                panic!(
+                    "condition not reached within {timeout:?}; stderr:\n{}",
+                    self.stderr_text()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    pub fn stderr_text(&self) -> String {
+        self.stderr.lock().unwrap().join("\n")
+    }
+
+    pub fn stdout_lines(&self) -> Vec<String> {
+        self.stdout.lock().unwrap().clone()
+    }
+
+    /// The JSON object on the last stdout line.
+    pub fn summary(&self) -> serde_json::Value {
+        let lines = self.stdout_lines();
+        let last = lines
+            .last()
+            .unwrap_or_else(|| panic!("no output; stderr:\n{}", self.stderr_text()));
+        serde_json::from_str(last).unwrap_or_else(|e| panic!("last line is not JSON ({e}): {last}"))
+    }
+
+    /// Pids of the actors this learner reported starting (`started actor K (pid P, ...)`).
+    pub fn actor_pids(&self) -> Vec<u32> {
+        self.stderr
+            .lock()
+            .unwrap()
+            .iter()
+            .filter_map(|l| {
+                let rest = l.split("(pid ").nth(1)?;
+                if !l.contains("started actor") {
+                    return None;
+                }
+                rest.split([',', ')']).next()?.trim().parse().ok()
+            })
+            .collect()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Poll `cond` every 50 ms until it holds or `timeout` passes.
+pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    cond()
+}
+
+/// Rows of a metrics.csv (header excluded), split into cells.
+pub fn metrics_rows(run_dir: &Path) -> Vec<Vec<String>> {
+    let Ok(text) = std::fs::read_to_string(run_dir.join("metrics.csv")) else {
+        return Vec::new();
+    };
+    text.lines()
+        .skip(1)
+        .filter(|l| !l.is_empty())
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+/// Column index of a metrics.csv column.
+pub fn column(run_dir: &Path, name: &str) -> usize {
+    let text = std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap();
+    text.lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|c| c == name)
+        .unwrap()
+}
+
+/// True while a process with this pid exists and is not a zombie.
+pub fn alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(s) => !s.split(") ").nth(1).is_some_and(|r| r.starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
+pub fn signal(pid: u32, sig: i32) {
+    // SAFETY: kill(2) with a pid the test started or was told about.
+    unsafe {
+        libc::kill(pid as libc::pid_t, sig);
+    }
+}

@@ -1,0 +1,345 @@
+//! System tests: the real `learner` and `actor` binaries, several processes, signals,
+//! crashes, resumes, corrupt inputs and a foreign process sending malformed chunks.
+
+use common::msg::ChunkLayout;
+use common::transport::ActorPorts;
+use std::time::Duration;
+use system_tests::*;
+
+const T: Duration = Duration::from_secs(120);
+
+#[test]
+fn short_run_writes_metrics_and_a_checkpoint() {
+    let dir = temp_dir("short");
+    let cfg = small_config(&dir, 400);
+    let run = dir.join("run");
+    let mut p = Proc::learner(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--actors",
+        "2",
+        "--iterations",
+        "3",
+        "--run-dir",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let s = p.summary();
+    assert_eq!(s["iterations"], 3);
+    assert_eq!(s["env_steps"].as_u64().unwrap(), 3 * 400);
+    let rows = metrics_rows(&run);
+    assert_eq!(rows.len(), 3);
+    assert!(run.join("checkpoint.ckpt").exists());
+    // every actor of the run has exited
+    for pid in p.actor_pids() {
+        assert!(!alive(pid), "actor {pid} still running");
+    }
+    // the chunks used were collected with the learner's current parameters
+    let gap = column(&run, "logp_gap");
+    for r in &rows {
+        let g: f64 = r[gap].parse().unwrap();
+        assert!(g < 1e-6, "log-prob gap {g}");
+    }
+}
+
+#[test]
+fn kill_9_of_an_actor_never_stops_the_run() {
+    let dir = temp_dir("kill-actor");
+    let cfg = small_config(&dir, 400);
+    let run = dir.join("run");
+    let iterations = 25;
+    let mut p = Proc::learner(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--actors",
+        "2",
+        "--iterations",
+        &iterations.to_string(),
+        "--run-dir",
+        run.to_str().unwrap(),
+    ]);
+    p.until(T, || metrics_rows(&run).len() >= 3);
+    let victim = p.actor_pids()[0];
+    signal(victim, libc::SIGKILL);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let s = p.summary();
+    assert_eq!(s["iterations"], iterations);
+    assert!(s["actor_restarts"].as_u64().unwrap() >= 1, "{s}");
+    let err = p.stderr_text();
+    assert!(err.contains(&format!("(pid {victim}) died")), "{err}");
+    // a replacement appeared: three actors were started in all
+    assert!(p.actor_pids().len() >= 3, "{:?}", p.actor_pids());
+    // no iteration used a chunk of another policy version (log-probs match exactly)
+    let gap = column(&run, "logp_gap");
+    let rows = metrics_rows(&run);
+    assert_eq!(rows.len(), iterations);
+    for r in &rows {
+        assert!(r[gap].parse::<f64>().unwrap() < 1e-6);
+    }
+}
+
+#[test]
+fn sigterm_checkpoints_and_resume_continues_the_count() {
+    let dir = temp_dir("sigterm");
+    let cfg = small_config(&dir, 400);
+    let run = dir.join("run");
+    let mut p = Proc::learner(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--actors",
+        "2",
+        "--iterations",
+        "1000",
+        "--run-dir",
+        run.to_str().unwrap(),
+    ]);
+    p.until(T, || metrics_rows(&run).len() >= 3);
+    signal(p.child.id(), libc::SIGTERM);
+    assert_eq!(
+        p.wait(Duration::from_secs(20)),
+        0,
+        "stderr:\n{}",
+        p.stderr_text()
+    );
+    let s = p.summary();
+    assert_eq!(s["interrupted"], true);
+    let done = s["iterations"].as_u64().unwrap();
+    assert!(done >= 3);
+    for pid in p.actor_pids() {
+        assert!(!alive(pid), "actor {pid} left running");
+    }
+    // the checkpoint holds the count; resume continues from it
+    let target = done + 2;
+    let mut r = Proc::learner(&[
+        "train",
+        "--resume",
+        "--actors",
+        "2",
+        "--iterations",
+        &target.to_string(),
+        "--run-dir",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(r.wait(T), 0, "stderr:\n{}", r.stderr_text());
+    let s2 = r.summary();
+    assert_eq!(s2["iterations"].as_u64().unwrap(), target);
+    assert_eq!(s2["env_steps"].as_u64().unwrap(), target * 400);
+    let its: Vec<u64> = metrics_rows(&run)
+        .iter()
+        .map(|r| r[0].parse().unwrap())
+        .collect();
+    assert_eq!(its, (1..=target).collect::<Vec<_>>());
+}
+
+#[test]
+fn kill_9_of_the_learner_then_resume_starts_cleanly() {
+    let dir = temp_dir("kill-learner");
+    let cfg = small_config(&dir, 400);
+    let run = dir.join("run");
+    let mut p = Proc::learner(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--actors",
+        "2",
+        "--iterations",
+        "1000",
+        "--run-dir",
+        run.to_str().unwrap(),
+    ]);
+    // checkpoints are written every 2 iterations in the small config
+    p.until(T, || metrics_rows(&run).len() >= 5);
+    let orphans = p.actor_pids();
+    signal(p.child.id(), libc::SIGKILL);
+    p.wait(Duration::from_secs(10));
+    let mut r = Proc::learner(&[
+        "train",
+        "--resume",
+        "--actors",
+        "2",
+        "--iterations",
+        "8",
+        "--run-dir",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(r.wait(T), 0, "stderr:\n{}", r.stderr_text());
+    let s = r.summary();
+    assert_eq!(s["iterations"], 8);
+    // the orphaned actors of the killed learner notice that it is gone and exit
+    assert!(
+        wait_for(Duration::from_secs(30), || orphans
+            .iter()
+            .all(|&p| !alive(p))),
+        "orphaned actors still running: {orphans:?}"
+    );
+}
+
+#[test]
+fn corrupt_checkpoint_and_bad_config_are_refused() {
+    let dir = temp_dir("refuse");
+    // a config with a bad value
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[trpo]\nmax_kl = -1.0\n").unwrap();
+    let mut p = Proc::learner(&[
+        "train",
+        "--config",
+        bad.to_str().unwrap(),
+        "--run-dir",
+        dir.join("r0").to_str().unwrap(),
+    ]);
+    assert_ne!(p.wait(T), 0);
+    let e = p.stderr_text();
+    assert!(e.contains("bad.toml") && e.contains("trpo.max_kl"), "{e}");
+    assert!(!dir.join("r0/checkpoint.ckpt").exists());
+    // a corrupt checkpoint
+    let run = dir.join("r1");
+    std::fs::create_dir_all(&run).unwrap();
+    let ck = run.join("checkpoint.ckpt");
+    std::fs::write(&ck, b"GO1TRPO\0 this is not a checkpoint").unwrap();
+    let mut p = Proc::learner(&["train", "--resume", "--run-dir", run.to_str().unwrap()]);
+    assert_ne!(p.wait(T), 0);
+    let e = p.stderr_text();
+    assert!(e.contains("checkpoint.ckpt"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    // the refused file is left as it was
+    assert_eq!(
+        std::fs::read(&ck).unwrap(),
+        b"GO1TRPO\0 this is not a checkpoint"
+    );
+    // the actor refuses the same file
+    let mut a = Proc::spawn(
+        &bin("actor"),
+        &[
+            "eval",
+            "--checkpoint",
+            ck.to_str().unwrap(),
+            "--episodes",
+            "1",
+        ],
+    );
+    assert_ne!(a.wait(T), 0);
+    assert!(
+        a.stderr_text().contains("checkpoint.ckpt"),
+        "{}",
+        a.stderr_text()
+    );
+}
+
+#[test]
+fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
+    let dir = temp_dir("malformed");
+    let cfg_path = small_config(&dir, 400);
+    let run = dir.join("run");
+    let mut p = Proc::learner(&[
+        "train",
+        "--config",
+        cfg_path.to_str().unwrap(),
+        "--actors",
+        "1",
+        "--iterations",
+        "1000",
+        "--run-dir",
+        run.to_str().unwrap(),
+    ]);
+    p.until(T, || metrics_rows(&run).len() >= 1);
+    // this test process joins the run as a foreign actor and sends bad chunks
+    let name = learner::runner::run_name(&run);
+    let layout = ChunkLayout {
+        steps: 400,
+        obs_dim: 34,
+        act_dim: 12,
+    };
+    let mut ports = ActorPorts::open(&name, 77, layout).unwrap();
+    let w = ports
+        .wait_weights(None, Duration::from_secs(10))
+        .unwrap()
+        .expect("weights");
+    let version = w.version();
+    // NaN in the rewards, with the newest version so that only the NaN is wrong
+    let newest = ports.latest_weights().unwrap().unwrap().version();
+    let mut c = ports.loan_chunk(10).unwrap();
+    c.header_mut().policy_version = newest;
+    c.blocks_mut().rewards[3] = f64::NAN;
+    ports.send_chunk(c).unwrap();
+    // wrong sizes: header claims another obs_dim
+    let mut c = ports.loan_chunk(10).unwrap();
+    c.header_mut().policy_version = version;
+    c.header_mut().obs_dim = 35;
+    ports.send_chunk(c).unwrap();
+    // a far-future version
+    let mut c = ports.loan_chunk(10).unwrap();
+    c.header_mut().policy_version = version + 1_000_000;
+    ports.send_chunk(c).unwrap();
+    // an old version
+    let mut c = ports.loan_chunk(10).unwrap();
+    c.header_mut().policy_version = 0;
+    ports.send_chunk(c).unwrap();
+    // (the samples live in this publisher's memory: keep it until they are read)
+    // the learner counts them in its metrics and keeps training
+    let (mal, stale) = (
+        column(&run, "malformed_chunks_dropped"),
+        column(&run, "stale_chunks_dropped"),
+    );
+    // (the NaN chunk counts as stale instead if the learner moved on in between)
+    let counted = |r: &Vec<String>| {
+        let (m, s) = (
+            r[mal].parse::<u64>().unwrap(),
+            r[stale].parse::<u64>().unwrap(),
+        );
+        m >= 2 && s >= 1 && m + s >= 4
+    };
+    p.until(T, || metrics_rows(&run).last().is_some_and(counted));
+    let before = metrics_rows(&run).len();
+    p.until(T, || metrics_rows(&run).len() >= before + 3);
+    drop(ports);
+    signal(p.child.id(), libc::SIGTERM);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let s = p.summary();
+    let (m, st) = (
+        s["malformed_chunks_dropped"].as_u64().unwrap(),
+        s["stale_chunks_dropped"].as_u64().unwrap(),
+    );
+    assert!(m >= 2 && st >= 1 && m + st >= 4, "{s}");
+    let gap = column(&run, "logp_gap");
+    for r in metrics_rows(&run) {
+        assert!(r[gap].parse::<f64>().unwrap() < 1e-6);
+    }
+}
+
+#[test]
+fn shared_memory_segments_are_owner_only() {
+    let dir = temp_dir("perm");
+    let cfg = small_config(&dir, 400);
+    let run = dir.join("run");
+    let mut p = Proc::learner(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--actors",
+        "1",
+        "--iterations",
+        "200",
+        "--run-dir",
+        run.to_str().unwrap(),
+    ]);
+    p.until(T, || metrics_rows(&run).len() >= 1);
+    use std::os::unix::fs::PermissionsExt;
+    let mut checked = 0;
+    for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        // iceoryx2 0.10's machine-wide 16-byte node-id counter is created 0666 by the
+        // library itself and holds no data of ours
+        if !name.starts_with("iox2_") || name.ends_with(".global_mgmt") {
+            continue;
+        }
+        let mode = e.metadata().unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode & 0o077, 0, "{name} has mode {mode:o}");
+        checked += 1;
+    }
+    assert!(checked > 0, "no iceoryx2 segments found");
+    signal(p.child.id(), libc::SIGTERM);
+    assert_eq!(p.wait(Duration::from_secs(20)), 0);
+}
