@@ -13,3 +13,4 @@ pub mod surrogate;
 pub mod trpo;
 pub mod update;
 pub mod value_fit;
+pub mod bench_rollout;

@@ -16,6 +16,8 @@ enum Command {
     Bench(learner::bench::BenchArgs),
     /// Train: start and supervise the actors, run TRPO, log metrics, checkpoint.
     Train(learner::runner::TrainArgs),
+    /// Rollout throughput of N actor processes against one process without IPC.
+    BenchRollout(learner::bench_rollout::BenchRolloutArgs),
     /// Draw learning curves (episode return against env steps, mean and min–max over the
     /// seeds of each configuration) from run directories' metrics.csv, as in Fig. 2.
     Plot {
@@ -33,6 +35,7 @@ fn main() {
     let result = match cli.command {
         Command::Bench(args) => learner::bench::run(&args),
         Command::Train(args) => train(&args),
+        Command::BenchRollout(args) => learner::bench_rollout::run(&args),
         Command::Plot { runs, out } => {
             learner::plot::learning_curves(&out, &learner::plot::label_runs(&runs))
                 .map_err(|e| e.to_string())
