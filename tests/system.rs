@@ -244,7 +244,7 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
         "--run-dir",
         run.to_str().unwrap(),
     ]);
-    p.until(T, || metrics_rows(&run).len() >= 1);
+    p.until(T, || !metrics_rows(&run).is_empty());
     // this test process joins the run as a foreign actor and sends bad chunks
     let name = learner::runner::run_name(&run);
     let layout = ChunkLayout {
@@ -325,7 +325,7 @@ fn shared_memory_segments_are_owner_only() {
         "--run-dir",
         run.to_str().unwrap(),
     ]);
-    p.until(T, || metrics_rows(&run).len() >= 1);
+    p.until(T, || !metrics_rows(&run).is_empty());
     use std::os::unix::fs::PermissionsExt;
     let mut checked = 0;
     for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {

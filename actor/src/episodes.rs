@@ -72,31 +72,31 @@ where
     F: Fn(usize) -> C + Sync,
 {
     let threads = threads.clamp(1, episodes.max(1));
-    let results: Vec<Result<Vec<(usize, EpisodeSummary, C)>, String>> =
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = (0..threads)
-                .map(|t| {
-                    let make = &make;
-                    scope.spawn(move || {
-                        let mut out = Vec::new();
-                        for k in (t..episodes).step_by(threads) {
-                            let mut env = Go1Env::new(cfg, seed.wrapping_add(k as u64))?;
-                            let mut ctrl = make(k);
-                            let s = run_episode(&mut env, &mut ctrl);
-                            out.push((k, s, ctrl));
-                        }
-                        Ok(out)
-                    })
+    type ThreadResult<C> = Result<Vec<(usize, EpisodeSummary, C)>, String>;
+    let results: Vec<ThreadResult<C>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let make = &make;
+                scope.spawn(move || {
+                    let mut out = Vec::new();
+                    for k in (t..episodes).step_by(threads) {
+                        let mut env = Go1Env::new(cfg, seed.wrapping_add(k as u64))?;
+                        let mut ctrl = make(k);
+                        let s = run_episode(&mut env, &mut ctrl);
+                        out.push((k, s, ctrl));
+                    }
+                    Ok(out)
                 })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| Err("an episode thread panicked".into()))
-                })
-                .collect()
-        });
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err("an episode thread panicked".into()))
+            })
+            .collect()
+    });
     let mut all = Vec::with_capacity(episodes);
     for r in results {
         all.extend(r?);

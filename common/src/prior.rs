@@ -118,8 +118,10 @@ mod tests {
 
     #[test]
     fn abduction_sign_mirrors_one_leg() {
-        let mut cfg = PriorConfig::default();
-        cfg.abduction_sign = [-1.0, 1.0, -1.0, 1.0];
+        let cfg = PriorConfig {
+            abduction_sign: [-1.0, 1.0, -1.0, 1.0],
+            ..PriorConfig::default()
+        };
         let p = TrotPrior::new(&cfg);
         let mut q = [0.0; 12];
         p.targets(0.25, &mut q);
