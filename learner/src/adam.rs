@@ -35,20 +35,48 @@ impl Adam {
         self.t += 1;
         let c1 = 1.0 - self.beta1.powf(self.t as f64);
         let c2 = 1.0 - self.beta2.powf(self.t as f64);
-        let step = self.lr / c1;
-        let inv_c2 = 1.0 / c2;
-        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grad)
-            .zip(&mut self.m)
-            .zip(&mut self.v)
-        {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= step * *m / ((*v * inv_c2).sqrt() + eps);
+        let k = Coefficients {
+            step: self.lr / c1,
+            inv_c2: 1.0 / c2,
+            b1: self.beta1,
+            b2: self.beta2,
+            eps: self.eps,
+        };
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU supports AVX (checked just above).
+            unsafe { update_avx(&k, params, grad, &mut self.m, &mut self.v) };
+            return;
         }
+        update(&k, params, grad, &mut self.m, &mut self.v);
     }
+}
+
+struct Coefficients {
+    step: f64,
+    inv_c2: f64,
+    b1: f64,
+    b2: f64,
+    eps: f64,
+}
+
+/// The element-wise Adam update. Only correctly rounded IEEE operations (no fused
+/// multiply-add), so the AVX build of it gives the same bits as the baseline one.
+#[inline(always)]
+fn update(k: &Coefficients, params: &mut [f64], grad: &[f64], m: &mut [f64], v: &mut [f64]) {
+    for (((p, &g), m), v) in params.iter_mut().zip(grad).zip(m).zip(v) {
+        *m = k.b1 * *m + (1.0 - k.b1) * g;
+        *v = k.b2 * *v + (1.0 - k.b2) * g * g;
+        *p -= k.step * *m / ((*v * k.inv_c2).sqrt() + k.eps);
+    }
+}
+
+/// [`update`] compiled for 4-wide f64 vectors (its square roots and divisions dominate
+/// the value fit's cost outside the matrix products).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn update_avx(k: &Coefficients, params: &mut [f64], grad: &[f64], m: &mut [f64], v: &mut [f64]) {
+    update(k, params, grad, m, v)
 }
 
 #[cfg(test)]
@@ -64,6 +92,41 @@ mod tests {
         assert!((p[0] - 0.9).abs() < 1e-6);
         assert!((p[1] - 1.1).abs() < 1e-6);
         assert!((p[2] - 0.9).abs() < 1e-4);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx_build_gives_the_same_bits() {
+        if !std::arch::is_x86_feature_detected!("avx") {
+            return;
+        }
+        let k = Coefficients {
+            step: 1e-3 / 0.1,
+            inv_c2: 1.0 / 0.001,
+            b1: 0.9,
+            b2: 0.999,
+            eps: 1e-8,
+        };
+        let n = 1003; // not a multiple of the vector width
+        let f = |i: usize, s: f64| (((i + 1) as f64 * s).sin() * 1e3).fract();
+        let grad: Vec<f64> = (0..n).map(|i| f(i, 1.3)).collect();
+        let mut a = [
+            (0..n).map(|i| f(i, 0.7)).collect::<Vec<_>>(),
+            (0..n).map(|i| 0.1 * f(i, 2.1)).collect(),
+            (0..n).map(|i| f(i, 3.3).abs()).collect(),
+        ];
+        let mut b = a.clone();
+        let p0 = a[0].clone();
+        let [p, m, v] = &mut a;
+        update(&k, p, &grad, m, v);
+        let [p, m, v] = &mut b;
+        // SAFETY: AVX support checked above.
+        unsafe { update_avx(&k, p, &grad, m, v) };
+        assert_eq!(a, b);
+        assert!(
+            a[0].iter().zip(&p0).all(|(x, y)| x != y),
+            "every entry moves"
+        );
     }
 
     #[test]

@@ -6,7 +6,7 @@ use crate::adam::Adam;
 use crate::gae::{Transitions, gae, normalize_advantages};
 use crate::surrogate::{PolicyBatch, log_probs};
 use crate::trpo::{TrpoStats, trpo_step};
-use crate::value_fit::{ValueFitStats, fit_value};
+use crate::value_fit::{ValueFitStats, fit_value_from};
 use common::config::{Config, TrpoConfig, ValueConfig};
 use common::gaussian::GaussianPolicy;
 use common::mlp::{Mlp, Tape};
@@ -235,12 +235,13 @@ impl Learner {
         // bit as one after the other, in the time of the slower one.
         let (value, (trpo, behaviour_logp_gap)) = std::thread::scope(|scope| {
             let value_job = scope.spawn(|| {
-                fit_value(
+                fit_value_from(
                     &self.value,
                     value_params,
                     value_adam,
                     batch.obs.as_ref(),
                     &g.returns,
+                    &values,
                     self.value_cfg.epochs,
                     self.value_cfg.minibatch,
                     rng,
@@ -319,6 +320,7 @@ pub fn explained_variance(y: &[f64], pred: &[f64]) -> f64 {
 mod tests {
     use super::*;
     use crate::bench::synthetic_batch;
+    use crate::value_fit::fit_value;
 
     fn small_config() -> Config {
         let mut cfg = Config::default();

@@ -105,11 +105,39 @@ pub fn fit_value<R: Rng + ?Sized>(
     minibatch: usize,
     rng: &mut R,
 ) -> ValueFitStats {
+    let mut tape = Tape::default();
+    let v = mlp.forward(params, obs, &mut tape);
+    let before: Vec<f64> = v.col(0).iter().copied().collect();
+    fit_value_from(
+        mlp, params, adam, obs, targets, &before, epochs, minibatch, rng,
+    )
+}
+
+/// [`fit_value`] when V_φ(obs) at the current `params` is already known (`values_before`,
+/// e.g. from GAE): saves the forward pass for `loss_before`, same result bit for bit.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_value_from<R: Rng + ?Sized>(
+    mlp: &Mlp,
+    params: &mut [f64],
+    adam: &mut Adam,
+    obs: MatRef<'_, f64>,
+    targets: &[f64],
+    values_before: &[f64],
+    epochs: usize,
+    minibatch: usize,
+    rng: &mut R,
+) -> ValueFitStats {
     let n = obs.nrows();
     assert_eq!(targets.len(), n);
+    assert_eq!(values_before.len(), n);
     assert!(minibatch > 0);
     let mut tape = Tape::default();
-    let loss_before = value_loss(mlp, params, obs, targets, &mut tape);
+    let loss_before = values_before
+        .iter()
+        .zip(targets)
+        .map(|(v, t)| (v - t).powi(2))
+        .sum::<f64>()
+        / n as f64;
     let mut idx: Vec<usize> = (0..n).collect();
     let mut grad = vec![0.0; mlp.num_params()];
     let mut steps = 0;
