@@ -16,8 +16,11 @@ pub struct EpisodeSummary {
     pub steps: usize,
 }
 
-/// Per-step hook: sees the environment after each step (for gait recording).
+/// The policy side of an episode, with hooks around each step (pushes, recording).
 pub trait Controller {
+    /// Called before every step with the environment and the current observation
+    /// (optional; e.g. to apply external pushes).
+    fn before_step(&mut self, _env: &mut Go1Env, _obs: &[f64]) {}
     /// Write the policy output Δa for observation `obs` into `delta`.
     fn act(&mut self, obs: &[f64], delta: &mut [f64]);
     /// Called after every step (optional).
@@ -40,6 +43,7 @@ pub fn run_episode(env: &mut Go1Env, ctrl: &mut dyn Controller) -> EpisodeSummar
     let mut s = EpisodeSummary::default();
     let mut vel_sum = 0.0;
     loop {
+        ctrl.before_step(env, &obs);
         ctrl.act(&obs, &mut delta);
         let out = env.step(&delta);
         ctrl.observe(env);
@@ -71,21 +75,32 @@ where
     C: Controller + Send,
     F: Fn(usize) -> C + Sync,
 {
+    spread(episodes, threads, |k| {
+        let mut env = Go1Env::new(cfg, seed.wrapping_add(k as u64))?;
+        let mut ctrl = make(k);
+        let s = run_episode(&mut env, &mut ctrl);
+        Ok((s, ctrl))
+    })
+}
+
+/// Run `episode_fn(k)` for k in 0..episodes over `threads` threads (thread t takes
+/// k = t, t + threads, ...); the results come back in order of k.
+pub fn spread<T: Send>(
+    episodes: usize,
+    threads: usize,
+    episode_fn: impl Fn(usize) -> Result<T, String> + Sync,
+) -> Result<Vec<T>, String> {
+    type ThreadResult<T> = Result<Vec<(usize, T)>, String>;
     let threads = threads.clamp(1, episodes.max(1));
-    type ThreadResult<C> = Result<Vec<(usize, EpisodeSummary, C)>, String>;
-    let results: Vec<ThreadResult<C>> = std::thread::scope(|scope| {
+    let per_thread: Vec<ThreadResult<T>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
-                let make = &make;
+                let f = &episode_fn;
                 scope.spawn(move || {
-                    let mut out = Vec::new();
-                    for k in (t..episodes).step_by(threads) {
-                        let mut env = Go1Env::new(cfg, seed.wrapping_add(k as u64))?;
-                        let mut ctrl = make(k);
-                        let s = run_episode(&mut env, &mut ctrl);
-                        out.push((k, s, ctrl));
-                    }
-                    Ok(out)
+                    (t..episodes)
+                        .step_by(threads)
+                        .map(|k| f(k).map(|r| (k, r)))
+                        .collect()
                 })
             })
             .collect();
@@ -98,11 +113,11 @@ where
             .collect()
     });
     let mut all = Vec::with_capacity(episodes);
-    for r in results {
+    for r in per_thread {
         all.extend(r?);
     }
-    all.sort_by_key(|(k, _, _)| *k);
-    Ok(all.into_iter().map(|(_, s, c)| (s, c)).collect())
+    all.sort_by_key(|(k, _)| *k);
+    Ok(all.into_iter().map(|(_, r)| r).collect())
 }
 
 /// Table I statistics over episodes.

@@ -14,7 +14,7 @@
 //! push's start (one of the four, uniformly). An episode survives if it does not fall.
 
 use crate::env::Go1Env;
-use crate::episodes::{Controller, EpisodeSummary, TableStats, table_stats};
+use crate::episodes::{self, Controller, EpisodeSummary, TableStats, run_episode, table_stats};
 use crate::gait_metrics::{GaitMetrics, mean_over_episodes};
 use crate::observation::QUAT;
 use crate::plots::{gait_diagram, joint_trajectories};
@@ -164,6 +164,10 @@ pub struct EvalController<'a> {
     ws: Option<Workspace>,
     norm_obs: Vec<f64>,
     pub trace: Trace,
+    /// Pushes of this episode, sorted by start; `pushes_started` of them have begun.
+    pushes: Vec<Push>,
+    pub pushes_started: usize,
+    active: Option<Push>,
 }
 
 impl<'a> EvalController<'a> {
@@ -182,11 +186,39 @@ impl<'a> EvalController<'a> {
             ws: policy.map(|p| p.policy.workspace()),
             norm_obs: vec![0.0; cfg.obs_dim()],
             trace: Trace::default(),
+            pushes: Vec::new(),
+            pushes_started: 0,
+            active: None,
         }
+    }
+
+    /// Apply these pushes (sorted by start) during the episode.
+    pub fn with_pushes(mut self, pushes: Vec<Push>) -> Self {
+        self.pushes = pushes;
+        self
     }
 }
 
 impl Controller for EvalController<'_> {
+    /// Starts and ends the scheduled pushes; each points along the trunk's heading at
+    /// its start (forward/backward/left/right).
+    fn before_step(&mut self, env: &mut Go1Env, obs: &[f64]) {
+        let step = env.step_count();
+        if self.active.is_some_and(|p| step >= p.end) {
+            env.set_push([0.0; 3]);
+            self.active = None;
+        }
+        let next = self.pushes_started;
+        if self.active.is_none() && next < self.pushes.len() && step >= self.pushes[next].start {
+            let p = self.pushes[next];
+            let (sin, cos) = heading_yaw(obs).sin_cos();
+            let [f, l] = p.heading_relative;
+            env.set_push([f * cos - l * sin, f * sin + l * cos, 0.0]);
+            self.active = Some(p);
+            self.pushes_started += 1;
+        }
+    }
+
     fn act(&mut self, obs: &[f64], delta: &mut [f64]) {
         let (Some(p), Some(ws)) = (self.policy, self.ws.as_mut()) else {
             delta.fill(0.0);
@@ -215,51 +247,6 @@ impl Controller for EvalController<'_> {
         t.prior_targets.push(*prior);
         t.executed_targets.push(*executed);
     }
-}
-
-/// One episode from a reset to its end, applying `pushes` (sorted by start). Without pushes
-/// this is exactly [`crate::episodes::run_episode`]. Returns the summary and the number of
-/// pushes that started.
-pub fn run_pushed_episode(
-    env: &mut Go1Env,
-    ctrl: &mut dyn Controller,
-    pushes: &[Push],
-) -> (EpisodeSummary, usize) {
-    let mut delta = vec![0.0; env.config().act_dim()];
-    let mut obs = env.reset().to_vec();
-    let mut s = EpisodeSummary::default();
-    let mut vel_sum = 0.0;
-    let mut next = 0;
-    let mut active: Option<Push> = None;
-    loop {
-        let step = env.step_count();
-        if active.is_some_and(|p| step >= p.end) {
-            env.set_push([0.0; 3]);
-            active = None;
-        }
-        if active.is_none() && next < pushes.len() && step >= pushes[next].start {
-            let p = pushes[next];
-            let (sin, cos) = heading_yaw(&obs).sin_cos();
-            let [f, l] = p.heading_relative;
-            env.set_push([f * cos - l * sin, f * sin + l * cos, 0.0]);
-            active = Some(p);
-            next += 1;
-        }
-        ctrl.act(&obs, &mut delta);
-        let out = env.step(&delta);
-        ctrl.observe(env);
-        s.episode_return += out.reward;
-        vel_sum += out.forward_velocity;
-        s.steps += 1;
-        obs.copy_from_slice(env.obs());
-        if out.done() {
-            s.fell = out.terminated;
-            s.diverged = out.diverged;
-            break;
-        }
-    }
-    s.mean_forward_velocity = vel_sum / s.steps as f64;
-    (s, next)
 }
 
 /// Result of one evaluated episode.
@@ -296,41 +283,6 @@ pub struct EvalReport {
     pub env_steps_per_sec: f64,
 }
 
-/// Run `episode_fn(k)` for k in 0..episodes over `threads` threads; results in order of k.
-fn spread<T: Send>(
-    episodes: usize,
-    threads: usize,
-    episode_fn: impl Fn(usize) -> Result<T, String> + Sync,
-) -> Result<Vec<T>, String> {
-    let threads = threads.clamp(1, episodes.max(1));
-    let per_thread: Vec<Result<Vec<(usize, T)>, String>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let f = &episode_fn;
-                scope.spawn(move || {
-                    (t..episodes)
-                        .step_by(threads)
-                        .map(|k| f(k).map(|r| (k, r)))
-                        .collect()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err("an evaluation thread panicked".into()))
-            })
-            .collect()
-    });
-    let mut all = Vec::with_capacity(episodes);
-    for r in per_thread {
-        all.extend(r?);
-    }
-    all.sort_by_key(|(k, _)| *k);
-    Ok(all.into_iter().map(|(_, r)| r).collect())
-}
-
 /// Evaluate `policy` (or, with `None`, Δa = 0 in the config's mode) under `cfg`.
 pub fn evaluate(
     cfg: &Config,
@@ -347,14 +299,16 @@ pub fn evaluate(
     }
     let dt = cfg.control_dt();
     let t0 = std::time::Instant::now();
-    let results = spread(opts.episodes, opts.threads, |k| {
+    let results = episodes::spread(opts.episodes, opts.threads, |k| {
         let episode_seed = opts.seed.wrapping_add(k as u64);
         let mut env = Go1Env::new(cfg, episode_seed)?;
-        let mut ctrl = EvalController::new(cfg, policy, opts.stochastic, episode_seed);
         let pushes = opts.push_newtons.map_or_else(Vec::new, |f| {
             push_schedule(episode_seed, cfg.sim.episode_steps, dt, f)
         });
-        let (summary, pushes) = run_pushed_episode(&mut env, &mut ctrl, &pushes);
+        let mut ctrl =
+            EvalController::new(cfg, policy, opts.stochastic, episode_seed).with_pushes(pushes);
+        let summary = run_episode(&mut env, &mut ctrl);
+        let pushes = ctrl.pushes_started;
         let t = ctrl.trace;
         let gait = GaitMetrics::of_episode(&t.contacts, &t.joint_pos, &t.base_xy, dt);
         Ok(EpisodeResult {
