@@ -145,7 +145,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     );
     println!(
         "median over {}: update {:.4} s (value fit {:.4} s, TRPO step {:.4} s), \
-         FVP {:.5} s (every {}th state; whole batch {:.5} s)",
+         FVP {:.5} s (fisher_subsample {}; whole batch {:.5} s)",
         args.repeats,
         su,
         median(t_value),
