@@ -1,6 +1,10 @@
 //! One full learner update from a batch (Algorithm 1, lines 5–9): values, GAE (eq. 6),
 //! advantage normalization, value fit, TRPO step. All learner state is in the serializable
 //! [`LearnerState`] so a checkpoint can store and restore it.
+//!
+//! The value fit and the TRPO step touch disjoint state, so [`Learner::update`] runs them
+//! on two threads (the actors are idle meanwhile); the result is bit for bit the one of
+//! running them in sequence (tested).
 
 use crate::adam::Adam;
 use crate::gae::{Transitions, gae, normalize_advantages};
