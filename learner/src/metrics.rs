@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
 /// Column names, in order.
-pub const COLUMNS: [&str; 22] = [
+pub const COLUMNS: [&str; 24] = [
     "iteration",
     "env_steps",
     "wall_time_s",
@@ -29,6 +29,8 @@ pub const COLUMNS: [&str; 22] = [
     "actor_restarts",
     "actors_lost",
     "logp_gap",
+    "collect_s",
+    "update_s",
 ];
 
 /// One row; `None` cells (no episode finished yet) are written empty.
@@ -56,6 +58,9 @@ pub struct Row {
     pub actor_restarts: u64,
     pub actors_lost: u64,
     pub logp_gap: f64,
+    /// Seconds spent gathering the batch and in the update.
+    pub collect_s: f64,
+    pub update_s: f64,
 }
 
 fn opt(x: Option<f64>) -> String {
@@ -87,6 +92,8 @@ impl Row {
             self.actor_restarts.to_string(),
             self.actors_lost.to_string(),
             format!("{}", self.logp_gap),
+            format!("{:.4}", self.collect_s),
+            format!("{:.4}", self.update_s),
         ]
     }
 }

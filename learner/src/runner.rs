@@ -396,9 +396,12 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         }
 
         // ---- lines 5–9: GAE, value fit, TRPO step ----
+        let collect_s = iter_start.elapsed().as_secs_f64();
+        let update_start = Instant::now();
         let batch = buffer.to_batch(&learner.state.obs_norm);
         let stats = learner.update(&batch);
         learner.state.obs_norm.update(buffer.raw_obs());
+        let update_s = update_start.elapsed().as_secs_f64();
         progress.iteration += 1;
         progress.env_steps += buffer.len() as u64;
 
@@ -445,6 +448,8 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             actor_restarts: progress.actor_restarts,
             actors_lost: progress.actors_lost,
             logp_gap: stats.behaviour_logp_gap,
+            collect_s,
+            update_s,
         })?;
         let due = last_print.is_none_or(|t| t.elapsed().as_secs_f64() >= args.progress_every)
             || progress.iteration == total_iterations;
