@@ -8,22 +8,27 @@ use system_tests::*;
 
 const T: Duration = Duration::from_secs(120);
 
+/// `learner train` of a fresh run with `actors` actors and `iterations` iterations.
+fn train(cfg: &std::path::Path, run: &std::path::Path, actors: usize, iterations: usize) -> Proc {
+    Proc::learner(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--actors",
+        &actors.to_string(),
+        "--iterations",
+        &iterations.to_string(),
+        "--run-dir",
+        run.to_str().unwrap(),
+    ])
+}
+
 #[test]
 fn short_run_writes_metrics_and_a_checkpoint() {
     let dir = temp_dir("short");
     let cfg = small_config(&dir, 400);
     let run = dir.join("run");
-    let mut p = Proc::learner(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--actors",
-        "2",
-        "--iterations",
-        "3",
-        "--run-dir",
-        run.to_str().unwrap(),
-    ]);
+    let mut p = train(&cfg, &run, 2, 3);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let s = p.summary();
     assert_eq!(s["iterations"], 3);
@@ -49,17 +54,7 @@ fn kill_9_of_an_actor_never_stops_the_run() {
     let cfg = small_config(&dir, 400);
     let run = dir.join("run");
     let iterations = 25;
-    let mut p = Proc::learner(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--actors",
-        "2",
-        "--iterations",
-        &iterations.to_string(),
-        "--run-dir",
-        run.to_str().unwrap(),
-    ]);
+    let mut p = train(&cfg, &run, 2, iterations);
     p.until(T, || metrics_rows(&run).len() >= 3);
     let victim = p.actor_pids()[0];
     signal(victim, libc::SIGKILL);
@@ -85,17 +80,7 @@ fn sigterm_checkpoints_and_resume_continues_the_count() {
     let dir = temp_dir("sigterm");
     let cfg = small_config(&dir, 400);
     let run = dir.join("run");
-    let mut p = Proc::learner(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--actors",
-        "2",
-        "--iterations",
-        "1000",
-        "--run-dir",
-        run.to_str().unwrap(),
-    ]);
+    let mut p = train(&cfg, &run, 2, 1000);
     p.until(T, || metrics_rows(&run).len() >= 3);
     signal(p.child.id(), libc::SIGTERM);
     assert_eq!(
@@ -139,17 +124,7 @@ fn kill_9_of_the_learner_then_resume_starts_cleanly() {
     let dir = temp_dir("kill-learner");
     let cfg = small_config(&dir, 400);
     let run = dir.join("run");
-    let mut p = Proc::learner(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--actors",
-        "2",
-        "--iterations",
-        "1000",
-        "--run-dir",
-        run.to_str().unwrap(),
-    ]);
+    let mut p = train(&cfg, &run, 2, 1000);
     // checkpoints are written every 2 iterations in the small config
     p.until(T, || metrics_rows(&run).len() >= 5);
     let orphans = p.actor_pids();
@@ -233,17 +208,7 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
     let dir = temp_dir("malformed");
     let cfg_path = small_config(&dir, 400);
     let run = dir.join("run");
-    let mut p = Proc::learner(&[
-        "train",
-        "--config",
-        cfg_path.to_str().unwrap(),
-        "--actors",
-        "1",
-        "--iterations",
-        "1000",
-        "--run-dir",
-        run.to_str().unwrap(),
-    ]);
+    let mut p = train(&cfg_path, &run, 1, 1000);
     p.until(T, || !metrics_rows(&run).is_empty());
     // this test process joins the run as a foreign actor and sends bad chunks
     let name = learner::runner::run_name(&run);
@@ -314,17 +279,7 @@ fn shared_memory_segments_are_owner_only() {
     let dir = temp_dir("perm");
     let cfg = small_config(&dir, 400);
     let run = dir.join("run");
-    let mut p = Proc::learner(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--actors",
-        "1",
-        "--iterations",
-        "200",
-        "--run-dir",
-        run.to_str().unwrap(),
-    ]);
+    let mut p = train(&cfg, &run, 1, 200);
     p.until(T, || !metrics_rows(&run).is_empty());
     use std::os::unix::fs::PermissionsExt;
     let mut checked = 0;
