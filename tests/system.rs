@@ -298,3 +298,24 @@ fn shared_memory_segments_are_owner_only() {
     signal(p.child.id(), libc::SIGTERM);
     assert_eq!(p.wait(Duration::from_secs(20)), 0);
 }
+
+#[test]
+fn a_second_signal_exits_at_once() {
+    let dir = temp_dir("second-signal");
+    let cfg = small_config(&dir, 400);
+    let run = dir.join("run");
+    let mut p = train(&cfg, &run, 1, 1000);
+    p.until(T, || !metrics_rows(&run).is_empty());
+    signal(p.child.id(), libc::SIGINT);
+    // (two signals sent back to back could merge into one pending signal)
+    std::thread::sleep(Duration::from_millis(10));
+    signal(p.child.id(), libc::SIGINT);
+    let code = p.wait(Duration::from_secs(10));
+    assert_eq!(code, 130, "stderr:\n{}", p.stderr_text());
+    // its actors notice that the learner is gone and exit by themselves
+    let pids = p.actor_pids();
+    assert!(
+        wait_for(Duration::from_secs(30), || pids.iter().all(|&x| !alive(x))),
+        "actors still running: {pids:?}"
+    );
+}
