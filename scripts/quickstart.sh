@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # The main job on a fresh machine: set up MuJoCo, build, train residual TRPO for a short
-# budget (default 150 iterations = 120k env steps, about a minute on 2 cores), draw its
+# budget (default 300 iterations = 240k env steps, under a minute of training on 2 cores), draw its
 # learning curve and evaluate the final policy against the prior alone.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-ITERATIONS=${1:-150}
+ITERATIONS=${1:-300}
 RUN=runs/quickstart
 bash scripts/setup.sh
 cargo build --release --workspace --bins
