@@ -8,6 +8,16 @@ use system_tests::*;
 
 const T: Duration = Duration::from_secs(120);
 
+/// Every iteration of the run used chunks of its current parameters only: the learner's
+/// recomputed log-probabilities equal the actors' (`logp_gap` of metrics.csv).
+fn assert_on_policy(run: &std::path::Path) {
+    let gap = column(run, "logp_gap");
+    for r in metrics_rows(run) {
+        let g: f64 = r[gap].parse().unwrap();
+        assert!(g < 1e-6, "iteration {}: log-prob gap {g}", r[0]);
+    }
+}
+
 /// `learner train` of a fresh run with `actors` actors and `iterations` iterations.
 fn train(cfg: &std::path::Path, run: &std::path::Path, actors: usize, iterations: usize) -> Proc {
     Proc::learner(&[
@@ -41,11 +51,7 @@ fn short_run_writes_metrics_and_a_checkpoint() {
         assert!(!alive(pid), "actor {pid} still running");
     }
     // the chunks used were collected with the learner's current parameters
-    let gap = column(&run, "logp_gap");
-    for r in &rows {
-        let g: f64 = r[gap].parse().unwrap();
-        assert!(g < 1e-6, "log-prob gap {g}");
-    }
+    assert_on_policy(&run);
 }
 
 #[test]
@@ -66,13 +72,9 @@ fn kill_9_of_an_actor_never_stops_the_run() {
     assert!(err.contains(&format!("(pid {victim}) died")), "{err}");
     // a replacement appeared: three actors were started in all
     assert!(p.actor_pids().len() >= 3, "{:?}", p.actor_pids());
-    // no iteration used a chunk of another policy version (log-probs match exactly)
-    let gap = column(&run, "logp_gap");
-    let rows = metrics_rows(&run);
-    assert_eq!(rows.len(), iterations);
-    for r in &rows {
-        assert!(r[gap].parse::<f64>().unwrap() < 1e-6);
-    }
+    assert_eq!(metrics_rows(&run).len(), iterations);
+    // no iteration used a chunk of another policy version
+    assert_on_policy(&run);
 }
 
 #[test]
@@ -268,10 +270,7 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
         s["stale_chunks_dropped"].as_u64().unwrap(),
     );
     assert!(m >= 2 && st >= 1 && m + st >= 4, "{s}");
-    let gap = column(&run, "logp_gap");
-    for r in metrics_rows(&run) {
-        assert!(r[gap].parse::<f64>().unwrap() < 1e-6);
-    }
+    assert_on_policy(&run);
 }
 
 #[test]

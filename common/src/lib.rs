@@ -5,6 +5,6 @@ pub mod gaussian;
 pub mod mlp;
 pub mod msg;
 pub mod normalizer;
+pub mod policy_snapshot;
 pub mod prior;
 pub mod transport;
-pub mod policy_snapshot;

@@ -1,6 +1,7 @@
 //! TRPO, GAE, value fit, supervision and checkpoints.
 pub mod adam;
 pub mod bench;
+pub mod bench_rollout;
 pub mod cg;
 pub mod fvp;
 pub mod gae;
@@ -13,4 +14,3 @@ pub mod surrogate;
 pub mod trpo;
 pub mod update;
 pub mod value_fit;
-pub mod bench_rollout;

@@ -55,10 +55,14 @@ fn train(args: &learner::runner::TrainArgs) -> Result<(), String> {
     use std::sync::atomic::AtomicBool;
     let term = Arc::new(AtomicBool::new(false));
     for sig in [SIGINT, SIGTERM] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, term.clone()).map_err(|e| e.to_string())?;
+        signal_hook::flag::register_conditional_shutdown(sig, 130, term.clone())
+            .map_err(|e| e.to_string())?;
         signal_hook::flag::register(sig, term.clone()).map_err(|e| e.to_string())?;
     }
     let summary = learner::runner::train(args, term)?;
-    println!("{}", serde_json::to_string(&summary).map_err(|e| e.to_string())?);
+    println!(
+        "{}",
+        serde_json::to_string(&summary).map_err(|e| e.to_string())?
+    );
     Ok(())
 }
