@@ -8,9 +8,9 @@ use crate::update::Learner;
 use actor::env::Go1Env;
 use actor::worker::normalize;
 use common::config::Config;
-use common::msg::{ChunkExpect, ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, WeightsLayout};
+use common::msg::{ChunkExpect, WEIGHTS_FLAG_STOP, WeightsHeader};
 use common::policy_snapshot::PolicySnapshot;
-use common::transport::{LearnerPorts, cleanup_dead_nodes};
+use common::transport::cleanup_dead_nodes;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -88,19 +88,7 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
     let run = format!("bench-rollout-{}", std::process::id());
     cleanup_dead_nodes().map_err(|e| e.to_string())?;
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
-    let ports = LearnerPorts::open(
-        &run,
-        WeightsLayout {
-            n_policy_params: learner.policy.num_params(),
-            obs_dim,
-        },
-        ChunkLayout {
-            steps: cfg.trpo.batch_steps,
-            obs_dim,
-            act_dim,
-        },
-    )
-    .map_err(|e| e.to_string())?;
+    let ports = crate::runner::open_ports(&run, &cfg, learner.policy.num_params())?;
     let mut sup = Supervisor::new(
         actor_binary()?,
         &run,

@@ -156,6 +156,25 @@ fn save(path: &Path, cfg: &Config, learner: &Learner, progress: &Progress) -> Re
     checkpoint::save_atomic(path, &ck).map_err(|e| e.to_string())
 }
 
+/// The learner's iceoryx2 ports of run `run`, sized for `cfg` and a policy of
+/// `n_params` parameters.
+pub fn open_ports(run: &str, cfg: &Config, n_params: usize) -> Result<LearnerPorts, String> {
+    let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
+    LearnerPorts::open(
+        run,
+        WeightsLayout {
+            n_policy_params: n_params,
+            obs_dim,
+        },
+        ChunkLayout {
+            steps: cfg.trpo.batch_steps,
+            obs_dim,
+            act_dim,
+        },
+    )
+    .map_err(|e| e.to_string())
+}
+
 /// Load and cross-check a training checkpoint.
 pub fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
     let ck: TrainCheckpoint = checkpoint::load(path).map_err(|e| e.to_string())?;
@@ -233,20 +252,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         eprintln!("learner: removed stale shared-memory resources of {cleaned} dead node(s)");
     }
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
-    let n_params = learner.policy.num_params();
-    let ports = LearnerPorts::open(
-        &run,
-        WeightsLayout {
-            n_policy_params: n_params,
-            obs_dim,
-        },
-        ChunkLayout {
-            steps: cfg.trpo.batch_steps,
-            obs_dim,
-            act_dim,
-        },
-    )
-    .map_err(|e| e.to_string())?;
+    let ports = open_ports(&run, &cfg, learner.policy.num_params())?;
     let mut metrics = MetricsWriter::open(
         &run_dir.join("metrics.csv"),
         args.resume.then_some(progress.iteration),
