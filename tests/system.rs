@@ -318,3 +318,37 @@ fn a_second_signal_exits_at_once() {
         "actors still running: {pids:?}"
     );
 }
+
+#[test]
+fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
+    let dir = temp_dir("by-hand");
+    let cfg = small_config(&dir, 400);
+    let run = dir.join("run");
+    let mut p = train(&cfg, &run, 1, 1000);
+    p.until(T, || metrics_rows(&run).len() >= 2);
+    let name = learner::runner::run_name(&run);
+    // no --config: the actor reads the config the learner published for the run
+    let mut a = Proc::spawn(
+        &bin("actor"),
+        &["run", "--run", &name, "--id", "9", "--seed", "99"],
+    );
+    let chunks = column(&run, "chunks");
+    // the batch is now split over two actors
+    p.until(T, || {
+        metrics_rows(&run).last().is_some_and(|r| r[chunks] == "2")
+    });
+    signal(a.child.id(), libc::SIGKILL);
+    a.wait(Duration::from_secs(10));
+    // the learner notices the missed heartbeats, asks the others for the missing share,
+    // and keeps training
+    let lost = column(&run, "actors_lost");
+    p.until(T, || {
+        metrics_rows(&run).last().is_some_and(|r| r[lost] == "1")
+    });
+    let n = metrics_rows(&run).len();
+    p.until(T, || metrics_rows(&run).len() >= n + 3);
+    assert!(p.stderr_text().contains("(started by hand) missed its heartbeats"));
+    signal(p.child.id(), libc::SIGTERM);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    assert_on_policy(&run);
+}

@@ -16,6 +16,9 @@ use std::time::{Duration, Instant};
 /// How long an actor keeps waiting without seeing a live learner before it exits.
 pub const LEARNER_GRACE: Duration = Duration::from_secs(10);
 
+/// Heartbeat period while collecting a long chunk.
+pub const HEARTBEAT_EVERY: Duration = Duration::from_millis(500);
+
 /// Policy weights of one version, copied out of shared memory once per iteration.
 struct Weights {
     version: u64,
@@ -137,7 +140,15 @@ pub fn run_worker(
         let mut stats = ChunkStats::default();
         {
             let mut b = chunk.blocks_mut();
+            let mut last_beat = Instant::now();
             for t in 0..cur.steps {
+                // long chunks keep the heartbeat going (hand-started actors are judged by it)
+                if t % 128 == 127 && last_beat.elapsed() >= HEARTBEAT_EVERY {
+                    ports
+                        .heartbeat(cur.version, env_steps + t as u64)
+                        .map_err(|e| e.to_string())?;
+                    last_beat = Instant::now();
+                }
                 let obs = env.obs();
                 normalize(cfg, obs, &cur.mean, &cur.std, &mut norm_obs);
                 b.obs_row(t).copy_from_slice(obs);
