@@ -347,7 +347,10 @@ fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
     });
     let n = metrics_rows(&run).len();
     p.until(T, || metrics_rows(&run).len() >= n + 3);
-    assert!(p.stderr_text().contains("started by hand) missed its heartbeats"));
+    assert!(
+        p.stderr_text()
+            .contains("started by hand) missed its heartbeats")
+    );
     signal(p.child.id(), libc::SIGTERM);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     assert_on_policy(&run);

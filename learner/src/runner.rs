@@ -60,7 +60,8 @@ pub struct TrainArgs {
     /// Experiment config (TOML). With --resume, the checkpoint's config is used.
     #[arg(long, required_unless_present = "resume")]
     pub config: Option<PathBuf>,
-    /// Actor processes to start and supervise (default: the number of cores).
+    /// Actor processes to start and supervise (default: the number of cores; 0: only
+    /// actors started by hand with `actor run`).
     #[arg(long)]
     pub actors: Option<usize>,
     /// Total iterations of the run (default: the config's trpo.iterations).
@@ -225,14 +226,12 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         (cfg.clone(), Learner::new(&cfg), progress)
     };
     let total_iterations = args.iterations.unwrap_or(cfg.trpo.iterations) as u64;
-    let actors = args
-        .actors
-        .unwrap_or_else(|| {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-        })
-        .max(if args.actors == Some(0) { 0 } else { 1 });
+    // 0 actors: the learner waits for actors started by hand
+    let actors = args.actors.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
     std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
     let run = run_name(run_dir);
 
