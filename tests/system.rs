@@ -8,6 +8,15 @@ use system_tests::*;
 
 const T: Duration = Duration::from_secs(120);
 
+/// A temporary directory, the small test config in it (400-step batches) and a run
+/// directory path.
+fn fresh_run(tag: &str) -> (std::path::PathBuf, std::path::PathBuf, std::path::PathBuf) {
+    let dir = temp_dir(tag);
+    let cfg = small_config(&dir, 400);
+    let run = dir.join("run");
+    (dir, cfg, run)
+}
+
 /// Every iteration of the run used chunks of its current parameters only: the learner's
 /// recomputed log-probabilities equal the actors' (`logp_gap` of metrics.csv).
 fn assert_on_policy(run: &std::path::Path) {
@@ -35,9 +44,7 @@ fn train(cfg: &std::path::Path, run: &std::path::Path, actors: usize, iterations
 
 #[test]
 fn short_run_writes_metrics_and_a_checkpoint() {
-    let dir = temp_dir("short");
-    let cfg = small_config(&dir, 400);
-    let run = dir.join("run");
+    let (_dir, cfg, run) = fresh_run("short");
     let mut p = train(&cfg, &run, 2, 3);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let s = p.summary();
@@ -56,9 +63,7 @@ fn short_run_writes_metrics_and_a_checkpoint() {
 
 #[test]
 fn kill_9_of_an_actor_never_stops_the_run() {
-    let dir = temp_dir("kill-actor");
-    let cfg = small_config(&dir, 400);
-    let run = dir.join("run");
+    let (_dir, cfg, run) = fresh_run("kill-actor");
     let iterations = 25;
     let mut p = train(&cfg, &run, 2, iterations);
     p.until(T, || metrics_rows(&run).len() >= 3);
@@ -79,9 +84,7 @@ fn kill_9_of_an_actor_never_stops_the_run() {
 
 #[test]
 fn sigterm_checkpoints_and_resume_continues_the_count() {
-    let dir = temp_dir("sigterm");
-    let cfg = small_config(&dir, 400);
-    let run = dir.join("run");
+    let (_dir, cfg, run) = fresh_run("sigterm");
     let mut p = train(&cfg, &run, 2, 1000);
     p.until(T, || metrics_rows(&run).len() >= 3);
     signal(p.child.id(), libc::SIGTERM);
@@ -123,9 +126,7 @@ fn sigterm_checkpoints_and_resume_continues_the_count() {
 
 #[test]
 fn kill_9_of_the_learner_then_resume_starts_cleanly() {
-    let dir = temp_dir("kill-learner");
-    let cfg = small_config(&dir, 400);
-    let run = dir.join("run");
+    let (_dir, cfg, run) = fresh_run("kill-learner");
     let mut p = train(&cfg, &run, 2, 1000);
     // checkpoints are written every 2 iterations in the small config
     p.until(T, || metrics_rows(&run).len() >= 5);
@@ -207,9 +208,7 @@ fn corrupt_checkpoint_and_bad_config_are_refused() {
 
 #[test]
 fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
-    let dir = temp_dir("malformed");
-    let cfg_path = small_config(&dir, 400);
-    let run = dir.join("run");
+    let (_dir, cfg_path, run) = fresh_run("malformed");
     let mut p = train(&cfg_path, &run, 1, 1000);
     p.until(T, || !metrics_rows(&run).is_empty());
     // this test process joins the run as a foreign actor and sends bad chunks
@@ -275,9 +274,7 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
 
 #[test]
 fn shared_memory_segments_are_owner_only() {
-    let dir = temp_dir("perm");
-    let cfg = small_config(&dir, 400);
-    let run = dir.join("run");
+    let (_dir, cfg, run) = fresh_run("perm");
     let mut p = train(&cfg, &run, 1, 200);
     p.until(T, || !metrics_rows(&run).is_empty());
     use std::os::unix::fs::PermissionsExt;
@@ -300,9 +297,7 @@ fn shared_memory_segments_are_owner_only() {
 
 #[test]
 fn a_second_signal_exits_at_once() {
-    let dir = temp_dir("second-signal");
-    let cfg = small_config(&dir, 400);
-    let run = dir.join("run");
+    let (_dir, cfg, run) = fresh_run("second-signal");
     let mut p = train(&cfg, &run, 1, 1000);
     p.until(T, || !metrics_rows(&run).is_empty());
     signal(p.child.id(), libc::SIGINT);
@@ -321,9 +316,7 @@ fn a_second_signal_exits_at_once() {
 
 #[test]
 fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
-    let dir = temp_dir("by-hand");
-    let cfg = small_config(&dir, 400);
-    let run = dir.join("run");
+    let (_dir, cfg, run) = fresh_run("by-hand");
     let mut p = train(&cfg, &run, 1, 1000);
     p.until(T, || metrics_rows(&run).len() >= 2);
     let name = learner::runner::run_name(&run);
