@@ -137,7 +137,7 @@ pub fn run_worker(
             continue;
         }
         let mut chunk = ports.loan_chunk(cur.steps).map_err(|e| e.to_string())?;
-        let mut stats = ChunkStats::default();
+        let (mut falls, mut truncations) = (0u32, 0u32);
         {
             let mut b = chunk.blocks_mut();
             let mut last_beat = Instant::now();
@@ -170,7 +170,13 @@ pub fn run_worker(
                 episode.vel_sum += out.forward_velocity;
                 episode.steps += 1;
                 if out.done() {
-                    stats.finish(&episode, out.terminated);
+                    let velocity = episode.vel_sum / episode.steps as f64;
+                    b.end_episode(t, episode.ret, velocity, episode.steps as u64);
+                    if out.terminated {
+                        falls += 1;
+                    } else {
+                        truncations += 1;
+                    }
                     episode = Episode::default();
                     env.reset();
                 }
@@ -179,11 +185,9 @@ pub fn run_worker(
         env_steps += cur.steps as u64;
         let h = chunk.header_mut();
         h.policy_version = cur.version;
-        h.episodes_finished = stats.falls + stats.truncations;
-        h.falls = stats.falls;
-        h.truncations = stats.truncations;
-        h.sum_episode_return = stats.sum_return;
-        h.sum_episode_forward_velocity = stats.sum_velocity;
+        h.episodes_finished = falls + truncations;
+        h.falls = falls;
+        h.truncations = truncations;
         ports.send_chunk(chunk).map_err(|e| e.to_string())?;
         ports
             .heartbeat(cur.version, env_steps)
@@ -195,27 +199,6 @@ pub fn run_worker(
                 "actor {id}: injected failure after {chunks_sent} chunks (GO1TRPO_FAIL_AFTER_CHUNKS)"
             );
         }
-    }
-}
-
-/// Episode statistics of one chunk (episodes that finished inside it).
-#[derive(Default)]
-struct ChunkStats {
-    falls: u32,
-    truncations: u32,
-    sum_return: f64,
-    sum_velocity: f64,
-}
-
-impl ChunkStats {
-    fn finish(&mut self, e: &Episode, fell: bool) {
-        if fell {
-            self.falls += 1;
-        } else {
-            self.truncations += 1;
-        }
-        self.sum_return += e.ret;
-        self.sum_velocity += e.vel_sum / e.steps.max(1) as f64;
     }
 }
 

@@ -12,9 +12,11 @@
 //!   on the last allowed step counts as terminated.
 //! * `falls` = number of terminated steps, `truncations` = number of truncated steps,
 //!   `episodes_finished = falls + truncations`.
-//! * `sum_episode_return` / `sum_episode_forward_velocity` sum, over the episodes that finished in
-//!   this chunk, the episode return and the episode's mean forward velocity (episodes may have
-//!   started in an earlier chunk).
+//! * At a step that ends an episode (terminated or truncated), `episode_return[t]`,
+//!   `episode_velocity[t]` and `episode_length[t]` hold that episode's return, mean forward
+//!   velocity and length in steps (≥ 1, an integer; the episode may have started in an earlier
+//!   chunk); at every other step all three are 0. So each finished episode reaches the learner
+//!   whole, and the training curve is a window over real episodes.
 
 use core::ops::Range;
 use iceoryx2::prelude::ZeroCopySend;
@@ -48,7 +50,7 @@ pub struct WeightsHeader {
 
 /// User header of a trajectory chunk. Body: see [`ChunkLayout`].
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::ChunkHeader")]
+#[type_name("go1trpo::ChunkHeader.v2")]
 #[repr(C)]
 pub struct ChunkHeader {
     /// Policy version the actions were sampled with.
@@ -57,10 +59,6 @@ pub struct ChunkHeader {
     pub seq: u64,
     /// Wall-clock (`CLOCK_REALTIME`) nanoseconds at send; diagnostics only.
     pub sent_at_ns: u64,
-    /// Sum of the returns of the episodes that finished in this chunk.
-    pub sum_episode_return: f64,
-    /// Sum of the mean forward velocities of the episodes that finished in this chunk.
-    pub sum_episode_forward_velocity: f64,
     /// Id of the sending actor.
     pub actor_id: u32,
     /// Process id of the sending actor.
@@ -163,11 +161,17 @@ pub enum Block {
     Terminated,
     /// `truncated[T]`, 0 or 1.
     Truncated,
+    /// `episode_return[T]`: the return of the episode that ended at step t, else 0.
+    EpisodeReturn,
+    /// `episode_velocity[T]`: its mean forward velocity (m/s), else 0.
+    EpisodeVelocity,
+    /// `episode_length[T]`: its length in steps, else 0.
+    EpisodeLength,
 }
 
 impl Block {
     /// All blocks in body order.
-    pub const ALL: [Block; 7] = [
+    pub const ALL: [Block; 10] = [
         Block::Obs,
         Block::NextObs,
         Block::Actions,
@@ -175,10 +179,14 @@ impl Block {
         Block::Rewards,
         Block::Terminated,
         Block::Truncated,
+        Block::EpisodeReturn,
+        Block::EpisodeVelocity,
+        Block::EpisodeLength,
     ];
 }
 
-/// Layout of a chunk body: `obs | next_obs | actions | logp | rewards | terminated | truncated`.
+/// Layout of a chunk body: `obs | next_obs | actions | logp | rewards | terminated | truncated |
+/// episode_return | episode_velocity | episode_length`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ChunkLayout {
     /// Number of steps T.
@@ -192,7 +200,7 @@ pub struct ChunkLayout {
 impl ChunkLayout {
     /// Number of f64 per step.
     pub fn per_step(&self) -> usize {
-        2 * self.obs_dim + self.act_dim + 4
+        2 * self.obs_dim + self.act_dim + 7
     }
 
     /// Total number of f64 in the body.
@@ -210,7 +218,7 @@ impl ChunkLayout {
         match block {
             Block::Obs | Block::NextObs => self.steps * self.obs_dim,
             Block::Actions => self.steps * self.act_dim,
-            Block::Logp | Block::Rewards | Block::Terminated | Block::Truncated => self.steps,
+            _ => self.steps,
         }
     }
 
@@ -252,6 +260,9 @@ impl ChunkLayout {
             rewards: r(Block::Rewards),
             terminated: r(Block::Terminated),
             truncated: r(Block::Truncated),
+            episode_return: r(Block::EpisodeReturn),
+            episode_velocity: r(Block::EpisodeVelocity),
+            episode_length: r(Block::EpisodeLength),
         }
     }
 
@@ -264,7 +275,10 @@ impl ChunkLayout {
         let (actions, rest) = rest.split_at_mut(self.block_len(Block::Actions));
         let (logp, rest) = rest.split_at_mut(self.steps);
         let (rewards, rest) = rest.split_at_mut(self.steps);
-        let (terminated, truncated) = rest.split_at_mut(self.steps);
+        let (terminated, rest) = rest.split_at_mut(self.steps);
+        let (truncated, rest) = rest.split_at_mut(self.steps);
+        let (episode_return, rest) = rest.split_at_mut(self.steps);
+        let (episode_velocity, episode_length) = rest.split_at_mut(self.steps);
         ChunkViewMut {
             layout: *self,
             obs,
@@ -274,6 +288,9 @@ impl ChunkLayout {
             rewards,
             terminated,
             truncated,
+            episode_return,
+            episode_velocity,
+            episode_length,
         }
     }
 }
@@ -297,6 +314,12 @@ pub struct ChunkView<'a> {
     pub terminated: &'a [f64],
     /// `truncated[T]`.
     pub truncated: &'a [f64],
+    /// `episode_return[T]` (see the module docs).
+    pub episode_return: &'a [f64],
+    /// `episode_velocity[T]`.
+    pub episode_velocity: &'a [f64],
+    /// `episode_length[T]`.
+    pub episode_length: &'a [f64],
 }
 
 impl<'a> ChunkView<'a> {
@@ -317,6 +340,31 @@ impl<'a> ChunkView<'a> {
         let d = self.layout.act_dim;
         &self.actions[t * d..(t + 1) * d]
     }
+
+    /// The episodes that ended in this chunk, in time order.
+    pub fn episodes(&self) -> impl Iterator<Item = EpisodeRecord> + '_ {
+        (0..self.layout.steps)
+            .filter(|&t| self.terminated[t] == 1.0 || self.truncated[t] == 1.0)
+            .map(|t| EpisodeRecord {
+                ret: self.episode_return[t],
+                forward_velocity: self.episode_velocity[t],
+                length: self.episode_length[t] as u64,
+                fell: self.terminated[t] == 1.0,
+            })
+    }
+}
+
+/// One finished episode as a chunk reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeRecord {
+    /// Undiscounted return.
+    pub ret: f64,
+    /// Mean forward velocity over the episode (m/s).
+    pub forward_velocity: f64,
+    /// Steps.
+    pub length: u64,
+    /// Ended by a fall (terminated) rather than the time limit.
+    pub fell: bool,
 }
 
 /// Mutable views of the blocks of a chunk body.
@@ -338,6 +386,12 @@ pub struct ChunkViewMut<'a> {
     pub terminated: &'a mut [f64],
     /// `truncated[T]`.
     pub truncated: &'a mut [f64],
+    /// `episode_return[T]` (see the module docs).
+    pub episode_return: &'a mut [f64],
+    /// `episode_velocity[T]`.
+    pub episode_velocity: &'a mut [f64],
+    /// `episode_length[T]`.
+    pub episode_length: &'a mut [f64],
 }
 
 impl ChunkViewMut<'_> {
@@ -357,6 +411,13 @@ impl ChunkViewMut<'_> {
     pub fn action_row(&mut self, t: usize) -> &mut [f64] {
         let d = self.layout.act_dim;
         &mut self.actions[t * d..(t + 1) * d]
+    }
+
+    /// Record the episode that ended at step `t` (whose flag the caller sets).
+    pub fn end_episode(&mut self, t: usize, ret: f64, forward_velocity: f64, length: u64) {
+        self.episode_return[t] = ret;
+        self.episode_velocity[t] = forward_velocity;
+        self.episode_length[t] = length as f64;
     }
 }
 
@@ -434,15 +495,26 @@ pub enum ChunkError {
         /// Step index.
         step: usize,
     },
-    /// Episode statistics in the header disagree with the flags, or are not finite.
+    /// Episode counts in the header disagree with the flags.
     #[error("chunk header {field} = {header} disagrees with the body ({counted})")]
     BadStats {
         /// Header field name.
         field: &'static str,
         /// Value in the header.
         header: f64,
-        /// Value counted from the body (NaN for a non-finite header sum).
+        /// Value counted from the body.
         counted: f64,
+    },
+    /// Episode statistics at a step that ends no episode, or an episode length that is not a
+    /// positive integer.
+    #[error("chunk step {step}: episode statistics (length {length}) {problem}")]
+    BadEpisode {
+        /// Step index.
+        step: usize,
+        /// The length found.
+        length: f64,
+        /// What is wrong.
+        problem: &'static str,
     },
 }
 
@@ -513,6 +585,25 @@ pub fn validate_chunk<'a>(
         }
         falls += term as u64;
         truncations += trunc as u64;
+        let length = view.episode_length[step];
+        if term || trunc {
+            if !(length >= 1.0 && length.fract() == 0.0) {
+                return Err(ChunkError::BadEpisode {
+                    step,
+                    length,
+                    problem: "of an ended episode: the length is not a positive integer",
+                });
+            }
+        } else if length != 0.0
+            || view.episode_return[step] != 0.0
+            || view.episode_velocity[step] != 0.0
+        {
+            return Err(ChunkError::BadEpisode {
+                step,
+                length,
+                problem: "at a step that ends no episode",
+            });
+        }
     }
     let stats = [
         ("falls", header.falls as u64, falls),
@@ -529,21 +620,6 @@ pub fn validate_chunk<'a>(
                 field,
                 header: h as f64,
                 counted: counted as f64,
-            });
-        }
-    }
-    for (field, v) in [
-        ("sum_episode_return", header.sum_episode_return),
-        (
-            "sum_episode_forward_velocity",
-            header.sum_episode_forward_velocity,
-        ),
-    ] {
-        if !v.is_finite() {
-            return Err(ChunkError::BadStats {
-                field,
-                header: v,
-                counted: f64::NAN,
             });
         }
     }
@@ -596,6 +672,7 @@ mod tests {
             v.rewards[t] = 0.5 * t as f64;
         }
         v.terminated[1] = 1.0;
+        v.end_episode(1, 3.5, 0.25, 40);
         let header = ChunkHeader {
             policy_version: 7,
             steps: 3,
@@ -603,7 +680,6 @@ mod tests {
             act_dim: 1,
             episodes_finished: 1,
             falls: 1,
-            sum_episode_return: 3.5,
             ..Default::default()
         };
         (header, body)
@@ -611,9 +687,9 @@ mod tests {
 
     #[test]
     fn chunk_offsets_are_contiguous_blocks() {
-        // per step: obs 2 + next_obs 2 + action 1 + logp, reward, term, trunc = 9
-        assert_eq!(L.per_step(), 9);
-        assert_eq!(L.len(), 27);
+        // per step: obs 2 + next_obs 2 + action 1 + logp, reward, term, trunc + 3 episode = 12
+        assert_eq!(L.per_step(), 12);
+        assert_eq!(L.len(), 36);
         let expected = [
             (0, 6),
             (6, 12),
@@ -622,6 +698,9 @@ mod tests {
             (18, 21),
             (21, 24),
             (24, 27),
+            (27, 30),
+            (30, 33),
+            (33, 36),
         ];
         for (block, (a, b)) in Block::ALL.iter().zip(expected) {
             assert_eq!(L.range(*block), a..b, "{block:?}");
@@ -660,6 +739,36 @@ mod tests {
         let (h, body) = valid();
         let v = validate_chunk(&h, &body, &expect()).unwrap();
         assert_eq!(v.rewards, &[0.0, 0.5, 1.0]);
+        let eps: Vec<EpisodeRecord> = v.episodes().collect();
+        assert_eq!(
+            eps,
+            [EpisodeRecord {
+                ret: 3.5,
+                forward_velocity: 0.25,
+                length: 40,
+                fell: true
+            }]
+        );
+    }
+
+    #[test]
+    fn episode_statistics_must_sit_at_episode_ends() {
+        // statistics at a step that ends nothing
+        let (h, mut body) = valid();
+        body[L.offset(Block::EpisodeReturn) + 2] = 1.0;
+        assert!(matches!(
+            validate_chunk(&h, &body, &expect()),
+            Err(ChunkError::BadEpisode { step: 2, .. })
+        ));
+        // an ended episode without a length, or with a fractional one
+        for bad in [0.0, 2.5, -3.0] {
+            let (h, mut body) = valid();
+            body[L.offset(Block::EpisodeLength) + 1] = bad;
+            assert!(matches!(
+                validate_chunk(&h, &body, &expect()),
+                Err(ChunkError::BadEpisode { step: 1, .. })
+            ));
+        }
     }
 
     #[test]
@@ -717,13 +826,13 @@ mod tests {
         assert_eq!(
             validate_chunk(&h2, &body, &expect()).unwrap_err(),
             ChunkError::LengthMismatch {
-                got: 27,
-                expected: 18
+                got: 36,
+                expected: 24
             }
         );
         assert!(matches!(
-            validate_chunk(&h, &body[..26], &expect()),
-            Err(ChunkError::LengthMismatch { got: 26, .. })
+            validate_chunk(&h, &body[..35], &expect()),
+            Err(ChunkError::LengthMismatch { got: 35, .. })
         ));
     }
 
@@ -736,6 +845,7 @@ mod tests {
             (Block::Logp, 1, f64::NEG_INFINITY),
             (Block::Rewards, 2, f64::NAN),
             (Block::Terminated, 0, f64::NAN),
+            (Block::EpisodeVelocity, 1, f64::INFINITY),
         ] {
             let (h, mut body) = valid();
             body[L.offset(block) + i] = bad;
@@ -744,15 +854,6 @@ mod tests {
                 ChunkError::NonFinite { block, index: i }
             );
         }
-        let (mut h, body) = valid();
-        h.sum_episode_return = f64::NAN;
-        assert!(matches!(
-            validate_chunk(&h, &body, &expect()),
-            Err(ChunkError::BadStats {
-                field: "sum_episode_return",
-                ..
-            })
-        ));
     }
 
     #[test]

@@ -105,15 +105,15 @@ fn child_actor(ports: &mut ActorPorts) {
             b.rewards[t] = t as f64;
         }
         b.terminated[2] = 1.0;
+        b.end_episode(2, 6.5, 0.75, 3);
         b.truncated[4] = 1.0;
+        b.end_episode(4, 2.0, 0.5, 2);
     }
     let h = chunk.header_mut();
     h.policy_version = version;
     h.episodes_finished = 2;
     h.falls = 1;
     h.truncations = 1;
-    h.sum_episode_return = 6.5;
-    h.sum_episode_forward_velocity = 0.75;
     ports.send_chunk(chunk).unwrap();
 
     let w = ports
@@ -154,7 +154,8 @@ fn late_actor_process_gets_latest_weights_and_chunks_come_back() {
     assert_eq!(c.header().actor_id, 7);
     assert_eq!(c.header().actor_pid, child.id());
     assert_eq!(c.header().seq, 0);
-    assert_eq!(c.header().sum_episode_return, 6.5);
+    let eps: Vec<_> = v.episodes().map(|e| (e.ret, e.length, e.fell)).collect();
+    assert_eq!(eps, [(6.5, 3, true), (2.0, 2, false)]);
     assert_eq!(v.obs_row(3), &[331.0, 332.0, 333.0, 334.0]);
     assert_eq!(v.next_obs_row(4), &[-4.0; OBS]);
     assert_eq!(v.action_row(2), &[0.5, 0.5]);

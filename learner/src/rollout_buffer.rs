@@ -3,18 +3,9 @@
 //! and turned into a normalized [`Batch`] for the update.
 
 use crate::update::Batch;
-use common::msg::ChunkView;
+use common::msg::{ChunkView, EpisodeRecord};
 use common::normalizer::RunningNorm;
 use faer::Mat;
-
-/// Episode statistics carried in chunk headers.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct EpisodeTotals {
-    pub episodes: u64,
-    pub falls: u64,
-    pub sum_return: f64,
-    pub sum_forward_velocity: f64,
-}
 
 #[derive(Debug)]
 pub struct RolloutBuffer {
@@ -29,7 +20,8 @@ pub struct RolloutBuffer {
     truncated: Vec<bool>,
     chunk_end: Vec<bool>,
     pub chunks: usize,
-    pub episodes: EpisodeTotals,
+    /// The episodes that finished in the stored chunks, in arrival order.
+    pub episodes: Vec<EpisodeRecord>,
 }
 
 impl RolloutBuffer {
@@ -46,7 +38,7 @@ impl RolloutBuffer {
             truncated: Vec::new(),
             chunk_end: Vec::new(),
             chunks: 0,
-            episodes: EpisodeTotals::default(),
+            episodes: Vec::new(),
         }
     }
 
@@ -70,18 +62,11 @@ impl RolloutBuffer {
         self.truncated.clear();
         self.chunk_end.clear();
         self.chunks = 0;
-        self.episodes = EpisodeTotals::default();
+        self.episodes.clear();
     }
 
     /// Append a validated chunk. Its last step is a chunk end (GAE bootstraps there).
-    pub fn push(
-        &mut self,
-        c: &ChunkView<'_>,
-        episodes: u64,
-        falls: u64,
-        sum_return: f64,
-        sum_velocity: f64,
-    ) {
+    pub fn push(&mut self, c: &ChunkView<'_>) {
         let t = c.layout.steps;
         self.obs.extend_from_slice(c.obs);
         self.next_obs.extend_from_slice(c.next_obs);
@@ -93,10 +78,7 @@ impl RolloutBuffer {
         self.truncated.extend(c.truncated.iter().map(|&x| x == 1.0));
         self.chunk_end.extend((0..t).map(|i| i + 1 == t));
         self.chunks += 1;
-        self.episodes.episodes += episodes;
-        self.episodes.falls += falls;
-        self.episodes.sum_return += sum_return;
-        self.episodes.sum_forward_velocity += sum_velocity;
+        self.episodes.extend(c.episodes());
     }
 
     /// Raw observations, row-major (for the normalizer update).

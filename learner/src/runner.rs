@@ -3,6 +3,7 @@
 //! logs metrics, checkpoints, and supervises the actor processes. Reads top to bottom
 //! like Algorithm 1, with the process plumbing around it.
 
+use crate::episode_window::EpisodeWindow;
 use crate::metrics::{MetricsWriter, Row};
 use crate::rollout_buffer::RolloutBuffer;
 use crate::supervisor::{ActorEvent, Supervisor, actor_binary};
@@ -13,15 +14,11 @@ use common::msg::{ChunkExpect, ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, We
 use common::policy_snapshot::PolicySnapshot;
 use common::transport::{LearnerPorts, cleanup_dead_nodes};
 use serde::{Deserialize, Serialize};
-use std::collections::{HashMap, VecDeque};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-/// Episodes in the moving window behind the progress line's return, velocity and
-/// fall rate.
-pub const EPISODE_WINDOW: usize = 20;
 
 /// A hand-started actor is considered gone after this long without a heartbeat.
 pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(2);
@@ -41,8 +38,8 @@ pub struct Progress {
     pub actors_lost: u64,
     pub stale_chunks_dropped: u64,
     pub malformed_chunks_dropped: u64,
-    /// (return, mean forward velocity, fell) of the most recent episodes.
-    pub recent_episodes: VecDeque<(f64, f64, bool)>,
+    /// The most recent finished episodes.
+    pub recent_episodes: EpisodeWindow,
 }
 
 /// A training checkpoint. The policy snapshot comes first so that `actor eval` can
@@ -127,14 +124,14 @@ pub fn run_name(run_dir: &Path) -> String {
 }
 
 fn window_stats(p: &Progress) -> (Option<f64>, Option<f64>, Option<f64>) {
-    let n = p.recent_episodes.len();
-    if n == 0 {
-        return (None, None, None);
+    match p.recent_episodes.stats() {
+        Some(s) => (
+            Some(s.mean_return),
+            Some(s.mean_forward_velocity),
+            Some(s.fall_rate),
+        ),
+        None => (None, None, None),
     }
-    let r = p.recent_episodes.iter().map(|e| e.0).sum::<f64>() / n as f64;
-    let v = p.recent_episodes.iter().map(|e| e.1).sum::<f64>() / n as f64;
-    let f = p.recent_episodes.iter().filter(|e| e.2).count() as f64 / n as f64;
-    (Some(r), Some(v), Some(f))
 }
 
 fn fmt_opt(x: Option<f64>, prec: usize) -> String {
@@ -378,14 +375,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             };
             match chunk.validate(&expect) {
                 Ok(view) => {
-                    let h = chunk.header();
-                    buffer.push(
-                        &view,
-                        h.episodes_finished as u64,
-                        h.falls as u64,
-                        h.sum_episode_return,
-                        h.sum_episode_forward_velocity,
-                    );
+                    buffer.push(&view);
                     last_progress = Instant::now();
                 }
                 Err(e) if e.is_stale() => progress.stale_chunks_dropped += 1,
@@ -411,17 +401,8 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         progress.env_steps += buffer.len() as u64;
 
         // ---- bookkeeping: episodes, metrics, progress, checkpoint ----
-        let ep = buffer.episodes;
-        if ep.episodes > 0 {
-            // chunk headers carry sums; spread them evenly over the finished episodes
-            let r = ep.sum_return / ep.episodes as f64;
-            let v = ep.sum_forward_velocity / ep.episodes as f64;
-            for k in 0..ep.episodes {
-                progress.recent_episodes.push_back((r, v, k < ep.falls));
-                if progress.recent_episodes.len() > EPISODE_WINDOW {
-                    progress.recent_episodes.pop_front();
-                }
-            }
+        for e in &buffer.episodes {
+            progress.recent_episodes.push(e);
         }
         let (mean_return, mean_vel, fall_rate) = window_stats(&progress);
         if first_return.is_none() {
@@ -435,7 +416,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             env_steps: progress.env_steps,
             wall_time_s: progress.wall_time_s,
             steps_per_sec,
-            episodes: ep.episodes,
+            episodes: buffer.episodes.len() as u64,
             mean_return,
             mean_forward_velocity: mean_vel,
             fall_rate,
