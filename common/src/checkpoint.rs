@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 /// Magic bytes at the start of every checkpoint.
 pub const MAGIC: [u8; 8] = *b"GO1TRPO\0";
 /// Current format version; bump it whenever the checkpointed types change shape.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// Size of the fixed header in bytes.
 pub const HEADER_LEN: usize = 8 + 4 + 8 + 4;
 

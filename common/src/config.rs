@@ -192,6 +192,16 @@ pub struct TrpoConfig {
     /// value, 1 = the whole batch); g, the surrogate and the line-search KL always use the
     /// whole batch.
     pub fisher_subsample: usize,
+    /// How the KL of eq. 3 is averaged. `false`: the KL of the 12-dimensional Gaussians (a
+    /// sum over action dimensions), averaged over the batch. `true`: also averaged over the
+    /// action dimensions, as sb3-contrib's TRPO does (`kl_divergence(...).mean()` over a
+    /// batch × action-dimension array): then δ = 0.01 bounds the per-dimension KL, the summed
+    /// KL may reach act_dim · δ, and the Fisher and the CG damping are in the same per-
+    /// dimension units (see README, "where we differ").
+    pub kl_mean_over_action_dims: bool,
+    /// Factor by which the line search shrinks the step after a rejected candidate (the
+    /// classic TRPO halving 0.5; sb3-contrib uses 0.8).
+    pub line_search_shrink: f64,
 }
 
 impl Default for TrpoConfig {
@@ -207,6 +217,8 @@ impl Default for TrpoConfig {
             iterations: 5000,
             normalize_advantages: true,
             fisher_subsample: 5,
+            kl_mean_over_action_dims: false,
+            line_search_shrink: 0.5,
         }
     }
 }
@@ -444,6 +456,12 @@ impl Config {
         }
         count("trpo.iterations", t.iterations)?;
         count("trpo.fisher_subsample", t.fisher_subsample)?;
+        if !(t.line_search_shrink > 0.0 && t.line_search_shrink < 1.0) {
+            return Err(bad(
+                "trpo.line_search_shrink",
+                format!("must lie in (0, 1), got {}", t.line_search_shrink),
+            ));
+        }
         let v = &self.value;
         if v.hidden.is_empty() || v.hidden.contains(&0) {
             return Err(bad(
@@ -524,6 +542,12 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("trpo.fisher_subsample"), "{e}");
+        for bad in ["0.0", "1.0", "-0.5"] {
+            let e = parse(&format!("[trpo]\nline_search_shrink = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("trpo.line_search_shrink"), "{e}");
+        }
         assert_eq!(
             parse("[trpo]\nfisher_subsample = 1\n")
                 .unwrap()

@@ -3,6 +3,15 @@
 //! search that accepts θ_old + 2^{−k} β x only if the surrogate improves and the measured
 //! mean KL(π_old ‖ π_θ) ≤ δ (eq. 3). If no candidate passes, θ_old is restored exactly.
 //!
+//! The step length 2^{−k} above is the default shrink 0.5; `trpo.line_search_shrink` sets it.
+//!
+//! **Which KL.** With `trpo.kl_mean_over_action_dims = false` the KL of eq. 3 is that of the
+//! act_dim-dimensional Gaussians (summed over dimensions), averaged over the batch. With
+//! `true` it is also averaged over the action dimensions (sb3-contrib's convention): the
+//! constraint, the measured KL of the line search and the Fisher all carry the factor
+//! 1/act_dim, while the CG damping is added in those units. That is the same step as the
+//! summed KL with δ · act_dim and damping · act_dim (tested).
+//!
 //! The Fisher-vector products inside CG use every `trpo.fisher_subsample`-th state (see
 //! `fvp`); g, the surrogate and the line-search KL use the whole batch. Each line-search
 //! candidate costs one forward pass; π_old's means come from the pass that computed g.
@@ -26,7 +35,8 @@ pub struct TrpoStats {
     pub improvement: f64,
     /// gᵀ(β x): the improvement predicted by the linear model for the full step.
     pub expected_improvement: f64,
-    /// Measured mean KL(π_old ‖ π_new) of the returned parameters (0 if rejected).
+    /// Measured mean KL(π_old ‖ π_new) of the returned parameters (0 if rejected), in the
+    /// units of the constraint (per action dimension with `kl_mean_over_action_dims`).
     pub kl: f64,
     /// Measured mean KL of the full step β x (how far the quadratic model was off).
     pub full_step_kl: f64,
@@ -104,26 +114,33 @@ pub fn trpo_step(
         return stats;
     }
 
+    // The KL of eq. 3 is divided by this (see the module docs).
+    let kl_div = if cfg.kl_mean_over_action_dims {
+        policy.act_dim() as f64
+    } else {
+        1.0
+    };
+
     // Step 2: F x = g by CG from zero, F damped.
     let mut x = vec![0.0; n_params];
     let mut fx = vec![0.0; n_params];
     let x_f_x = {
         let k = cfg.fisher_subsample;
         let mut fisher = if k == 1 {
-            Fisher::from_forward(policy, &old, std::mem::take(&mut tape), cfg.cg_damping)
+            Fisher::from_forward(policy, &old, std::mem::take(&mut tape), 0.0)
         } else {
-            Fisher::subsampled(policy, &old, batch.obs, cfg.cg_damping, k)
+            Fisher::subsampled(policy, &old, batch.obs, 0.0, k)
         };
-        let cg = conjugate_gradient(
-            |v, o| fisher.apply(v, o),
-            &g,
-            &mut x,
-            cfg.cg_iterations,
-            1e-10,
-        );
+        let mut damped = |v: &[f64], o: &mut [f64]| {
+            fisher.apply(v, o);
+            for (oi, vi) in o.iter_mut().zip(v) {
+                *oi = *oi / kl_div + cfg.cg_damping * vi;
+            }
+        };
+        let cg = conjugate_gradient(&mut damped, &g, &mut x, cfg.cg_iterations, 1e-10);
         stats.cg_iterations = cg.iterations;
         stats.cg_residual = cg.residual_sq.sqrt();
-        fisher.apply(&x, &mut fx);
+        damped(&x, &mut fx);
         if k == 1 {
             tape = fisher.into_tape();
         }
@@ -154,7 +171,7 @@ pub fn trpo_step(
             .map(|((l, o), a)| (l - o).exp() * a)
             .sum::<f64>()
             / n as f64;
-        let kl = mean_kl(old_mean.as_ref(), old_log_std, mean, log_std);
+        let kl = mean_kl(old_mean.as_ref(), old_log_std, mean, log_std) / kl_div;
         if k == 0 {
             stats.full_step_kl = kl;
         }
@@ -168,7 +185,7 @@ pub fn trpo_step(
             stats.entropy = policy.entropy(params);
             return stats;
         }
-        frac *= 0.5;
+        frac *= cfg.line_search_shrink;
     }
     params.copy_from_slice(&old);
     stats
@@ -306,6 +323,92 @@ mod tests {
             }
         }
         assert!(overshoots > 0, "the test never exercised a KL rejection");
+    }
+
+    #[test]
+    fn kl_per_action_dim_is_the_summed_kl_with_scaled_delta_and_damping() {
+        let act_dim = 3.0; // the fixture's policy
+        let mut accepted = 0;
+        for seed in 0..10 {
+            let mut f = fixture(200 + seed, 48);
+            f.old_logp = on_policy_logp(&f);
+            for fisher_subsample in [1, 4] {
+                let per_dim = TrpoConfig {
+                    kl_mean_over_action_dims: true,
+                    fisher_subsample,
+                    ..TrpoConfig::default()
+                };
+                let summed = TrpoConfig {
+                    max_kl: per_dim.max_kl * act_dim,
+                    cg_damping: per_dim.cg_damping * act_dim,
+                    kl_mean_over_action_dims: false,
+                    ..per_dim.clone()
+                };
+                let mut a = f.params.clone();
+                let mut b = f.params.clone();
+                let sa = trpo_step(&f.policy, &mut a, &f.batch(), &per_dim);
+                let sb = trpo_step(&f.policy, &mut b, &f.batch(), &summed);
+                assert_eq!(sa.accepted, sb.accepted);
+                assert_eq!(sa.line_search_steps, sb.line_search_steps);
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1e-9 * (1.0 + y.abs()), "{x} vs {y}");
+                }
+                if sa.accepted {
+                    accepted += 1;
+                    // the reported KL is per dimension and within δ; the summed one within act_dim·δ
+                    assert!(sa.kl <= per_dim.max_kl);
+                    assert!((sa.kl * act_dim - sb.kl).abs() < 1e-9);
+                    let mut t0 = Tape::default();
+                    let mut t1 = Tape::default();
+                    let (n0, l0) = f.policy.split(&f.params);
+                    let (n1, l1) = f.policy.split(&a);
+                    let m0 = f.policy.mlp().forward(n0, f.obs.as_ref(), &mut t0);
+                    let m1 = f.policy.mlp().forward(n1, f.obs.as_ref(), &mut t1);
+                    let summed_kl = mean_kl(m0, l0, m1, l1);
+                    assert!((summed_kl / act_dim - sa.kl).abs() < 1e-12);
+                }
+            }
+        }
+        assert!(
+            accepted > 10,
+            "too few accepted steps to compare: {accepted}"
+        );
+    }
+
+    #[test]
+    fn line_search_shrink_sets_the_candidate_lengths() {
+        // Large δ, no damping: the full step overshoots the KL limit and the search backs
+        // off. Candidate k has length shrink^k · ‖β x‖, with β x the same for both shrinks.
+        let mut backed_off = 0;
+        for seed in 0..20 {
+            let mut f = fixture(300 + seed, 32);
+            f.old_logp = on_policy_logp(&f);
+            let full_len = |shrink: f64| {
+                let cfg = TrpoConfig {
+                    max_kl: 2.0,
+                    cg_damping: 0.0,
+                    line_search_shrink: shrink,
+                    line_search_steps: 40,
+                    ..TrpoConfig::default()
+                };
+                let mut p = f.params.clone();
+                let st = trpo_step(&f.policy, &mut p, &f.batch(), &cfg);
+                assert!(st.accepted);
+                let k = st.line_search_steps as i32 - 1;
+                (st.step_norm / shrink.powi(k), k)
+            };
+            let (a, ka) = full_len(0.5);
+            let (b, kb) = full_len(0.8);
+            assert!((a - b).abs() < 1e-9 * a, "{a} vs {b}");
+            if ka > 0 && kb > 0 {
+                backed_off += 1;
+                assert!(
+                    kb >= ka,
+                    "a gentler shrink needs at least as many candidates"
+                );
+            }
+        }
+        assert!(backed_off > 0, "the test never exercised a back-off");
     }
 
     #[test]
