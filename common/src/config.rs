@@ -36,6 +36,17 @@ pub enum ActionMode {
     PriorOnly,
 }
 
+/// Weight initialization of a network (biases start at 0 either way).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NetInit {
+    /// Uniform, He-scaled hidden layers; output layer of unit variance times its gain.
+    HeUniform,
+    /// Orthogonal matrices: gain √2 on the ReLU hidden layers, the output gain on the last
+    /// (0.01 for the policy mean, 1 for the value), as sb3 and rsl_rl initialize.
+    Orthogonal,
+}
+
 /// Contact model candidates (see README for the measured trade-off).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -135,6 +146,8 @@ pub struct PolicyConfig {
     pub init_log_std: f64,
     /// Append sin and cos of the prior phase to the state (not in the paper).
     pub phase_in_state: bool,
+    /// Weight initialization of the mean network (output gain 0.01).
+    pub init: NetInit,
 }
 
 impl Default for PolicyConfig {
@@ -145,6 +158,7 @@ impl Default for PolicyConfig {
             hidden: vec![128, 128],
             init_log_std: (0.2f64).ln(),
             phase_in_state: false,
+            init: NetInit::HeUniform,
         }
     }
 }
@@ -231,6 +245,8 @@ pub struct ValueConfig {
     pub learning_rate: f64,
     pub epochs: usize,
     pub minibatch: usize,
+    /// Weight initialization of the value network (output gain 1).
+    pub init: NetInit,
 }
 
 impl Default for ValueConfig {
@@ -240,6 +256,7 @@ impl Default for ValueConfig {
             learning_rate: 3e-4,
             epochs: 5,
             minibatch: 64,
+            init: NetInit::HeUniform,
         }
     }
 }

@@ -4,7 +4,7 @@
 //! so a TRPO step on the whole vector updates log σ too (Sec. III-D: "learned standard
 //! deviation σ", Δa ~ N(μ_θ(s), diag(σ²))).
 
-use crate::config::PolicyConfig;
+use crate::config::{NetInit, PolicyConfig};
 use crate::mlp::{Mlp, Workspace};
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -96,7 +96,21 @@ impl GaussianPolicy {
     /// Deterministic init: MLP with output layer scaled by 0.01 (the residual starts near
     /// zero), log σ = `init_log_std` everywhere.
     pub fn init<R: Rng + ?Sized>(&self, rng: &mut R, init_log_std: f64) -> Vec<f64> {
-        let mut p = self.mean.init(rng, 0.01);
+        self.init_with(rng, init_log_std, NetInit::HeUniform)
+    }
+
+    /// [`GaussianPolicy::init`] with the mean network initialized by `init` (output gain
+    /// 0.01 either way).
+    pub fn init_with<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        init_log_std: f64,
+        init: NetInit,
+    ) -> Vec<f64> {
+        let mut p = match init {
+            NetInit::HeUniform => self.mean.init(rng, 0.01),
+            NetInit::Orthogonal => self.mean.init_orthogonal(rng, 0.01),
+        };
         p.extend(std::iter::repeat_n(init_log_std, self.act_dim()));
         p
     }

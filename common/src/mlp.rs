@@ -87,6 +87,30 @@ fn sum(x: &[f64]) -> f64 {
     acc.iter().sum::<f64>() + rest
 }
 
+/// `cols` orthonormal columns of length `rows` (column-major), from a standard Gaussian
+/// matrix by modified Gram–Schmidt, applied twice for accuracy.
+fn orthonormal_columns<R: Rng + ?Sized>(rng: &mut R, rows: usize, cols: usize) -> Vec<f64> {
+    assert!(rows >= cols);
+    let mut q: Vec<f64> = (0..rows * cols)
+        .map(|_| rng.sample::<f64, _>(rand_distr::StandardNormal))
+        .collect();
+    for j in 0..cols {
+        for _ in 0..2 {
+            for k in 0..j {
+                let (done, cur) = q.split_at_mut(j * rows);
+                let qk = &done[k * rows..(k + 1) * rows];
+                let qj = &mut cur[..rows];
+                let d: f64 = qk.iter().zip(qj.iter()).map(|(a, b)| a * b).sum();
+                qj.iter_mut().zip(qk).for_each(|(b, a)| *b -= d * a);
+            }
+        }
+        let qj = &mut q[j * rows..(j + 1) * rows];
+        let norm = qj.iter().map(|v| v * v).sum::<f64>().sqrt();
+        qj.iter_mut().for_each(|v| *v /= norm);
+    }
+    q
+}
+
 impl Mlp {
     /// `input → hidden[0] → … → output`. `hidden` may be empty (a linear map).
     pub fn new(input: usize, hidden: &[usize], output: usize) -> Self {
@@ -152,6 +176,37 @@ impl Mlp {
             };
             for v in &mut p[w] {
                 *v = rng.random_range(-1.0..=1.0) * bound;
+            }
+        }
+        p
+    }
+
+    /// Orthogonal initialization from `rng`: each weight matrix is the orthonormal factor of
+    /// a Gaussian matrix (orthonormal columns when fan_in ≥ fan_out, rows otherwise; Gram–
+    /// Schmidt, i.e. QR with a positive diagonal), times √2 on hidden layers and
+    /// `output_gain` on the output layer; biases zero.
+    pub fn init_orthogonal<R: Rng + ?Sized>(&self, rng: &mut R, output_gain: f64) -> Vec<f64> {
+        let mut p = vec![0.0; self.num_params()];
+        for l in 0..self.num_layers() {
+            let (w, _) = self.layer_ranges(l);
+            let (fi, fo) = (self.sizes[l], self.sizes[l + 1]);
+            let gain = if l + 1 == self.num_layers() {
+                output_gain
+            } else {
+                std::f64::consts::SQRT_2
+            };
+            let (rows, cols) = (fi.max(fo), fi.min(fo));
+            let q = orthonormal_columns(rng, rows, cols);
+            // W[i, j] at i + j * fi (column-major fan_in × fan_out)
+            for i in 0..fi {
+                for j in 0..fo {
+                    let v = if fi >= fo {
+                        q[i + j * rows]
+                    } else {
+                        q[j + i * rows]
+                    };
+                    p[w.start + i + j * fi] = gain * v;
+                }
             }
         }
         p
@@ -482,6 +537,45 @@ mod tests {
             (lhs - rhs).abs() < 1e-10 * (1.0 + lhs.abs()),
             "{lhs} vs {rhs}"
         );
+    }
+
+    #[test]
+    fn orthogonal_init_gives_scaled_orthonormal_weight_matrices() {
+        // 5 → 8 (fan_in < fan_out: orthonormal rows), 8 → 8, 8 → 3 (orthonormal columns)
+        let mlp = Mlp::new(5, &[8, 8], 3);
+        let p = mlp.init_orthogonal(&mut ChaCha8Rng::seed_from_u64(3), 0.01);
+        assert_eq!(
+            p,
+            mlp.init_orthogonal(&mut ChaCha8Rng::seed_from_u64(3), 0.01)
+        );
+        for l in 0..3 {
+            let (wr, br) = mlp.layer_ranges(l);
+            assert!(p[br].iter().all(|&b| b == 0.0));
+            let (fi, fo) = (mlp.sizes()[l], mlp.sizes()[l + 1]);
+            let gain = if l == 2 {
+                0.01
+            } else {
+                std::f64::consts::SQRT_2
+            };
+            let w = |i: usize, j: usize| p[wr.start + i + j * fi] / gain;
+            // Gram matrix of the shorter side is the identity
+            let (n, m) = (fi.min(fo), fi.max(fo));
+            for a in 0..n {
+                for b in 0..n {
+                    let g: f64 = (0..m)
+                        .map(|k| {
+                            if fi >= fo {
+                                w(k, a) * w(k, b)
+                            } else {
+                                w(a, k) * w(b, k)
+                            }
+                        })
+                        .sum();
+                    let expect = if a == b { 1.0 } else { 0.0 };
+                    assert!((g - expect).abs() < 1e-12, "layer {l} ({a},{b}): {g}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -11,7 +11,7 @@ use crate::gae::{Transitions, gae, normalize_advantages};
 use crate::surrogate::{PolicyBatch, log_probs};
 use crate::trpo::{TrpoStats, trpo_step};
 use crate::value_fit::{ValueFitStats, fit_value_from};
-use common::config::{Config, TrpoConfig, ValueConfig};
+use common::config::{Config, NetInit, TrpoConfig, ValueConfig};
 use common::gaussian::GaussianPolicy;
 use common::mlp::{Mlp, Tape};
 use common::normalizer::RunningNorm;
@@ -143,8 +143,11 @@ impl Learner {
         let policy = GaussianPolicy::from_config(obs_dim, act_dim, &cfg.policy);
         let value = Mlp::new(obs_dim, &cfg.value.hidden, 1);
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed);
-        let policy_params = policy.init(&mut rng, cfg.policy.init_log_std);
-        let value_params = value.init(&mut rng, 1.0);
+        let policy_params = policy.init_with(&mut rng, cfg.policy.init_log_std, cfg.policy.init);
+        let value_params = match cfg.value.init {
+            NetInit::HeUniform => value.init(&mut rng, 1.0),
+            NetInit::Orthogonal => value.init_orthogonal(&mut rng, 1.0),
+        };
         let state = LearnerState {
             iteration: 0,
             value_adam: Adam::new(value_params.len(), cfg.value.learning_rate),
