@@ -381,11 +381,23 @@ def report(a):
         "missing": missing,
     }
     with open(os.path.join(a.out, "results.json"), "w") as f:
-        json.dump(nan_to_none(r), f, indent=1, allow_nan=False)
+        json.dump(relative_paths(nan_to_none(r)), f, indent=1, allow_nan=False)
         f.write("\n")
     with open(os.path.join(a.out, "results.md"), "w") as f:
         f.write(markdown(r))
     return 0
+
+
+def relative_paths(x):
+    """Absolute paths become relative to the repository root (the working directory), so
+    committed results name no directory of the machine they were made on."""
+    if isinstance(x, str) and os.path.isabs(x) and os.path.exists(os.path.dirname(x)):
+        return os.path.relpath(x, os.getcwd())
+    if isinstance(x, dict):
+        return {k: relative_paths(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [relative_paths(v) for v in x]
+    return x
 
 
 def nan_to_none(x):
