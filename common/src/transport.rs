@@ -127,6 +127,7 @@ impl RunNames {
         let name = NodeName::new(&self.name(what)).map_err(ipc_err("node name"))?;
         NodeBuilder::new()
             .name(&name)
+            .config(node_config())
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
             .map_err(ipc_err("create node"))
@@ -253,18 +254,42 @@ fn wait_once(listener: &Listener<Ipc>, timeout: Duration) -> Result<Woke, IpcErr
     }
 }
 
-/// Removes the stale resources (shared memory, ports, node entries) of every dead iceoryx2 node
-/// on this machine, e.g. of a learner or actor killed with SIGKILL. Call it at learner start.
-/// Returns how many dead nodes were cleaned and how many could not be.
-pub fn cleanup_dead_nodes() -> Result<(u64, u64), IpcError> {
+/// iceoryx2's global config with its machine-wide dead-node sweeps turned off: by default every
+/// node creation and destruction removes the stale resources of *every* dead node on the machine,
+/// other programs' and other runs' included. What stays on is the sweep of dead nodes inside a
+/// service when it is opened, which only touches this run's services; the rest is done by
+/// [`cleanup_dead_nodes`], limited to the run.
+fn node_config() -> &'static Config {
+    static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
+    CONFIG.get_or_init(|| {
+        let mut c = Config::global_config().clone();
+        c.global.node.cleanup_dead_nodes_on_creation = false;
+        c.global.node.cleanup_dead_nodes_on_destruction = false;
+        c
+    })
+}
+
+/// Removes the stale resources (shared memory, ports, node entries) of the dead iceoryx2 nodes of
+/// run `run` only (nodes named `go1trpo/<run>/…`), e.g. of a learner or actor of this run killed
+/// with SIGKILL. Nodes of other runs and other programs are left alone. The learner calls it at
+/// start and whenever one of its actors died. Returns how many dead nodes were cleaned and how
+/// many could not be.
+pub fn cleanup_dead_nodes(run: &str) -> Result<(u64, u64), IpcError> {
     quiet_logs();
+    let names = RunNames::new(run)?;
     let mut cleaned = 0;
     let mut failed = 0;
-    Node::<Ipc>::list(Config::global_config(), |state| {
+    Node::<Ipc>::list(node_config(), |state| {
         if let NodeState::Dead(view) = state {
-            match view.blocking_remove_stale_resources(Duration::from_secs(1)) {
-                Ok(()) => cleaned += 1,
-                Err(_) => failed += 1,
+            let ours = view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str().starts_with(&names.prefix));
+            if ours {
+                match view.blocking_remove_stale_resources(Duration::from_secs(1)) {
+                    Ok(()) => cleaned += 1,
+                    Err(_) => failed += 1,
+                }
             }
         }
         CallbackProgression::Continue

@@ -183,13 +183,23 @@ fn late_actor_process_gets_latest_weights_and_chunks_come_back() {
 fn killed_actor_is_seen_dead_and_its_resources_are_cleaned() {
     let run = run_name("kill");
     let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    // a second run whose dead actor must survive the first run's cleanup
+    let other_run = run_name("kill-other");
+    let other = LearnerPorts::open(&other_run, weights_layout(), max_chunk()).unwrap();
+    let wait_ready = |child: &mut std::process::Child| {
+        let mut out = BufReader::new(child.stdout.take().unwrap());
+        let mut line = String::new();
+        while !line.contains("READY") {
+            line.clear();
+            assert!(out.read_line(&mut line).unwrap() > 0, "child ended early");
+        }
+    };
     let mut child = spawn_child("hang", &run);
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    while !line.contains("READY") {
-        line.clear();
-        assert!(out.read_line(&mut line).unwrap() > 0, "child ended early");
-    }
+    wait_ready(&mut child);
+    let mut other_child = spawn_child("hang", &other_run);
+    wait_ready(&mut other_child);
+    other_child.kill().unwrap();
+    other_child.wait().unwrap();
     let alive = learner.actor_nodes().unwrap();
     assert_eq!(alive.len(), 1);
     assert!(alive[0].alive && alive[0].actor_id == 7 && alive[0].pid == child.id());
@@ -204,8 +214,8 @@ fn killed_actor_is_seen_dead_and_its_resources_are_cleaned() {
     assert_eq!(dead.len(), 1);
     assert!(!dead[0].alive, "a SIGKILLed actor must be reported dead");
 
-    let (cleaned, _failed) = cleanup_dead_nodes().unwrap();
-    assert!(cleaned >= 1);
+    let (cleaned, failed) = cleanup_dead_nodes(&run).unwrap();
+    assert_eq!((cleaned, failed), (1, 0));
     assert!(learner.actor_nodes().unwrap().is_empty());
     // The run still works after the cleanup: a new actor joins and sends.
     let mut actor = ActorPorts::open(&run, 8, max_chunk()).unwrap();
@@ -214,6 +224,12 @@ fn killed_actor_is_seen_dead_and_its_resources_are_cleaned() {
     actor.send_chunk(c).unwrap();
     let c = wait_valid_chunk(&learner, 1);
     assert_eq!(c.header().actor_id, 8);
+    // the other run's dead actor was touched neither by the cleanup nor by the creation of a new
+    // node (iceoryx2's machine-wide sweep is off); its own run's cleanup removes it
+    let o = other.actor_nodes().unwrap();
+    assert!(o.len() == 1 && !o[0].alive, "{o:?}");
+    assert_eq!(cleanup_dead_nodes(&other_run).unwrap(), (1, 0));
+    assert!(other.actor_nodes().unwrap().is_empty());
 }
 
 #[test]

@@ -86,7 +86,7 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
     std::fs::write(&cfg_path, toml::to_string(&cfg).map_err(|e| e.to_string())?)
         .map_err(|e| format!("{}: {e}", cfg_path.display()))?;
     let run = format!("bench-rollout-{}", std::process::id());
-    cleanup_dead_nodes().map_err(|e| e.to_string())?;
+    cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
     let ports = crate::runner::open_ports(&run, &cfg, learner.policy.num_params())?;
     let mut sup = Supervisor::new(

@@ -246,7 +246,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     std::fs::write(&shared_cfg, &cfg_text).map_err(|e| format!("{}: {e}", shared_cfg.display()))?;
 
     // ---- shared memory: clean up after dead processes, then open our ports ----
-    let (cleaned, _) = cleanup_dead_nodes().map_err(|e| e.to_string())?;
+    let (cleaned, _) = cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
     if cleaned > 0 {
         eprintln!("learner: removed stale shared-memory resources of {cleaned} dead node(s)");
     }

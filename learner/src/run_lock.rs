@@ -1,0 +1,90 @@
+//! One learner per run directory: an exclusive `flock(2)` on `DIR/learner.lock`, held
+//! for the life of the process. The kernel drops the lock when the process dies, however
+//! it dies (kill -9 included), so a stale lock never blocks a resume. The file keeps the
+//! holder's pid so that a refused learner can name it. The descriptor is close-on-exec,
+//! so the actor children never hold the lock.
+
+use std::fs::{File, OpenOptions};
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+
+/// Name of the lock file inside the run directory.
+pub const LOCK_FILE: &str = "learner.lock";
+
+/// The held lock; dropping it (or the process ending) releases it.
+#[derive(Debug)]
+pub struct RunLock {
+    path: PathBuf,
+    _file: File,
+}
+
+impl RunLock {
+    /// Takes the lock of run directory `dir` (which must exist) without waiting. Refuses,
+    /// naming the directory and the holder's pid, when another process holds it.
+    pub fn acquire(dir: &Path) -> Result<Self, String> {
+        let path = dir.join(LOCK_FILE);
+        let err = |what: &str, e: std::io::Error| format!("{}: {what}: {e}", path.display());
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| err("cannot open the lock file", e))?;
+        // SAFETY: flock(2) on a descriptor we own.
+        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if rc != 0 {
+            let e = std::io::Error::last_os_error();
+            if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+                let mut text = String::new();
+                let _ = file.read_to_string(&mut text);
+                let holder = match text.trim().parse::<u32>() {
+                    Ok(pid) => format!("pid {pid}"),
+                    Err(_) => "pid unknown".to_string(),
+                };
+                return Err(format!(
+                    "run directory {} is in use by another learner ({holder}; lock {}): stop it first or choose another --run-dir",
+                    dir.display(),
+                    path.display()
+                ));
+            }
+            return Err(err("cannot lock", e));
+        }
+        file.set_len(0)
+            .and_then(|_| file.seek(SeekFrom::Start(0)))
+            .and_then(|_| writeln!(file, "{}", std::process::id()))
+            .and_then(|_| file.flush())
+            .map_err(|e| err("cannot write the holder's pid", e))?;
+        Ok(Self { path, _file: file })
+    }
+
+    /// The lock file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn second_holder_is_refused_with_dir_and_pid_and_release_frees_it() {
+        let dir = std::env::temp_dir().join(format!("go1trpo-lock-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let first = RunLock::acquire(&dir).unwrap();
+        let text = std::fs::read_to_string(first.path()).unwrap();
+        assert_eq!(text.trim(), std::process::id().to_string());
+        // flock locks belong to the open file, so a second open in the same process
+        // conflicts just as another process would
+        let e = RunLock::acquire(&dir).unwrap_err();
+        assert!(e.contains(&dir.display().to_string()), "{e}");
+        assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
+        drop(first);
+        let again = RunLock::acquire(&dir).unwrap();
+        drop(again);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
