@@ -8,6 +8,7 @@ pub mod gae;
 pub mod metrics;
 pub mod plot;
 pub mod rollout_buffer;
+pub mod run_lock;
 pub mod runner;
 pub mod supervisor;
 pub mod surrogate;

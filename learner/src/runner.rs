@@ -233,6 +233,11 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             .unwrap_or(1)
     });
     std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
+    // one learner per run directory, from here until the process ends
+    let _lock = crate::run_lock::RunLock::acquire(run_dir)?;
+    if !args.resume && ckpt_path.exists() {
+        return Err(format!("{} already holds a checkpoint", run_dir.display()));
+    }
     let run = run_name(run_dir);
 
     // ---- publish the config for actors ----
