@@ -56,6 +56,7 @@ pub struct TrainedPolicy {
 pub fn load_policy(checkpoint: &Path) -> Result<(Config, TrainedPolicy), String> {
     let snap: PolicySnapshot =
         common::checkpoint::load_prefix(checkpoint).map_err(|e| e.to_string())?;
+    snap.validate(checkpoint)?;
     let cfg = snap.config;
     let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
     if snap.policy_params.len() != policy.num_params() {

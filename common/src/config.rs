@@ -6,6 +6,11 @@
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// Most hidden layers a network may have.
+pub const MAX_HIDDEN_LAYERS: usize = 8;
+/// Largest hidden layer.
+pub const MAX_LAYER_SIZE: usize = 4096;
+
 /// Why a config file was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -327,7 +332,9 @@ impl Config {
         }
     }
 
-    fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+    /// The rules every config obeys, whether it comes from a TOML file or from a checkpoint;
+    /// `file` names the source in errors.
+    pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
         let bad = |key: &str, message: String| ConfigError::Invalid {
             file: file.to_path_buf(),
             key: key.to_string(),
@@ -409,10 +416,16 @@ impl Config {
         }
         let pol = &self.policy;
         pos("policy.alpha", pol.alpha)?;
-        if pol.hidden.is_empty() || pol.hidden.contains(&0) {
+        if pol.hidden.is_empty()
+            || pol.hidden.len() > MAX_HIDDEN_LAYERS
+            || pol.hidden.iter().any(|&h| h == 0 || h > MAX_LAYER_SIZE)
+        {
             return Err(bad(
                 "policy.hidden",
-                "needs at least one layer, each of size >= 1".into(),
+                format!(
+                    "needs 1 to {MAX_HIDDEN_LAYERS} layers, each of size 1 to {MAX_LAYER_SIZE}, got {:?}",
+                    pol.hidden
+                ),
             ));
         }
         if !pol.init_log_std.is_finite() || pol.init_log_std.abs() > 5.0 {
@@ -445,10 +458,16 @@ impl Config {
         count("trpo.iterations", t.iterations)?;
         count("trpo.fisher_subsample", t.fisher_subsample)?;
         let v = &self.value;
-        if v.hidden.is_empty() || v.hidden.contains(&0) {
+        if v.hidden.is_empty()
+            || v.hidden.len() > MAX_HIDDEN_LAYERS
+            || v.hidden.iter().any(|&h| h == 0 || h > MAX_LAYER_SIZE)
+        {
             return Err(bad(
                 "value.hidden",
-                "needs at least one layer, each of size >= 1".into(),
+                format!(
+                    "needs 1 to {MAX_HIDDEN_LAYERS} layers, each of size 1 to {MAX_LAYER_SIZE}, got {:?}",
+                    v.hidden
+                ),
             ));
         }
         pos("value.learning_rate", v.learning_rate)?;

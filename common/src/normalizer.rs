@@ -43,6 +43,36 @@ impl RunningNorm {
         self.mean.len()
     }
 
+    /// Checks a normalizer read from a file: `dim` features, as many M2 sums as means,
+    /// the clip of `cfg`, finite means, finite non-negative M2 and an empty state when the
+    /// count is 0.
+    pub fn check(&self, dim: usize, cfg: &NormConfig) -> Result<(), String> {
+        if self.mean.len() != dim || self.m2.len() != dim {
+            return Err(format!(
+                "observation normalizer has {} means and {} variance sums, the config's observation needs {dim}",
+                self.mean.len(),
+                self.m2.len()
+            ));
+        }
+        if self.enabled != cfg.enabled || self.clip != cfg.clip {
+            return Err(format!(
+                "observation normalizer (enabled {}, clip {}) differs from its config (enabled {}, clip {})",
+                self.enabled, self.clip, cfg.enabled, cfg.clip
+            ));
+        }
+        if self.mean.iter().any(|m| !m.is_finite())
+            || self.m2.iter().any(|v| !v.is_finite() || *v < 0.0)
+        {
+            return Err("observation normalizer holds non-finite or negative statistics".into());
+        }
+        if self.count == 0
+            && (self.mean.iter().any(|&m| m != 0.0) || self.m2.iter().any(|&v| v != 0.0))
+        {
+            return Err("observation normalizer has statistics but a count of 0".into());
+        }
+        Ok(())
+    }
+
     pub fn count(&self) -> u64 {
         self.count
     }

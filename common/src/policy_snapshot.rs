@@ -3,9 +3,11 @@
 //! checkpoint, so `actor eval` reads a training checkpoint without knowing the learner's
 //! state (see [`crate::checkpoint::load_prefix`]).
 
-use crate::config::Config;
+use crate::config::{Config, ConfigError};
+use crate::msg::mlp_param_count;
 use crate::normalizer::RunningNorm;
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicySnapshot {
@@ -20,6 +22,36 @@ pub struct PolicySnapshot {
 }
 
 impl PolicySnapshot {
+    /// Checks a snapshot read from `file` (a checkpoint that passed its checksum): the
+    /// embedded config by the rules of a config file, then the policy parameters and the
+    /// normalizer against the sizes that config gives. The config comes first: the sizes
+    /// are meaningless, and building networks may fail, before it is known to be valid.
+    pub fn validate(&self, file: &Path) -> Result<(), String> {
+        let at = |what: String| format!("checkpoint {}: {what}", file.display());
+        self.config.validate(file).map_err(|e| match e {
+            ConfigError::Invalid { key, message, .. } => {
+                at(format!("embedded config: key `{key}`: {message}"))
+            }
+            other => at(format!("embedded config: {other}")),
+        })?;
+        let cfg = &self.config;
+        let (obs, act) = (cfg.obs_dim(), cfg.act_dim());
+        let mut sizes = vec![obs];
+        sizes.extend(&cfg.policy.hidden);
+        sizes.push(act);
+        let need = mlp_param_count(&sizes) + act;
+        if self.policy_params.len() != need {
+            return Err(at(format!(
+                "{} policy parameters, the config's network {sizes:?} with {act} log σ has {need}",
+                self.policy_params.len()
+            )));
+        }
+        if self.policy_params.iter().any(|p| !p.is_finite()) {
+            return Err(at("policy parameters are not all finite".into()));
+        }
+        self.obs_norm.check(obs, &cfg.obs_norm).map_err(at)
+    }
+
     /// The per-feature σ the actors divide by: exactly what `RunningNorm::normalize_into`
     /// uses, so that actor and learner normalize bit for bit alike.
     pub fn obs_std(norm: &RunningNorm) -> Vec<f64> {

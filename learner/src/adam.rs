@@ -28,6 +28,35 @@ impl Adam {
         }
     }
 
+    /// Checks a state read from a file against a network of `num_params` parameters:
+    /// both moment vectors of that length, finite, v ≥ 0, and usable hyperparameters.
+    pub fn check(&self, num_params: usize) -> Result<(), String> {
+        if self.m.len() != num_params || self.v.len() != num_params {
+            return Err(format!(
+                "Adam moments have lengths {} and {}, the value net has {num_params} parameters",
+                self.m.len(),
+                self.v.len()
+            ));
+        }
+        if self.m.iter().any(|x| !x.is_finite())
+            || self.v.iter().any(|x| !x.is_finite() || *x < 0.0)
+        {
+            return Err("Adam moments are not all finite (or a second moment is negative)".into());
+        }
+        let unit = |b: f64| (0.0..1.0).contains(&b);
+        if !(self.lr.is_finite() && self.lr > 0.0)
+            || !unit(self.beta1)
+            || !unit(self.beta2)
+            || !(self.eps.is_finite() && self.eps > 0.0)
+        {
+            return Err(format!(
+                "Adam hyperparameters out of range (lr {}, beta1 {}, beta2 {}, eps {})",
+                self.lr, self.beta1, self.beta2, self.eps
+            ));
+        }
+        Ok(())
+    }
+
     /// θ ← θ − lr · m̂ / (sqrt(v̂) + ε), minimizing.
     pub fn step(&mut self, params: &mut [f64], grad: &[f64]) {
         assert_eq!(params.len(), self.m.len());

@@ -3,6 +3,7 @@ pub mod adam;
 pub mod bench;
 pub mod bench_rollout;
 pub mod cg;
+pub mod checkpoint_check;
 pub mod fvp;
 pub mod gae;
 pub mod metrics;

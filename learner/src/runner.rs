@@ -176,17 +176,10 @@ pub fn open_ports(run: &str, cfg: &Config, n_params: usize) -> Result<LearnerPor
     .map_err(|e| e.to_string())
 }
 
-/// Load and cross-check a training checkpoint.
+/// Load a training checkpoint and validate its content (see `checkpoint_check`).
 pub fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
     let ck: TrainCheckpoint = checkpoint::load(path).map_err(|e| e.to_string())?;
-    if ck.policy.policy_params != ck.learner.policy_params
-        || ck.policy.obs_norm != ck.learner.obs_norm
-    {
-        return Err(format!(
-            "checkpoint {}: policy snapshot and learner state disagree",
-            path.display()
-        ));
-    }
+    crate::checkpoint_check::validate(path, &ck)?;
     Ok(ck)
 }
 

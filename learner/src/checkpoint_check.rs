@@ -1,0 +1,165 @@
+//! Validation of a training checkpoint's content. The file format (magic, version,
+//! length, CRC) only proves that the bytes are the ones written; a checkpoint written by
+//! another build, or edited and re-checksummed, can still carry a config that a config
+//! file would be refused for, or state vectors that do not fit the networks. Everything
+//! is checked here before any network is built from it.
+
+use crate::runner::TrainCheckpoint;
+use common::msg::mlp_param_count;
+use std::path::Path;
+
+/// Checks `ck`, read from `path`: the policy snapshot (embedded config by the config-file
+/// rules, policy parameters, normalizer), then the learner state (value parameters, Adam
+/// moments, normalizer) against the sizes the config gives, and the counters against
+/// each other. Errors name the file and the problem.
+pub fn validate(path: &Path, ck: &TrainCheckpoint) -> Result<(), String> {
+    ck.policy.validate(path)?;
+    let at = |what: String| format!("checkpoint {}: {what}", path.display());
+    let cfg = &ck.policy.config;
+    let st = &ck.learner;
+    if st.policy_params != ck.policy.policy_params || st.obs_norm != ck.policy.obs_norm {
+        return Err(at("policy snapshot and learner state disagree".into()));
+    }
+    let mut sizes = vec![cfg.obs_dim()];
+    sizes.extend(&cfg.value.hidden);
+    sizes.push(1);
+    let need = mlp_param_count(&sizes);
+    if st.value_params.len() != need {
+        return Err(at(format!(
+            "{} value-net parameters, the config's network {sizes:?} has {need}",
+            st.value_params.len()
+        )));
+    }
+    if st.value_params.iter().any(|p| !p.is_finite()) {
+        return Err(at("value-net parameters are not all finite".into()));
+    }
+    st.value_adam.check(need).map_err(at)?;
+    let p = &ck.progress;
+    if st.iteration != p.iteration || ck.policy.iteration != p.iteration {
+        return Err(at(format!(
+            "iteration counts disagree (learner {}, policy snapshot {}, progress {})",
+            st.iteration, ck.policy.iteration, p.iteration
+        )));
+    }
+    if ck.policy.env_steps != p.env_steps {
+        return Err(at(format!(
+            "env step counts disagree (policy snapshot {}, progress {})",
+            ck.policy.env_steps, p.env_steps
+        )));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runner::{Progress, load_checkpoint};
+    use crate::update::Learner;
+    use common::checkpoint::save_atomic;
+    use common::config::Config;
+    use common::policy_snapshot::PolicySnapshot;
+
+    fn good() -> TrainCheckpoint {
+        let mut cfg = Config::default();
+        cfg.policy.hidden = vec![8];
+        cfg.value.hidden = vec![6, 5];
+        let l = Learner::new(&cfg);
+        TrainCheckpoint {
+            policy: PolicySnapshot {
+                config: cfg,
+                iteration: 0,
+                env_steps: 0,
+                policy_params: l.state.policy_params.clone(),
+                obs_norm: l.state.obs_norm.clone(),
+            },
+            learner: l.state,
+            progress: Progress::default(),
+        }
+    }
+
+    /// Writes `ck` as a well-formed checkpoint file (correct magic, version, length and
+    /// CRC) and loads it back the way `learner train --resume` does.
+    fn load_crafted(tag: &str, ck: &TrainCheckpoint) -> Result<TrainCheckpoint, String> {
+        let dir = std::env::temp_dir().join(format!("go1trpo-ckcheck-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{tag}.ckpt"));
+        save_atomic(&path, ck).unwrap();
+        // the file itself is fine: it decodes as a checkpoint
+        common::checkpoint::load::<TrainCheckpoint>(&path).unwrap();
+        let r = load_checkpoint(&path);
+        std::fs::remove_file(&path).ok();
+        r
+    }
+
+    fn refused(tag: &str, ck: TrainCheckpoint, words: &[&str]) {
+        let e = load_crafted(tag, &ck).expect_err(tag);
+        assert!(e.contains(&format!("{tag}.ckpt")), "{tag}: {e}");
+        for w in words {
+            assert!(e.contains(w), "{tag}: {e:?} lacks {w:?}");
+        }
+    }
+
+    #[test]
+    fn a_well_formed_checkpoint_loads() {
+        let ck = good();
+        assert_eq!(load_crafted("good", &ck).unwrap(), ck);
+    }
+
+    #[test]
+    fn crafted_checkpoints_with_a_bad_config_are_refused() {
+        let mut ck = good();
+        ck.policy.config.run.checkpoint_every = 0;
+        refused("every0", ck, &["embedded config", "run.checkpoint_every"]);
+        let mut ck = good();
+        ck.policy.config.policy.hidden = vec![8, 0];
+        refused("hidden0", ck, &["embedded config", "policy.hidden"]);
+        let mut ck = good();
+        ck.policy.config.value.hidden = vec![];
+        refused("vhidden", ck, &["embedded config", "value.hidden"]);
+        let mut ck = good();
+        ck.policy.config.trpo.max_kl = f64::NAN;
+        refused("maxkl", ck, &["trpo.max_kl"]);
+        let mut ck = good();
+        ck.policy.config.trpo.gamma = 1.5;
+        refused("gamma", ck, &["trpo.gamma"]);
+    }
+
+    #[test]
+    fn crafted_checkpoints_with_wrong_lengths_are_refused() {
+        // policy parameters (both copies, so only the length is wrong)
+        let mut ck = good();
+        ck.policy.policy_params.pop();
+        ck.learner.policy_params.pop();
+        refused("policy", ck, &["policy parameters"]);
+        // a network that does not fit the config: snapshot and state from other sizes
+        let mut ck = good();
+        ck.policy.config.policy.hidden = vec![9];
+        refused("arch", ck, &["policy parameters"]);
+        // value net
+        let mut ck = good();
+        ck.learner.value_params.push(0.0);
+        refused("value", ck, &["value-net parameters"]);
+        // Adam moments: the value net and its optimizer state from a larger network
+        let mut ck = good();
+        let mut other = ck.policy.config.clone();
+        other.value.hidden = vec![7, 5];
+        ck.learner.value_adam = Learner::new(&other).state.value_adam;
+        refused("adam", ck, &["Adam moments"]);
+        // normalizer of another observation size (both copies)
+        let mut ck = good();
+        let mut other = ck.policy.config.clone();
+        other.policy.phase_in_state = true;
+        let norm = Learner::new(&other).state.obs_norm;
+        ck.policy.obs_norm = norm.clone();
+        ck.learner.obs_norm = norm;
+        refused("norm", ck, &["observation normalizer"]);
+        // counters
+        let mut ck = good();
+        ck.progress.iteration = 3;
+        refused("iter", ck, &["iteration counts"]);
+        // non-finite parameters
+        let mut ck = good();
+        ck.learner.value_params[0] = f64::INFINITY;
+        refused("inf", ck, &["not all finite"]);
+    }
+}
