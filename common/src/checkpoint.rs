@@ -24,7 +24,11 @@ use std::path::{Path, PathBuf};
 /// Magic bytes at the start of every checkpoint.
 pub const MAGIC: [u8; 8] = *b"GO1TRPO\0";
 /// Current format version; bump it whenever the checkpointed types change shape.
-pub const FORMAT_VERSION: u32 = 1;
+/// Version 2 added supervision counters to the training progress.
+pub const FORMAT_VERSION: u32 = 2;
+/// Older versions whose leading policy snapshot has the shape of the current one, so
+/// that [`load_prefix`] (`actor eval`) still reads them.
+pub const PREFIX_COMPATIBLE_VERSIONS: [u32; 1] = [1];
 /// Size of the fixed header in bytes.
 pub const HEADER_LEN: usize = 8 + 4 + 8 + 4;
 
@@ -178,21 +182,23 @@ pub fn load_with_version<T: DeserializeOwned>(
     path: &Path,
     version: u32,
 ) -> Result<T, CheckpointError> {
-    load_impl(path, version, false)
+    load_impl(path, &[version], false)
 }
 
 /// Reads the leading fields of a checkpoint's payload as `T` (header, checksum and
 /// version are checked as in [`load`]; bytes after `T` are allowed). The payload is
 /// encoded field after field, so a struct whose fields are a prefix of the stored
 /// one decodes: `actor eval` reads the policy snapshot at the front of a training
-/// checkpoint this way.
+/// checkpoint this way. Files of the [`PREFIX_COMPATIBLE_VERSIONS`] are read too.
 pub fn load_prefix<T: DeserializeOwned>(path: &Path) -> Result<T, CheckpointError> {
-    load_impl(path, FORMAT_VERSION, true)
+    let mut versions = vec![FORMAT_VERSION];
+    versions.extend(PREFIX_COMPATIBLE_VERSIONS);
+    load_impl(path, &versions, true)
 }
 
 fn load_impl<T: DeserializeOwned>(
     path: &Path,
-    version: u32,
+    versions: &[u32],
     allow_trailing: bool,
 ) -> Result<T, CheckpointError> {
     let bytes = fs::read(path).map_err(|source| CheckpointError::Io {
@@ -228,11 +234,11 @@ fn load_impl<T: DeserializeOwned>(
     }
     let u32_at = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
     let found = u32_at(8);
-    if found != version {
+    if !versions.contains(&found) {
         return Err(CheckpointError::WrongVersion {
             path: p(),
             found,
-            expected: version,
+            expected: versions[0],
         });
     }
     let len = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes"));

@@ -4,6 +4,8 @@ pub mod bench;
 pub mod bench_rollout;
 pub mod cg;
 pub mod checkpoint_check;
+pub mod crew;
+pub mod deadline;
 pub mod fvp;
 pub mod gae;
 pub mod metrics;

@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
 /// Column names, in order.
-pub const COLUMNS: [&str; 24] = [
+pub const COLUMNS: [&str; 26] = [
     "iteration",
     "env_steps",
     "wall_time_s",
@@ -31,6 +31,8 @@ pub const COLUMNS: [&str; 24] = [
     "logp_gap",
     "collect_s",
     "update_s",
+    "actors_killed",
+    "shares_reassigned",
 ];
 
 /// One row; `None` cells (no episode finished yet) are written empty.
@@ -61,6 +63,10 @@ pub struct Row {
     /// Seconds spent gathering the batch and in the update.
     pub collect_s: f64,
     pub update_s: f64,
+    /// Lost children killed and replaced (part of `actors_lost`).
+    pub actors_killed: u64,
+    /// Shares of lost actors asked again from the others.
+    pub shares_reassigned: u64,
 }
 
 fn opt(x: Option<f64>) -> String {
@@ -94,6 +100,8 @@ impl Row {
             format!("{}", self.logp_gap),
             format!("{:.4}", self.collect_s),
             format!("{:.4}", self.update_s),
+            self.actors_killed.to_string(),
+            self.shares_reassigned.to_string(),
         ]
     }
 }

@@ -3,9 +3,11 @@
 //! logs metrics, checkpoints, and supervises the actor processes. Reads top to bottom
 //! like Algorithm 1, with the process plumbing around it.
 
+use crate::crew::Crew;
+use crate::deadline::Timing;
 use crate::metrics::{MetricsWriter, Row};
 use crate::rollout_buffer::RolloutBuffer;
-use crate::supervisor::{ActorEvent, Supervisor, actor_binary};
+use crate::supervisor::{Supervisor, actor_binary};
 use crate::update::{Learner, LearnerState};
 use common::checkpoint;
 use common::config::{Config, run_config_path};
@@ -13,7 +15,7 @@ use common::msg::{ChunkExpect, ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, We
 use common::policy_snapshot::PolicySnapshot;
 use common::transport::{LearnerPorts, cleanup_dead_nodes};
 use serde::{Deserialize, Serialize};
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,7 +25,7 @@ use std::time::{Duration, Instant};
 /// fall rate.
 pub const EPISODE_WINDOW: usize = 20;
 
-/// A hand-started actor is considered gone after this long without a heartbeat.
+/// Default of `--actor-timeout`: an actor silent this long is lost (see `deadline`).
 pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// A batch that has not grown for this long is asked for again (top-up).
@@ -39,6 +41,10 @@ pub struct Progress {
     pub actor_seed_next: u64,
     pub actor_restarts: u64,
     pub actors_lost: u64,
+    /// Lost children that were killed and replaced (part of `actors_lost`).
+    pub actors_killed: u64,
+    /// Shares of lost actors asked again from the others.
+    pub shares_reassigned: u64,
     pub stale_chunks_dropped: u64,
     pub malformed_chunks_dropped: u64,
     /// (return, mean forward velocity, fell) of the most recent episodes.
@@ -79,6 +85,10 @@ pub struct TrainArgs {
     /// Write progress only every this many seconds (0: every iteration).
     #[arg(long, default_value_t = 1.0)]
     pub progress_every: f64,
+    /// Seconds of silence (no heartbeat) after which an actor is lost; also the smallest
+    /// deadline for its share of a batch (see `deadline`).
+    #[arg(long, default_value_t = HEARTBEAT_TIMEOUT.as_secs_f64())]
+    pub actor_timeout: f64,
 }
 
 /// The run's JSON summary (last line printed).
@@ -95,6 +105,8 @@ pub struct Summary {
     pub first_mean_return: Option<f64>,
     pub actor_restarts: u64,
     pub actors_lost: u64,
+    pub actors_killed: u64,
+    pub shares_reassigned: u64,
     pub stale_chunks_dropped: u64,
     pub malformed_chunks_dropped: u64,
     pub interrupted: bool,
@@ -199,7 +211,9 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         let cfg = ck.policy.config.clone();
         let learner = Learner::from_state(&cfg, ck.learner)
             .map_err(|e| format!("checkpoint {}: {e}", ckpt_path.display()))?;
-        (cfg, learner, ck.progress)
+        let mut progress = ck.progress;
+        progress.policy_version = resumed_version(progress.policy_version);
+        (cfg, learner, progress)
     } else {
         let path = args.config.as_ref().ok_or("--config is required")?;
         let mut cfg = Config::load(path).map_err(|e| e.to_string())?;
@@ -219,6 +233,12 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         (cfg.clone(), Learner::new(&cfg), progress)
     };
     let total_iterations = args.iterations.unwrap_or(cfg.trpo.iterations) as u64;
+    if !(args.actor_timeout.is_finite() && args.actor_timeout > 0.0) {
+        return Err(format!(
+            "--actor-timeout must be a positive number of seconds, got {}",
+            args.actor_timeout
+        ));
+    }
     // 0 actors: the learner waits for actors started by hand
     let actors = args.actors.unwrap_or_else(|| {
         std::thread::available_parallelism()
@@ -256,7 +276,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     )?;
 
     // ---- actors ----
-    let mut sup = Supervisor::new(
+    let sup = Supervisor::new(
         actor_binary()?,
         &run,
         &run_cfg,
@@ -264,16 +284,15 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         actors,
         progress.actor_seed_next,
     );
-    for e in sup.start_missing()? {
-        log_event(&e);
-    }
+    let timing = Timing::from_timeout(Duration::from_secs_f64(args.actor_timeout));
+    let mut crew = Crew::new(sup, timing, &run);
+    crew.start()?;
     eprintln!(
         "learner: run {run} in {} with {actors} actor(s); iterations {}..{total_iterations}; more actors: actor run --run {run} --id <K>",
         run_dir.display(),
         progress.iteration + 1
     );
 
-    let mut foreign: HashMap<u32, (u32, Instant)> = HashMap::new(); // pid -> (id, last heartbeat)
     let mut buffer = RolloutBuffer::new(obs_dim, act_dim);
     let started = Instant::now();
     let wall_before = progress.wall_time_s;
@@ -304,16 +323,12 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         };
         progress.policy_version += 1;
         let first_version = progress.policy_version;
-        publish(
-            first_version,
-            cfg.trpo.batch_steps,
-            sup.live() + foreign.len(),
-        )
-        .map_err(|e| e.to_string())?;
+        let share = cfg.trpo.batch_steps.div_ceil(crew.live().max(1));
+        publish(first_version, cfg.trpo.batch_steps, crew.live()).map_err(|e| e.to_string())?;
+        crew.assign(first_version, share);
         let mut last_progress = Instant::now();
         buffer.clear();
         while buffer.len() < cfg.trpo.batch_steps {
-            let mut lost_actor = false;
             if term.load(Ordering::Relaxed) {
                 eprintln!(
                     "learner: signal received; abandoning iteration {}",
@@ -322,39 +337,21 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
                 interrupted = true;
                 break 'training;
             }
-            for e in sup.poll()? {
-                if matches!(e, ActorEvent::Died { .. }) {
-                    progress.actor_restarts += 1;
-                }
-                log_event(&e);
-            }
-            let own = sup.pids();
-            ports
-                .drain_heartbeats(|hb| {
-                    if !own.contains(&hb.pid) {
-                        foreign.insert(hb.pid, (hb.actor_id, Instant::now()));
-                    }
-                })
-                .map_err(|e| e.to_string())?;
-            foreign.retain(|pid, (id, seen)| {
-                let alive = seen.elapsed() < HEARTBEAT_TIMEOUT;
-                if !alive {
-                    eprintln!("learner: actor {id} (pid {pid}, started by hand) missed its heartbeats; counted as lost");
-                    progress.actors_lost += 1;
-                    lost_actor = true;
-                }
-                alive
-            });
+            // children reaped and replaced, heartbeats read, every actor judged
+            let lost_actor = crew.tend(&ports, &mut progress)?;
             // A lost actor's share, or a batch that stopped growing, is asked for again.
             if lost_actor || last_progress.elapsed() >= STALL_TOP_UP {
                 let need = cfg.trpo.batch_steps - buffer.len();
                 progress.policy_version += 1;
+                if lost_actor {
+                    progress.shares_reassigned += 1;
+                }
                 eprintln!(
                     "learner: asking the actors for the missing {need} steps (version {})",
                     progress.policy_version
                 );
-                publish(progress.policy_version, need, sup.live() + foreign.len())
-                    .map_err(|e| e.to_string())?;
+                publish(progress.policy_version, need, crew.live()).map_err(|e| e.to_string())?;
+                crew.assign(progress.policy_version, need.div_ceil(crew.live().max(1)));
                 last_progress = Instant::now();
             }
             let Some(chunk) = ports
@@ -364,6 +361,17 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
                 continue;
             };
             let got = chunk.header().policy_version;
+            let pid = chunk.header().actor_pid;
+            if crew.is_void(pid, got) {
+                // from an actor judged lost after this version went out: its share was
+                // asked of the others
+                progress.stale_chunks_dropped += 1;
+                eprintln!(
+                    "learner: dropped a late chunk of version {got} from lost actor {} (pid {pid})",
+                    chunk.header().actor_id
+                );
+                continue;
+            }
             let expect = ChunkExpect {
                 policy_version: if (first_version..=progress.policy_version).contains(&got) {
                     got
@@ -384,6 +392,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
                         h.sum_episode_return,
                         h.sum_episode_forward_velocity,
                     );
+                    crew.delivered(pid, got, view.layout.steps);
                     last_progress = Instant::now();
                 }
                 Err(e) if e.is_stale() => progress.stale_chunks_dropped += 1,
@@ -426,7 +435,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             first_return = mean_return;
         }
         progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
-        progress.actor_seed_next = sup.next_seed();
+        progress.actor_seed_next = crew.next_seed();
         let steps_per_sec = buffer.len() as f64 / iter_start.elapsed().as_secs_f64();
         metrics.append(&Row {
             iteration: progress.iteration,
@@ -450,6 +459,8 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             malformed_chunks_dropped: progress.malformed_chunks_dropped,
             actor_restarts: progress.actor_restarts,
             actors_lost: progress.actors_lost,
+            actors_killed: progress.actors_killed,
+            shares_reassigned: progress.shares_reassigned,
             logp_gap: stats.behaviour_logp_gap,
             collect_s,
             update_s,
@@ -467,7 +478,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
                 fmt_opt(mean_vel, 3),
                 fmt_opt(fall_rate, 2),
                 stats.trpo.kl,
-                sup.live() + foreign.len(),
+                crew.live(),
             );
         }
         if progress.iteration % checkpoint_every == 0 {
@@ -477,7 +488,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
 
     // ---- shutdown: checkpoint, stop the actors ----
     progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
-    progress.actor_seed_next = sup.next_seed();
+    progress.actor_seed_next = crew.next_seed();
     save(&ckpt_path, &cfg, &learner, &progress)?;
     let mean = PolicySnapshot::obs_mean(&learner.state.obs_norm);
     let std = PolicySnapshot::obs_std(&learner.state.obs_norm);
@@ -491,7 +502,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         &mean,
         &std,
     );
-    sup.stop_all(Duration::from_secs(3));
+    crew.stop_all(Duration::from_secs(3));
     let _ = std::fs::remove_file(&shared_cfg);
     let (mean_return, mean_forward_velocity, fall_rate) = window_stats(&progress);
     Ok(Summary {
@@ -506,6 +517,8 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         first_mean_return: first_return,
         actor_restarts: progress.actor_restarts,
         actors_lost: progress.actors_lost,
+        actors_killed: progress.actors_killed,
+        shares_reassigned: progress.shares_reassigned,
         stale_chunks_dropped: progress.stale_chunks_dropped,
         malformed_chunks_dropped: progress.malformed_chunks_dropped,
         interrupted,
@@ -513,13 +526,10 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     })
 }
 
-fn log_event(e: &ActorEvent) {
-    match e {
-        ActorEvent::Started { id, pid, seed } => {
-            eprintln!("learner: started actor {id} (pid {pid}, seed {seed})")
-        }
-        ActorEvent::Died { id, pid, status } => {
-            eprintln!("learner: actor {id} (pid {pid}) died ({status}); starting a replacement")
-        }
-    }
+/// The first policy version of a resumed learner: the start of the next block of 2³²
+/// versions. A learner killed with -9 may have published versions past its last
+/// checkpoint, with parameters the resumed one never had; their chunks (from an actor
+/// that was stopped meanwhile, say) then fall below the new versions and are stale.
+pub fn resumed_version(checkpointed: u64) -> u64 {
+    ((checkpointed >> 32) + 1) << 32
 }

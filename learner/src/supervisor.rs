@@ -1,8 +1,13 @@
 //! Starts and supervises the actor processes of a run: a child that exits for any
 //! reason (kill -9, panic, diverging simulation) is noticed at the next poll and
-//! replaced by a fresh actor with the same id and a new seed.
+//! replaced by a fresh actor with the same id and a new seed. A child the learner judged
+//! hung ([`Supervisor::kill_hung`]) is replaced at once and killed: SIGTERM, then SIGKILL
+//! after [`KILL_GRACE`] (a stopped process only dies of the latter). Children get SIGTERM
+//! when the learner dies (`PR_SET_PDEATHSIG`), so a killed learner leaves no orphans that
+//! would join the next learner of the run.
 
 use std::fs::OpenOptions;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -10,8 +15,38 @@ use std::time::{Duration, Instant};
 /// Something that happened to the actors.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ActorEvent {
-    Started { id: u32, pid: u32, seed: u64 },
-    Died { id: u32, pid: u32, status: String },
+    Started {
+        id: u32,
+        pid: u32,
+        seed: u64,
+    },
+    Died {
+        id: u32,
+        pid: u32,
+        status: String,
+    },
+    /// A hung child was sent SIGTERM (SIGKILL follows after [`KILL_GRACE`]).
+    Killing {
+        id: u32,
+        pid: u32,
+    },
+    /// A child that was being killed has exited.
+    Reaped {
+        id: u32,
+        pid: u32,
+        status: String,
+    },
+}
+
+/// Time between SIGTERM and SIGKILL for a hung child.
+pub const KILL_GRACE: Duration = Duration::from_secs(1);
+
+/// A hung child on its way out.
+struct Dying {
+    id: u32,
+    child: Child,
+    since: Instant,
+    sigkilled: bool,
 }
 
 struct Slot {
@@ -27,6 +62,7 @@ pub struct Supervisor {
     config_path: PathBuf,
     log_dir: PathBuf,
     slots: Vec<Slot>,
+    dying: Vec<Dying>,
     next_seed: u64,
     restarts: u64,
 }
@@ -72,6 +108,7 @@ impl Supervisor {
                     seed: 0,
                 })
                 .collect(),
+            dying: Vec::new(),
             next_seed: seed_base,
             restarts: 0,
         }
@@ -112,7 +149,23 @@ impl Supervisor {
             .append(true)
             .open(&log_path)
             .map_err(|e| format!("{}: {e}", log_path.display()))?;
-        let child = Command::new(&self.actor_bin)
+        let parent = std::process::id() as libc::pid_t;
+        let mut cmd = Command::new(&self.actor_bin);
+        // SAFETY: the closure runs in the forked child before exec and only makes
+        // async-signal-safe calls (prctl, getppid).
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // the learner may have died before the prctl took effect
+                if libc::getppid() != parent {
+                    return Err(std::io::Error::other("the learner exited"));
+                }
+                Ok(())
+            });
+        }
+        let child = cmd
             .arg("run")
             .args(["--run", &self.run])
             .args(["--id", &id.to_string()])
@@ -141,9 +194,64 @@ impl Supervisor {
         Ok(ev)
     }
 
-    /// Reap children that exited and start their replacements. Never blocks.
+    /// Replace the hung child `pid` at once and start killing it: SIGTERM now, SIGKILL
+    /// from [`Supervisor::poll`] once [`KILL_GRACE`] has passed. Returns the events
+    /// (killing, started), none when `pid` is not a running child.
+    pub fn kill_hung(&mut self, pid: u32) -> Result<Vec<ActorEvent>, String> {
+        let Some(i) = self
+            .slots
+            .iter()
+            .position(|s| s.child.as_ref().is_some_and(|c| c.id() == pid))
+        else {
+            return Ok(Vec::new());
+        };
+        let child = self.slots[i].child.take().expect("running child");
+        // SAFETY: kill(2) on the pid of our own unreaped child.
+        unsafe {
+            libc::kill(pid as libc::pid_t, libc::SIGTERM);
+        }
+        let id = self.slots[i].id;
+        self.dying.push(Dying {
+            id,
+            child,
+            since: Instant::now(),
+            sigkilled: false,
+        });
+        self.restarts += 1;
+        Ok(vec![ActorEvent::Killing { id, pid }, self.spawn(i)?])
+    }
+
+    /// Children being killed that have not exited yet.
+    pub fn dying(&self) -> usize {
+        self.dying.len()
+    }
+
+    /// Reap children that exited and start their replacements; SIGKILL hung children
+    /// whose grace has passed. Never blocks.
     pub fn poll(&mut self) -> Result<Vec<ActorEvent>, String> {
         let mut ev = Vec::new();
+        let mut k = 0;
+        while k < self.dying.len() {
+            let d = &mut self.dying[k];
+            match d.child.try_wait() {
+                Ok(Some(status)) => {
+                    ev.push(ActorEvent::Reaped {
+                        id: d.id,
+                        pid: d.child.id(),
+                        status: status.to_string(),
+                    });
+                    self.dying.swap_remove(k);
+                    continue;
+                }
+                Ok(None) if !d.sigkilled && d.since.elapsed() >= KILL_GRACE => {
+                    let _ = d.child.kill();
+                    d.sigkilled = true;
+                }
+                Ok(None) => {}
+                Err(e) => return Err(format!("cannot query actor {}: {e}", d.id)),
+            }
+            k += 1;
+        }
         for i in 0..self.slots.len() {
             let Some(child) = self.slots[i].child.as_mut() else {
                 continue;
@@ -169,6 +277,10 @@ impl Supervisor {
 
     /// Ask every child to stop (SIGTERM), wait up to `grace`, then SIGKILL the rest.
     pub fn stop_all(&mut self, grace: Duration) {
+        for mut d in self.dying.drain(..) {
+            let _ = d.child.kill();
+            let _ = d.child.wait();
+        }
         for s in &self.slots {
             if let Some(c) = &s.child {
                 // SAFETY: kill(2) on the pid of our own unreaped child.

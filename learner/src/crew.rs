@@ -1,0 +1,167 @@
+//! The actors of a run as the training loop sees them: the children of the
+//! [`Supervisor`] and the actors started by hand, judged by their progress
+//! ([`ProgressJudge`]). One call of [`Crew::tend`] per wake-up of the collection loop
+//! reaps and replaces dead children, reads the heartbeats, judges every actor, kills and
+//! replaces hung children, cleans up the shared memory of this run's dead processes, and
+//! counts all of it in the run's [`Progress`].
+
+use crate::deadline::{Beat, Origin, ProgressJudge, Timing};
+use crate::runner::Progress;
+use crate::supervisor::{ActorEvent, Supervisor};
+use common::transport::{LearnerPorts, cleanup_dead_nodes};
+use std::time::{Duration, Instant};
+
+pub struct Crew {
+    sup: Supervisor,
+    judge: ProgressJudge,
+    run: String,
+}
+
+impl Crew {
+    pub fn new(sup: Supervisor, timing: Timing, run: &str) -> Self {
+        Self {
+            sup,
+            judge: ProgressJudge::new(timing),
+            run: run.to_string(),
+        }
+    }
+
+    /// Starts every child that is not running.
+    pub fn start(&mut self) -> Result<(), String> {
+        let now = Instant::now();
+        for e in self.sup.start_missing()? {
+            self.note(&e, now);
+        }
+        Ok(())
+    }
+
+    fn note(&mut self, e: &ActorEvent, now: Instant) {
+        if let ActorEvent::Started { id, pid, .. } = e {
+            self.judge.child_started(*pid, *id, now);
+        }
+        log_event(e);
+    }
+
+    /// Actors counted on for the next share (children and actors started by hand).
+    pub fn live(&self) -> usize {
+        self.judge.live()
+    }
+
+    /// Weights `version` asking each actor for `steps` steps were published.
+    pub fn assign(&mut self, version: u64, steps: usize) {
+        self.judge.assign(version, steps, Instant::now());
+    }
+
+    /// True when a chunk of `version` from process `pid` must be dropped as stale: that
+    /// actor was judged lost after the version was published.
+    pub fn is_void(&self, pid: u32, version: u64) -> bool {
+        self.judge.is_void(pid, version)
+    }
+
+    /// A valid chunk was taken into the batch.
+    pub fn delivered(&mut self, pid: u32, version: u64, steps: usize) {
+        self.judge.chunk(pid, version, steps, Instant::now());
+    }
+
+    /// One round of supervision. Returns true when an actor was judged lost, so that the
+    /// caller asks the others for the missing share at once.
+    pub fn tend(&mut self, ports: &LearnerPorts, progress: &mut Progress) -> Result<bool, String> {
+        let now = Instant::now();
+        let mut exited = false;
+        for e in self.sup.poll()? {
+            match &e {
+                ActorEvent::Died { pid, .. } => {
+                    self.judge.child_exited(*pid);
+                    progress.actor_restarts += 1;
+                    exited = true;
+                }
+                ActorEvent::Reaped { .. } => exited = true,
+                _ => {}
+            }
+            self.note(&e, now);
+        }
+        let judge = &mut self.judge;
+        ports
+            .drain_heartbeats(|hb| match judge.heartbeat(hb.pid, hb.actor_id, now) {
+                Beat::Joined => eprintln!(
+                    "learner: actor {} (pid {}, started by hand) joined",
+                    hb.actor_id, hb.pid
+                ),
+                Beat::Back => eprintln!(
+                    "learner: actor {} (pid {}, started by hand) is back; its chunks of the versions before its loss stay void",
+                    hb.actor_id, hb.pid
+                ),
+                Beat::Known | Beat::Ignored => {}
+            })
+            .map_err(|e| e.to_string())?;
+        let lost = self.judge.check(now, progress.policy_version);
+        for l in &lost {
+            progress.actors_lost += 1;
+            let who = match l.origin {
+                Origin::Child => "child",
+                Origin::ByHand => "started by hand",
+            };
+            eprintln!(
+                "learner: actor {} (pid {}, {who}) {}; counted as lost, its share goes to the others, its chunks up to version {} are void{}",
+                l.id,
+                l.pid,
+                l.reason,
+                l.void_through,
+                if l.origin == Origin::Child {
+                    "; killing it and starting a replacement"
+                } else {
+                    ""
+                }
+            );
+            if l.origin == Origin::Child {
+                let events = self.sup.kill_hung(l.pid)?;
+                if !events.is_empty() {
+                    progress.actors_killed += 1;
+                    progress.actor_restarts += 1;
+                }
+                for e in &events {
+                    self.note(e, now);
+                }
+            }
+        }
+        if exited {
+            match cleanup_dead_nodes(&self.run) {
+                Ok((n, _)) if n > 0 => {
+                    eprintln!(
+                        "learner: removed stale shared-memory resources of {n} dead actor node(s)"
+                    )
+                }
+                Ok(_) => {}
+                Err(e) => eprintln!("learner: cleanup of dead actor nodes failed: {e}"),
+            }
+        }
+        Ok(!lost.is_empty())
+    }
+
+    /// The seed counter of the supervisor (stored in checkpoints).
+    pub fn next_seed(&self) -> u64 {
+        self.sup.next_seed()
+    }
+
+    /// Stops every child (SIGTERM, then SIGKILL after `grace`), hung ones included.
+    pub fn stop_all(&mut self, grace: Duration) {
+        self.sup.stop_all(grace);
+    }
+}
+
+fn log_event(e: &ActorEvent) {
+    match e {
+        ActorEvent::Started { id, pid, seed } => {
+            eprintln!("learner: started actor {id} (pid {pid}, seed {seed})")
+        }
+        ActorEvent::Died { id, pid, status } => {
+            eprintln!("learner: actor {id} (pid {pid}) died ({status}); starting a replacement")
+        }
+        ActorEvent::Killing { id, pid } => {
+            eprintln!("learner: sent SIGTERM to hung actor {id} (pid {pid}); SIGKILL follows")
+        }
+        ActorEvent::Reaped { id, pid, status } => {
+            eprintln!("learner: hung actor {id} (pid {pid}) is gone ({status})")
+        }
+    }
+}

@@ -1,0 +1,525 @@
+//! Judging actors by their progress. Every actor, child or started by hand, is tracked
+//! by process id from its heartbeats (sent at least every 0.5 s while it waits and while
+//! it collects) and by the share of the batch it was asked for: a share must arrive
+//! within an allowance derived from the actor's measured speed. An actor that falls
+//! silent, or misses the deadline of its share, is *lost*: the learner asks the others
+//! for its steps at once, a child is killed and replaced, and every chunk it sent or
+//! will send for the versions published until then is void (dropped as stale), so a
+//! stopped actor that wakes up later cannot get an old chunk into a batch.
+//!
+//! No clocks are read here: every call takes `now`, which keeps the rules testable.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+/// Where an actor came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Origin {
+    /// Started and supervised by this learner.
+    Child,
+    /// Started by hand (`actor run --run NAME`), known from its heartbeats.
+    ByHand,
+}
+
+/// The time limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Longest silence between two heartbeats.
+    pub heartbeat_timeout: Duration,
+    /// Longest time a new child may take to send its first heartbeat.
+    pub startup: Duration,
+    /// Smallest allowance for a share.
+    pub min_allowance: Duration,
+    /// Allowance = `slack` × steps ÷ measured speed (at least `min_allowance`).
+    pub slack: f64,
+    /// Allowance of a share before the actor's speed is known.
+    pub unmeasured_allowance: Duration,
+}
+
+impl Timing {
+    /// Limits from one time-out: heartbeats and the smallest allowance are `timeout`, a
+    /// child gets 10 × `timeout` (at least 20 s) to start, a share 4× the time the
+    /// actor's measured speed needs, and 15 × `timeout` (at least 30 s) before any speed
+    /// is known.
+    pub fn from_timeout(timeout: Duration) -> Self {
+        Self {
+            heartbeat_timeout: timeout,
+            startup: (timeout * 10).max(Duration::from_secs(20)),
+            min_allowance: timeout,
+            slack: 4.0,
+            unmeasured_allowance: (timeout * 15).max(Duration::from_secs(30)),
+        }
+    }
+}
+
+/// Why an actor was judged lost.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LossReason {
+    /// No heartbeat for this long.
+    Silent(Duration),
+    /// Its share of `steps` steps (latest version `version`) was not in after `allowed`.
+    MissedDeadline {
+        steps: usize,
+        version: u64,
+        allowed: Duration,
+        speed: Option<f64>,
+    },
+}
+
+impl std::fmt::Display for LossReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LossReason::Silent(d) => {
+                write!(
+                    f,
+                    "missed its heartbeats (silent for {:.1} s)",
+                    d.as_secs_f64()
+                )
+            }
+            LossReason::MissedDeadline {
+                steps,
+                version,
+                allowed,
+                speed,
+            } => {
+                write!(
+                    f,
+                    "missed its deadline ({steps} steps of version {version} not in after {:.1} s",
+                    allowed.as_secs_f64()
+                )?;
+                match speed {
+                    Some(s) => write!(f, ", measured speed {s:.0} steps/s)"),
+                    None => write!(f, ", speed not yet measured)"),
+                }
+            }
+        }
+    }
+}
+
+/// An actor judged lost.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lost {
+    pub pid: u32,
+    pub id: u32,
+    pub origin: Origin,
+    pub reason: LossReason,
+    /// Chunks of versions up to this one from this actor are void.
+    pub void_through: u64,
+}
+
+/// What a heartbeat meant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Beat {
+    /// From an actor already tracked.
+    Known,
+    /// From an actor started by hand that was not tracked: it joined.
+    Joined,
+    /// From an actor started by hand that had been judged lost: it is back (its old
+    /// chunks stay void).
+    Back,
+    /// From a child that was judged lost (being killed): ignored.
+    Ignored,
+}
+
+#[derive(Debug, Clone)]
+struct Share {
+    /// Latest version asked for.
+    version: u64,
+    /// Steps of all the shares outstanding.
+    steps: usize,
+    /// When the first outstanding share was asked for.
+    since: Instant,
+    deadline: Instant,
+    /// Only one share outstanding (so its round trip measures the speed).
+    single: bool,
+}
+
+#[derive(Debug, Clone)]
+struct Tracked {
+    id: u32,
+    origin: Origin,
+    last_beat: Instant,
+    beats: u64,
+    /// Steps per second, smoothed over the shares it delivered.
+    speed: Option<f64>,
+    share: Option<Share>,
+}
+
+/// Every actor of the run and the judgement of its progress.
+#[derive(Debug)]
+pub struct ProgressJudge {
+    timing: Timing,
+    actors: HashMap<u32, Tracked>,
+    /// pid → (origin, newest void version) of every actor judged lost.
+    lost: HashMap<u32, (Origin, u64)>,
+    last_check: Option<Instant>,
+}
+
+/// Weight of a new speed sample in the running estimate.
+const SPEED_GAIN: f64 = 0.3;
+
+impl ProgressJudge {
+    pub fn new(timing: Timing) -> Self {
+        Self {
+            timing,
+            actors: HashMap::new(),
+            lost: HashMap::new(),
+            last_check: None,
+        }
+    }
+
+    pub fn timing(&self) -> &Timing {
+        &self.timing
+    }
+
+    /// Actors currently counted on.
+    pub fn live(&self) -> usize {
+        self.actors.len()
+    }
+
+    /// A child was started; it has `timing.startup` to send its first heartbeat.
+    pub fn child_started(&mut self, pid: u32, id: u32, now: Instant) {
+        self.actors.insert(
+            pid,
+            Tracked {
+                id,
+                origin: Origin::Child,
+                last_beat: now,
+                beats: 0,
+                speed: None,
+                share: None,
+            },
+        );
+    }
+
+    /// A child exited (or was reaped after a kill): forget it.
+    pub fn child_exited(&mut self, pid: u32) {
+        self.actors.remove(&pid);
+    }
+
+    /// A heartbeat of actor `id`, process `pid`.
+    pub fn heartbeat(&mut self, pid: u32, id: u32, now: Instant) -> Beat {
+        if let Some(a) = self.actors.get_mut(&pid) {
+            a.last_beat = now;
+            a.beats += 1;
+            return Beat::Known;
+        }
+        let back = match self.lost.get(&pid) {
+            Some((Origin::Child, _)) => return Beat::Ignored,
+            Some((Origin::ByHand, _)) => true,
+            None => false,
+        };
+        self.actors.insert(
+            pid,
+            Tracked {
+                id,
+                origin: Origin::ByHand,
+                last_beat: now,
+                beats: 1,
+                speed: None,
+                share: None,
+            },
+        );
+        if back { Beat::Back } else { Beat::Joined }
+    }
+
+    fn allowance(&self, speed: Option<f64>, steps: usize) -> Duration {
+        match speed {
+            Some(s) if s > 0.0 => self.timing.min_allowance.max(Duration::from_secs_f64(
+                self.timing.slack * steps as f64 / s,
+            )),
+            _ => self.timing.unmeasured_allowance,
+        }
+    }
+
+    /// Weights of `version` were published asking every actor for `steps` steps. An
+    /// actor still working on an earlier share gets this one's allowance on top.
+    pub fn assign(&mut self, version: u64, steps: usize, now: Instant) {
+        let pids: Vec<u32> = self.actors.keys().copied().collect();
+        for pid in pids {
+            let speed = self.actors[&pid].speed;
+            let allow = self.allowance(speed, steps);
+            let a = self.actors.get_mut(&pid).expect("tracked");
+            a.share = Some(match a.share.take() {
+                Some(old) => Share {
+                    version,
+                    steps: old.steps + steps,
+                    since: old.since,
+                    deadline: old.deadline.max(now) + allow,
+                    single: false,
+                },
+                None => Share {
+                    version,
+                    steps,
+                    since: now,
+                    deadline: now + allow,
+                    single: true,
+                },
+            });
+        }
+    }
+
+    /// A valid chunk of `version` and `steps` steps arrived from `pid`. A chunk of the
+    /// latest version asked for completes the share (and, when it was the only one
+    /// outstanding, measures the speed); an older one leaves the newer share pending.
+    pub fn chunk(&mut self, pid: u32, version: u64, steps: usize, now: Instant) {
+        let Some(a) = self.actors.get_mut(&pid) else {
+            return;
+        };
+        let Some(sh) = &a.share else {
+            return;
+        };
+        if version < sh.version {
+            return;
+        }
+        if sh.single {
+            let dt = now.saturating_duration_since(sh.since).as_secs_f64();
+            if dt > 0.0 {
+                let s = steps as f64 / dt;
+                a.speed = Some(match a.speed {
+                    Some(old) => old + SPEED_GAIN * (s - old),
+                    None => s,
+                });
+            }
+        }
+        a.share = None;
+    }
+
+    /// True when a chunk of `version` from `pid` must be dropped: the actor was judged
+    /// lost after that version was published, so its share went to the others.
+    pub fn is_void(&self, pid: u32, version: u64) -> bool {
+        self.lost.get(&pid).is_some_and(|&(_, v)| version <= v)
+    }
+
+    /// Judges every actor at `now`; `newest_version` is the newest version published.
+    /// Returns the actors lost since the last call (no longer counted on). A gap since
+    /// the previous call longer than half the heartbeat time-out is the learner's own
+    /// pause (a long update, the learner stopped or descheduled): it is not charged to
+    /// the actors, whose clocks are moved on by it.
+    pub fn check(&mut self, now: Instant, newest_version: u64) -> Vec<Lost> {
+        if let Some(prev) = self.last_check {
+            let gap = now.saturating_duration_since(prev);
+            if gap > self.timing.heartbeat_timeout / 2 {
+                for a in self.actors.values_mut() {
+                    a.last_beat += gap;
+                    if let Some(sh) = &mut a.share {
+                        sh.deadline += gap;
+                    }
+                }
+            }
+        }
+        self.last_check = Some(now);
+        let mut out = Vec::new();
+        for (&pid, a) in &self.actors {
+            let silent = now.saturating_duration_since(a.last_beat);
+            let limit = if a.beats == 0 {
+                self.timing.startup
+            } else {
+                self.timing.heartbeat_timeout
+            };
+            let reason = if silent > limit {
+                Some(LossReason::Silent(silent))
+            } else {
+                a.share.as_ref().filter(|sh| now > sh.deadline).map(|sh| {
+                    LossReason::MissedDeadline {
+                        steps: sh.steps,
+                        version: sh.version,
+                        allowed: sh.deadline.saturating_duration_since(sh.since),
+                        speed: a.speed,
+                    }
+                })
+            };
+            if let Some(reason) = reason {
+                out.push(Lost {
+                    pid,
+                    id: a.id,
+                    origin: a.origin,
+                    reason,
+                    void_through: newest_version,
+                });
+            }
+        }
+        for l in &out {
+            self.actors.remove(&l.pid);
+            self.lost.insert(l.pid, (l.origin, l.void_through));
+        }
+        out.sort_by_key(|l| l.pid);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ms(n: u64) -> Duration {
+        Duration::from_millis(n)
+    }
+
+    fn judge() -> (ProgressJudge, Instant) {
+        (
+            ProgressJudge::new(Timing::from_timeout(ms(2000))),
+            Instant::now(),
+        )
+    }
+
+    /// Beats every 100 ms for `for_ms` from `from` (checking as the learner would).
+    fn beat_along(j: &mut ProgressJudge, pids: &[u32], from: Instant, for_ms: u64) -> Vec<Lost> {
+        let mut lost = Vec::new();
+        for k in 1..=for_ms / 100 {
+            let t = from + ms(100 * k);
+            for &p in pids {
+                j.heartbeat(p, p, t);
+            }
+            lost.extend(j.check(t, 1));
+        }
+        lost
+    }
+
+    #[test]
+    fn a_silent_actor_is_lost_after_the_timeout_and_a_beating_one_is_not() {
+        let (mut j, t0) = judge();
+        j.child_started(10, 0, t0);
+        j.child_started(11, 1, t0);
+        j.heartbeat(10, 0, t0);
+        j.heartbeat(11, 1, t0);
+        assert!(j.check(t0, 1).is_empty());
+        // pid 11 keeps beating, pid 10 stops (SIGSTOP)
+        let mut lost = Vec::new();
+        for k in 1..=25 {
+            let t = t0 + ms(100 * k);
+            j.heartbeat(11, 1, t);
+            lost.extend(j.check(t, 7));
+        }
+        assert_eq!(lost.len(), 1, "{lost:?}");
+        let l = &lost[0];
+        assert_eq!(
+            (l.pid, l.id, l.origin, l.void_through),
+            (10, 0, Origin::Child, 7)
+        );
+        assert!(matches!(l.reason, LossReason::Silent(d) if d > ms(2000) && d <= ms(2100)));
+        assert_eq!(j.live(), 1);
+        // its chunks up to version 7 are void, later ones are not; others' never
+        assert!(j.is_void(10, 7) && j.is_void(10, 3) && !j.is_void(10, 8));
+        assert!(!j.is_void(11, 7));
+        // a killed child's late heartbeat does not bring it back
+        assert_eq!(j.heartbeat(10, 0, t0 + ms(2600)), Beat::Ignored);
+        assert_eq!(j.live(), 1);
+    }
+
+    #[test]
+    fn a_new_child_gets_the_startup_time_for_its_first_heartbeat() {
+        let (mut j, t0) = judge();
+        j.child_started(10, 0, t0);
+        let mut t = t0;
+        let mut lost = Vec::new();
+        while t < t0 + ms(21_000) {
+            t += ms(500);
+            lost.extend(j.check(t, 1));
+            if !lost.is_empty() {
+                break;
+            }
+        }
+        assert_eq!(lost.len(), 1);
+        assert!(t > t0 + ms(20_000), "lost after {:?}", t - t0);
+    }
+
+    #[test]
+    fn the_deadline_follows_the_measured_speed() {
+        let (mut j, t0) = judge();
+        j.child_started(10, 0, t0);
+        j.heartbeat(10, 0, t0);
+        // first share: speed unknown, 1000 steps in 0.5 s -> 2000 steps/s
+        j.assign(1, 1000, t0);
+        assert!(beat_along(&mut j, &[10], t0, 500).is_empty());
+        j.chunk(10, 1, 1000, t0 + ms(500));
+        // next share of 4000 steps: allowance 4 x 2 s = 8 s; beats continue but no chunk
+        let t1 = t0 + ms(500);
+        j.assign(2, 4000, t1);
+        let lost = beat_along(&mut j, &[10], t1, 8500);
+        assert_eq!(lost.len(), 1, "{lost:?}");
+        match &lost[0].reason {
+            LossReason::MissedDeadline {
+                steps,
+                version,
+                allowed,
+                speed,
+            } => {
+                assert_eq!((*steps, *version), (4000, 2));
+                assert!((allowed.as_secs_f64() - 8.0).abs() < 1e-6, "{allowed:?}");
+                assert!((speed.unwrap() - 2000.0).abs() < 1e-6);
+            }
+            r => panic!("{r:?}"),
+        }
+        let text = lost[0].reason.to_string();
+        assert!(
+            text.contains("missed its deadline") && text.contains("2000 steps/s"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn a_short_share_gets_the_minimum_allowance_and_a_top_up_stacks() {
+        let (mut j, t0) = judge();
+        j.child_started(10, 0, t0);
+        j.heartbeat(10, 0, t0);
+        j.assign(1, 100, t0);
+        j.chunk(10, 1, 100, t0 + ms(10)); // 10000 steps/s
+        let t1 = t0 + ms(10);
+        j.assign(2, 100, t1); // 4 x 10 ms < 2 s minimum
+        j.assign(3, 50, t1 + ms(5)); // top-up while the first is outstanding
+        // the chunk of version 2 arrives: version 3 stays pending
+        j.chunk(10, 2, 100, t1 + ms(20));
+        let lost = beat_along(&mut j, &[10], t1, 4100);
+        assert_eq!(lost.len(), 1);
+        match &lost[0].reason {
+            LossReason::MissedDeadline {
+                steps,
+                version,
+                allowed,
+                ..
+            } => {
+                assert_eq!((*steps, *version), (150, 3));
+                assert!((allowed.as_secs_f64() - 4.0).abs() < 0.01, "{allowed:?}");
+            }
+            r => panic!("{r:?}"),
+        }
+    }
+
+    #[test]
+    fn an_actor_started_by_hand_joins_leaves_and_comes_back_with_its_old_chunks_void() {
+        let (mut j, t0) = judge();
+        assert_eq!(j.heartbeat(50, 9, t0), Beat::Joined);
+        assert_eq!(j.heartbeat(50, 9, t0 + ms(100)), Beat::Known);
+        j.assign(4, 200, t0 + ms(100));
+        let lost = j.check(t0 + ms(2200), 5);
+        assert_eq!(lost.len(), 1);
+        assert_eq!(lost[0].origin, Origin::ByHand);
+        assert!(j.is_void(50, 4) && j.is_void(50, 5) && !j.is_void(50, 6));
+        assert_eq!(j.live(), 0);
+        assert_eq!(j.heartbeat(50, 9, t0 + ms(5000)), Beat::Back);
+        assert_eq!(j.live(), 1);
+        assert!(
+            j.is_void(50, 5),
+            "its old chunks stay void after it is back"
+        );
+    }
+
+    #[test]
+    fn the_learners_own_pause_is_not_charged_to_the_actors() {
+        let (mut j, t0) = judge();
+        j.child_started(10, 0, t0);
+        j.heartbeat(10, 0, t0);
+        assert!(j.check(t0 + ms(500), 1).is_empty());
+        // the learner itself stood still for 5 s (the actor's beats queue up meanwhile)
+        assert!(j.check(t0 + ms(5500), 1).is_empty());
+        j.heartbeat(10, 0, t0 + ms(5500));
+        // without beats after that, it is lost once the time-out passes again
+        let mut t = t0 + ms(5500);
+        while j.check(t, 1).is_empty() {
+            t += ms(100);
+            assert!(t < t0 + ms(9000));
+        }
+        assert_eq!(t, t0 + ms(7600));
+    }
+}
