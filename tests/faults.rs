@@ -1,0 +1,344 @@
+//! System tests of faults that are not crashes: a hung (SIGSTOPped) child actor, a
+//! hand-started actor that is stopped and wakes up late, a second learner on a live run
+//! directory, kill -9 of the learner and the lock, and crafted checkpoints that pass
+//! their checksum but carry a bad config or wrong lengths.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use system_tests::*;
+
+const T: Duration = Duration::from_secs(120);
+
+fn fresh_run(tag: &str, batch: usize) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = temp_dir(tag);
+    let cfg = small_config(&dir, batch);
+    let run = dir.join("run");
+    (dir, cfg, run)
+}
+
+fn train(cfg: &Path, run: &Path, actors: usize, iterations: usize) -> Proc {
+    Proc::learner(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--actors",
+        &actors.to_string(),
+        "--iterations",
+        &iterations.to_string(),
+        "--run-dir",
+        run.to_str().unwrap(),
+    ])
+}
+
+fn resume(run: &Path, actors: usize, iterations: u64) -> Proc {
+    Proc::learner(&[
+        "train",
+        "--resume",
+        "--actors",
+        &actors.to_string(),
+        "--iterations",
+        &iterations.to_string(),
+        "--run-dir",
+        run.to_str().unwrap(),
+    ])
+}
+
+/// A cell of the last metrics.csv row, as a number.
+fn last(run: &Path, col: &str) -> u64 {
+    let c = column(run, col);
+    metrics_rows(run)
+        .last()
+        .map(|r| r[c].parse().unwrap())
+        .unwrap_or(0)
+}
+
+fn assert_on_policy(run: &Path) {
+    let gap = column(run, "logp_gap");
+    for r in metrics_rows(run) {
+        let g: f64 = r[gap].parse().unwrap();
+        assert!(g < 1e-6, "iteration {}: log-prob gap {g}", r[0]);
+    }
+}
+
+fn assert_each_iteration_once(run: &Path, n: u64) {
+    let its: Vec<u64> = metrics_rows(run)
+        .iter()
+        .map(|r| r[0].parse().unwrap())
+        .collect();
+    assert_eq!(its, (1..=n).collect::<Vec<_>>());
+}
+
+/// A live view of a process's stderr, usable inside `Proc::until`.
+fn stderr_of(p: &Proc) -> impl Fn() -> String + use<> {
+    let lines = p.stderr.clone();
+    move || lines.lock().unwrap().join("\n")
+}
+
+fn lock_pid(run: &Path) -> Option<u32> {
+    std::fs::read_to_string(run.join("learner.lock"))
+        .ok()?
+        .trim()
+        .parse()
+        .ok()
+}
+
+#[test]
+fn a_stopped_child_actor_is_killed_and_replaced_and_the_run_finishes() {
+    let (_dir, cfg, run) = fresh_run("stop-child", 400);
+    let iterations = 20;
+    let mut p = train(&cfg, &run, 2, iterations);
+    p.until(T, || metrics_rows(&run).len() >= 3);
+    let victim = p.actor_pids()[0];
+    signal(victim, libc::SIGSTOP);
+    let stopped_at = Instant::now();
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let took = stopped_at.elapsed();
+    // before, the run waited for the stopped actor for good; now the loss is seen after
+    // the 2 s time-out and the rest of the run takes a few seconds
+    assert!(took < Duration::from_secs(60), "{took:?}");
+    let s = p.summary();
+    assert_eq!(s["iterations"], iterations);
+    assert_eq!(metrics_rows(&run).len(), iterations);
+    for k in [
+        "actors_lost",
+        "actors_killed",
+        "actor_restarts",
+        "shares_reassigned",
+    ] {
+        assert!(s[k].as_u64().unwrap() >= 1, "{k}: {s}");
+        assert!(last(&run, k) >= 1, "metrics.csv {k}");
+    }
+    let err = p.stderr_text();
+    assert!(
+        err.contains(&format!("(pid {victim}, child) missed its")),
+        "{err}"
+    );
+    assert!(err.contains(&format!("(pid {victim}) is gone")), "{err}");
+    // the stopped process is gone, and every other actor of the run exited too
+    assert!(!alive(victim), "the stopped actor {victim} is still there");
+    for pid in p.actor_pids() {
+        assert!(!alive(pid), "actor {pid} still running");
+    }
+    assert!(p.actor_pids().len() >= 3, "a replacement was started");
+    assert_on_policy(&run);
+}
+
+#[test]
+fn a_stopped_actor_started_by_hand_wakes_up_to_find_its_late_chunk_dropped() {
+    // big shares, so that the actor is most likely collecting when it is stopped
+    let (_dir, cfg, run) = fresh_run("stop-by-hand", 4000);
+    let mut p = train(&cfg, &run, 1, 1000);
+    p.until(T, || !metrics_rows(&run).is_empty());
+    let name = learner::runner::run_name(&run);
+    let mut a = Proc::spawn(
+        &bin("actor"),
+        &["run", "--run", &name, "--id", "9", "--seed", "99"],
+    );
+    let pid = a.child.id();
+    let chunks = column(&run, "chunks");
+    p.until(T, || {
+        metrics_rows(&run).last().is_some_and(|r| r[chunks] == "2")
+    });
+    let late = format!("from lost actor 9 (pid {pid})");
+    let lost = format!("(pid {pid}, started by hand) missed its");
+    let err = stderr_of(&p);
+    let mut dropped = false;
+    // stopped while idle it has no chunk in hand: then try again
+    for attempt in 1..=6 {
+        let losses = err().matches(&lost).count();
+        signal(pid, libc::SIGSTOP);
+        p.until(T, || err().matches(&lost).count() > losses);
+        // its share went to the child; the run goes on without it
+        let n = metrics_rows(&run).len();
+        p.until(T, || metrics_rows(&run).len() > n);
+        signal(pid, libc::SIGCONT);
+        if wait_for(Duration::from_secs(5), || err().contains(&late)) {
+            eprintln!("late chunk dropped at attempt {attempt}");
+            dropped = true;
+            break;
+        }
+    }
+    assert!(dropped, "no late chunk seen:\n{}", p.stderr_text());
+    // it comes back and collects again with fresh weights
+    let back = format!("(pid {pid}, started by hand) is back");
+    p.until(T, || err().contains(&back));
+    p.until(T, || {
+        metrics_rows(&run).last().is_some_and(|r| r[chunks] == "2")
+    });
+    let stale = last(&run, "stale_chunks_dropped");
+    signal(p.child.id(), libc::SIGTERM);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    assert!(stale >= 1, "stale_chunks_dropped {stale}");
+    let s = p.summary();
+    assert!(s["stale_chunks_dropped"].as_u64().unwrap() >= 1, "{s}");
+    assert!(s["actors_lost"].as_u64().unwrap() >= 1, "{s}");
+    assert_eq!(
+        s["actors_killed"], 0,
+        "a hand-started actor is not killed: {s}"
+    );
+    a.wait(Duration::from_secs(30));
+    assert_on_policy(&run);
+}
+
+#[test]
+fn a_second_learner_on_a_live_run_directory_is_refused() {
+    let (_dir, cfg, run) = fresh_run("second-learner", 400);
+    let mut p = train(&cfg, &run, 1, 1000);
+    // checkpoints every 2 iterations: a resume would find one
+    p.until(T, || metrics_rows(&run).len() >= 3);
+    let holder = p.child.id();
+    assert_eq!(lock_pid(&run), Some(holder));
+    let t0 = Instant::now();
+    let mut second = resume(&run, 1, 2000);
+    assert_ne!(second.wait(Duration::from_secs(30)), 0);
+    let took = t0.elapsed();
+    let e = second.stderr_text();
+    assert!(
+        e.contains(&run.display().to_string()) && e.contains(&format!("pid {holder}")),
+        "{e}"
+    );
+    assert!(e.contains("in use by another learner"), "{e}");
+    assert!(took < Duration::from_secs(10), "refused after {took:?}");
+    // it never started actors or wrote anything: the first learner goes on alone
+    assert!(second.actor_pids().is_empty());
+    let n = metrics_rows(&run).len();
+    p.until(T, || metrics_rows(&run).len() >= n + 2);
+    signal(p.child.id(), libc::SIGTERM);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let done = p.summary()["iterations"].as_u64().unwrap();
+    assert_each_iteration_once(&run, done);
+}
+
+#[test]
+fn kill_9_of_the_learner_then_a_resume_takes_the_lock() {
+    let (_dir, cfg, run) = fresh_run("lock-kill9", 400);
+    let mut p = train(&cfg, &run, 2, 1000);
+    p.until(T, || metrics_rows(&run).len() >= 3);
+    let old = p.child.id();
+    assert_eq!(lock_pid(&run), Some(old));
+    let orphans = p.actor_pids();
+    signal(old, libc::SIGKILL);
+    p.wait(Duration::from_secs(10));
+    // the lock file still names the dead holder, but the kernel released the lock
+    assert_eq!(lock_pid(&run), Some(old));
+    let mut r = resume(&run, 2, 8);
+    let new = r.child.id();
+    r.until(T, || lock_pid(&run) == Some(new));
+    assert_eq!(r.wait(T), 0, "stderr:\n{}", r.stderr_text());
+    assert_eq!(r.summary()["iterations"], 8);
+    assert_each_iteration_once(&run, 8);
+    // the killed learner's children got SIGTERM when it died
+    assert!(
+        wait_for(Duration::from_secs(15), || orphans
+            .iter()
+            .all(|&x| !alive(x))),
+        "orphans still running: {orphans:?}"
+    );
+    assert_on_policy(&run);
+}
+
+/// A training checkpoint written with the real format (magic, version, length, CRC),
+/// after `edit` changed its content.
+fn crafted(path: &Path, edit: impl FnOnce(&mut learner::runner::TrainCheckpoint)) {
+    use common::config::Config;
+    use common::policy_snapshot::PolicySnapshot;
+    let cfg =
+        Config::load(&common::config::workspace_root().join("configs/residual_trpo.toml")).unwrap();
+    let l = learner::update::Learner::new(&cfg);
+    let mut ck = learner::runner::TrainCheckpoint {
+        policy: PolicySnapshot {
+            config: cfg,
+            iteration: 0,
+            env_steps: 0,
+            policy_params: l.state.policy_params.clone(),
+            obs_norm: l.state.obs_norm.clone(),
+        },
+        learner: l.state,
+        progress: Default::default(),
+    };
+    edit(&mut ck);
+    common::checkpoint::save_atomic(path, &ck).unwrap();
+}
+
+#[test]
+fn crafted_checkpoints_with_a_bad_config_or_wrong_lengths_are_refused() {
+    let dir = temp_dir("crafted");
+    type Edit = Box<dyn FnOnce(&mut learner::runner::TrainCheckpoint)>;
+    let cases: Vec<(&str, Edit, &str)> = vec![
+        (
+            "every0",
+            Box::new(|c| c.policy.config.run.checkpoint_every = 0),
+            "run.checkpoint_every",
+        ),
+        (
+            "hidden0",
+            Box::new(|c| c.policy.config.policy.hidden = vec![128, 0]),
+            "policy.hidden",
+        ),
+        (
+            "adam",
+            Box::new(|c| {
+                let mut other = c.policy.config.clone();
+                other.value.hidden = vec![64, 64];
+                c.learner.value_adam = learner::update::Learner::new(&other).state.value_adam;
+            }),
+            "Adam moments",
+        ),
+        (
+            "norm",
+            Box::new(|c| {
+                let mut other = c.policy.config.clone();
+                other.policy.phase_in_state = true;
+                let n = learner::update::Learner::new(&other).state.obs_norm;
+                c.policy.obs_norm = n.clone();
+                c.learner.obs_norm = n;
+            }),
+            "observation normalizer",
+        ),
+        (
+            "params",
+            Box::new(|c| {
+                c.policy.policy_params.truncate(100);
+                c.learner.policy_params.truncate(100);
+            }),
+            "policy parameters",
+        ),
+    ];
+    for (tag, edit, key) in cases {
+        let run = dir.join(tag);
+        std::fs::create_dir_all(&run).unwrap();
+        let ck = run.join("checkpoint.ckpt");
+        crafted(&ck, edit);
+        let before = std::fs::read(&ck).unwrap();
+        let mut p = Proc::learner(&["train", "--resume", "--run-dir", run.to_str().unwrap()]);
+        assert_ne!(p.wait(T), 0, "{tag}");
+        let e = p.stderr_text();
+        assert!(
+            e.contains("checkpoint.ckpt") && e.contains(key),
+            "{tag}: {e}"
+        );
+        assert!(!e.contains("panicked"), "{tag}: {e}");
+        assert!(p.actor_pids().is_empty(), "{tag}: actors started");
+        assert_eq!(std::fs::read(&ck).unwrap(), before, "{tag}: file changed");
+        // `actor eval` reads the policy part and refuses the same problems there
+        if !matches!(tag, "adam") {
+            let mut a = Proc::spawn(
+                &bin("actor"),
+                &[
+                    "eval",
+                    "--checkpoint",
+                    ck.to_str().unwrap(),
+                    "--episodes",
+                    "1",
+                ],
+            );
+            assert_ne!(a.wait(T), 0, "{tag}");
+            let e = a.stderr_text();
+            assert!(
+                e.contains("checkpoint.ckpt") && e.contains(key),
+                "{tag}: {e}"
+            );
+            assert!(!e.contains("panicked"), "{tag}: {e}");
+        }
+    }
+}
