@@ -44,11 +44,13 @@ impl Adam {
             return Err("Adam moments are not all finite (or a second moment is negative)".into());
         }
         let unit = |b: f64| (0.0..1.0).contains(&b);
-        if !(self.lr.is_finite() && self.lr > 0.0)
-            || !unit(self.beta1)
-            || !unit(self.beta2)
-            || !(self.eps.is_finite() && self.eps > 0.0)
-        {
+        let usable = self.lr.is_finite()
+            && self.lr > 0.0
+            && unit(self.beta1)
+            && unit(self.beta2)
+            && self.eps.is_finite()
+            && self.eps > 0.0;
+        if !usable {
             return Err(format!(
                 "Adam hyperparameters out of range (lr {}, beta1 {}, beta2 {}, eps {})",
                 self.lr, self.beta1, self.beta2, self.eps

@@ -1,0 +1,443 @@
+//! The soak driver behind `scripts/soak.sh [--minutes M]` (not part of the test suite).
+//!
+//! 1. A reference run: `learner train` of the config and seed without faults, stopped
+//!    cleanly (SIGINT) after a third of the budget; it completed K iterations.
+//! 2. The soak run: the same config and seed trained to K iterations while this driver
+//!    kill -9s random child actors, stops actors (children and one started by hand) for
+//!    0.3–5 s and resumes them, sends malformed chunks, and twice kills the learner with
+//!    -9 and resumes it.
+//! 3. One JSON line on stdout: iterations completed against K, iterations repeated or
+//!    missing in metrics.csv, chunks dropped by cause, the learner's resident memory at
+//!    start and end, the final 20-episode return against the reference's, the faults
+//!    injected. Everything else goes to stderr.
+//!
+//! SIGINT/SIGTERM stop the faults, stop the learner cleanly and print the line with
+//! `"interrupted": true`.
+
+use common::msg::ChunkLayout;
+use common::transport::ActorPorts;
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use system_tests::{Proc, alive, metrics_rows, signal};
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+struct Args {
+    minutes: f64,
+    config: PathBuf,
+    actors: usize,
+    seed: u64,
+    out: PathBuf,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let root = common::config::workspace_root();
+    let mut a = Args {
+        minutes: 30.0,
+        config: root.join("configs/residual_trpo.toml"),
+        actors: 2,
+        seed: 7,
+        out: root.join("runs/soak"),
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(k) = it.next() {
+        let mut val = || it.next().ok_or(format!("{k} needs a value"));
+        match k.as_str() {
+            "--minutes" => {
+                a.minutes = val()?.parse().map_err(|e| format!("--minutes: {e}"))?;
+                if !(a.minutes.is_finite() && a.minutes >= 1.0) {
+                    return Err(format!("--minutes must be at least 1, got {}", a.minutes));
+                }
+            }
+            "--config" => a.config = PathBuf::from(val()?),
+            "--actors" => {
+                a.actors = val()?.parse().map_err(|e| format!("--actors: {e}"))?;
+                if a.actors == 0 {
+                    return Err("--actors must be at least 1".into());
+                }
+            }
+            "--seed" => a.seed = val()?.parse().map_err(|e| format!("--seed: {e}"))?,
+            "--out" => a.out = PathBuf::from(val()?),
+            "-h" | "--help" => {
+                eprintln!(
+                    "soak [--minutes M (30)] [--config FILE] [--actors N (2)] [--seed S (7)] [--out DIR (runs/soak)]"
+                );
+                std::process::exit(0);
+            }
+            other => return Err(format!("unknown argument {other}")),
+        }
+    }
+    Ok(a)
+}
+
+/// xorshift64*: the fault schedule only needs to be varied and reproducible.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+    fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.unit()
+    }
+    fn pick<T: Copy>(&mut self, xs: &[T]) -> Option<T> {
+        (!xs.is_empty()).then(|| xs[(self.next() % xs.len() as u64) as usize])
+    }
+}
+
+fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("own path");
+    exe.with_file_name(name)
+}
+
+fn rss_kb(pid: u32) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    s.lines()
+        .find(|l| l.starts_with("VmRSS:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+fn learner(args: &Args, run_dir: &Path, iterations: u64, resume: bool) -> Proc {
+    let it = iterations.to_string();
+    let actors = args.actors.to_string();
+    let seed = args.seed.to_string();
+    let dir = run_dir.to_str().expect("utf-8 path");
+    let cfg = args.config.to_str().expect("utf-8 path");
+    let mut a = vec![
+        "train",
+        "--actors",
+        &actors,
+        "--iterations",
+        &it,
+        "--run-dir",
+        dir,
+    ];
+    if resume {
+        a.push("--resume");
+    } else {
+        a.extend(["--config", cfg, "--seed", &seed]);
+    }
+    Proc::spawn(&bin("learner"), &a)
+}
+
+/// Waits for the learner to exit; its JSON summary, or None.
+fn finish(p: &mut Proc, timeout: Duration) -> Option<Value> {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if p.child.try_wait().ok().flatten().is_some() {
+            std::thread::sleep(Duration::from_millis(200));
+            let lines = p.stdout_lines();
+            return lines.last().and_then(|l| serde_json::from_str(l).ok());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    None
+}
+
+fn rows_done(dir: &Path) -> u64 {
+    metrics_rows(dir)
+        .last()
+        .and_then(|r| r[0].parse().ok())
+        .unwrap_or(0)
+}
+
+fn main() {
+    let args = match parse_args() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("soak: {e}");
+            std::process::exit(2);
+        }
+    };
+    // SAFETY: installing a handler that only stores to an atomic.
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+    if let Err(e) = common::config::Config::load(&args.config) {
+        eprintln!("soak: {e}");
+        std::process::exit(2);
+    }
+    let _ = std::fs::remove_dir_all(&args.out);
+    std::fs::create_dir_all(&args.out).expect("output directory");
+    let started = Instant::now();
+    let budget = Duration::from_secs_f64(args.minutes * 60.0);
+
+    // ---- 1. reference ----
+    let ref_dir = args.out.join("reference");
+    let ref_time = budget / 3;
+    eprintln!("soak: reference run for {:.0} s", ref_time.as_secs_f64());
+    let mut r = learner(&args, &ref_dir, 1_000_000, false);
+    let t0 = Instant::now();
+    while t0.elapsed() < ref_time && !STOP.load(Ordering::Relaxed) {
+        if r.child.try_wait().ok().flatten().is_some() {
+            eprintln!("soak: the reference run ended early:\n{}", r.stderr_text());
+            std::process::exit(1);
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    signal(r.child.id(), libc::SIGINT);
+    let Some(reference) = finish(&mut r, Duration::from_secs(60)) else {
+        eprintln!(
+            "soak: no summary from the reference run:\n{}",
+            r.stderr_text()
+        );
+        std::process::exit(1);
+    };
+    let reference_s = t0.elapsed().as_secs_f64();
+    let k = reference["iterations"].as_u64().unwrap_or(0);
+    if k < 10 {
+        eprintln!("soak: the reference run completed only {k} iterations");
+        std::process::exit(1);
+    }
+    eprintln!("soak: reference completed {k} iterations; soak run to {k} with faults");
+
+    // ---- 2. soak run with faults ----
+    let dir = args.out.join("soak");
+    let mut rng = Rng(args.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
+    let mut faults: BTreeMap<&str, u64> = BTreeMap::new();
+    let mut l = learner(&args, &dir, k, false);
+    let mut learner_pids = vec![l.child.id()];
+    let mut rss: Vec<(u32, u64, u64)> = Vec::new(); // (pid, iteration, kB)
+    // (off the checkpoint period, so that work past the checkpoint is lost and redone)
+    let learner_kill_at = [k / 3 + 4, 2 * k / 3 + 7];
+    let mut learner_kills = 0usize;
+    let mut redone = 0u64;
+    let mut hand: Option<Proc> = None;
+    let mut hand_starts = 0u64;
+    let mut stopped: Vec<(u32, Instant)> = Vec::new();
+    let mut bad_ports: Option<ActorPorts> = None;
+    let mut next_fault = Instant::now() + Duration::from_secs(5);
+    let mut next_rss = Instant::now();
+    let run = learner::runner::run_name(&dir);
+    let cfg = common::config::Config::load(&args.config).expect("config");
+    let soak_start = Instant::now();
+    let hard_limit = Duration::from_secs_f64(reference_s * 4.0 + 600.0);
+    let summary: Option<Value>;
+    let mut interrupted = false;
+    loop {
+        std::thread::sleep(Duration::from_millis(100));
+        let now = Instant::now();
+        if STOP.load(Ordering::Relaxed) || soak_start.elapsed() > hard_limit {
+            interrupted = true;
+            for (pid, _) in stopped.drain(..) {
+                signal(pid, libc::SIGCONT);
+            }
+            signal(l.child.id(), libc::SIGINT);
+            summary = finish(&mut l, Duration::from_secs(60));
+            break;
+        }
+        if l.child.try_wait().ok().flatten().is_some() {
+            summary = finish(&mut l, Duration::from_secs(5));
+            break;
+        }
+        let done = rows_done(&dir);
+        // resident memory of the learner
+        if now >= next_rss {
+            next_rss = now + Duration::from_secs(5);
+            if let Some(kb) = rss_kb(l.child.id()) {
+                rss.push((l.child.id(), done, kb));
+            }
+        }
+        // resume the stopped processes whose time is up
+        stopped.retain(|&(pid, until)| {
+            if now >= until {
+                signal(pid, libc::SIGCONT);
+                false
+            } else {
+                true
+            }
+        });
+        // an actor started by hand joins once training runs, and again whenever it left
+        if done >= 2
+            && hand
+                .as_mut()
+                .is_none_or(|h| h.child.try_wait().ok().flatten().is_some())
+        {
+            hand_starts += 1;
+            let seed = (900_000 + hand_starts).to_string();
+            hand = Some(Proc::spawn(
+                &bin("actor"),
+                &["run", "--run", &run, "--id", "50", "--seed", &seed],
+            ));
+        }
+        // the learner is killed -9 twice and resumed at once
+        if learner_kills < learner_kill_at.len() && done >= learner_kill_at[learner_kills] {
+            let before = rows_done(&dir);
+            signal(l.child.id(), libc::SIGKILL);
+            let _ = finish(&mut l, Duration::from_secs(10));
+            learner_kills += 1;
+            *faults.entry("learner_kill_9").or_default() += 1;
+            l = learner(&args, &dir, k, true);
+            learner_pids.push(l.child.id());
+            // "iterations N..K": the checkpoint it resumed from is N − 1
+            let from = Instant::now();
+            let mut resumed_from = None;
+            while resumed_from.is_none() && from.elapsed() < Duration::from_secs(60) {
+                resumed_from = l.stderr_text().lines().find_map(|x| {
+                    let rest = x.split("; iterations ").nth(1)?;
+                    rest.split("..").next()?.parse::<u64>().ok()
+                });
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let resumed_from = resumed_from.map(|n| n - 1).unwrap_or(0);
+            redone += before.saturating_sub(resumed_from);
+            eprintln!(
+                "soak: killed the learner at iteration {before}; resumed from checkpoint {resumed_from}"
+            );
+            next_fault = Instant::now() + Duration::from_secs(3);
+            continue;
+        }
+        if now < next_fault || done < 2 {
+            continue;
+        }
+        next_fault = now + Duration::from_secs_f64(rng.range(2.0, 6.0));
+        let children: Vec<u32> = l
+            .actor_pids()
+            .into_iter()
+            .filter(|&p| alive(p) && !stopped.iter().any(|s| s.0 == p))
+            .collect();
+        let x = rng.unit();
+        if x < 0.4 {
+            if let Some(v) = rng.pick(&children) {
+                signal(v, libc::SIGKILL);
+                *faults.entry("actor_kill_9").or_default() += 1;
+            }
+        } else if x < 0.8 {
+            // a child or the hand-started actor, stopped for 0.3-5 s
+            let mut candidates = children.clone();
+            if let Some(h) = &hand {
+                let hp = h.child.id();
+                if alive(hp) && !stopped.iter().any(|s| s.0 == hp) {
+                    candidates.push(hp);
+                }
+            }
+            if let Some(v) = rng.pick(&candidates) {
+                let secs = rng.range(0.3, 5.0);
+                signal(v, libc::SIGSTOP);
+                stopped.push((v, now + Duration::from_secs_f64(secs)));
+                let key = if hand.as_ref().is_some_and(|h| h.child.id() == v) {
+                    "stop_cont_by_hand"
+                } else {
+                    "stop_cont_child"
+                };
+                *faults.entry(key).or_default() += 1;
+            }
+        } else {
+            // a malformed chunk: the newest version, a NaN reward
+            if bad_ports.is_none() {
+                let layout = ChunkLayout {
+                    steps: cfg.trpo.batch_steps,
+                    obs_dim: cfg.obs_dim(),
+                    act_dim: cfg.act_dim(),
+                };
+                bad_ports = ActorPorts::open(&run, 99, layout).ok();
+            }
+            if let Some(p) = bad_ports.as_mut() {
+                let version = p
+                    .latest_weights()
+                    .ok()
+                    .flatten()
+                    .map(|w| w.version())
+                    .unwrap_or(0);
+                if let Ok(mut c) = p.loan_chunk(10) {
+                    c.header_mut().policy_version = version;
+                    c.blocks_mut().rewards[3] = f64::NAN;
+                    if p.send_chunk(c).is_ok() {
+                        *faults.entry("malformed_chunk").or_default() += 1;
+                    }
+                }
+            }
+        }
+    }
+    for (pid, _) in stopped.drain(..) {
+        signal(pid, libc::SIGCONT);
+    }
+    if let Some(h) = hand.as_mut() {
+        let _ = finish(h, Duration::from_secs(20));
+    }
+    drop(bad_ports);
+    let soak_s = soak_start.elapsed().as_secs_f64();
+
+    // ---- 3. report ----
+    let rows = metrics_rows(&dir);
+    let its: Vec<u64> = rows.iter().filter_map(|r| r[0].parse().ok()).collect();
+    let mut count: BTreeMap<u64, u64> = BTreeMap::new();
+    for &i in &its {
+        *count.entry(i).or_default() += 1;
+    }
+    let repeated: u64 = count.values().map(|&c| c.saturating_sub(1)).sum();
+    let missing = (1..=k).filter(|i| !count.contains_key(i)).count() as u64;
+    let gap_col = system_tests::column(&dir, "logp_gap");
+    let max_gap = rows
+        .iter()
+        .filter_map(|r| r[gap_col].parse::<f64>().ok())
+        .fold(0.0, f64::max);
+    let s = summary.unwrap_or(Value::Null);
+    let first_pid = learner_pids[0];
+    let last_pid = *learner_pids.last().expect("a learner");
+    // start: the first learner once it is warm (5 iterations); end: the last sample of
+    // the last learner
+    let rss_start = rss
+        .iter()
+        .find(|r| r.0 == first_pid && r.1 >= 5)
+        .or_else(|| rss.iter().find(|r| r.0 == first_pid))
+        .map(|r| r.2);
+    let rss_end = rss.iter().rev().find(|r| r.0 == last_pid).map(|r| r.2);
+    let last_start = rss.iter().find(|r| r.0 == last_pid).map(|r| r.2);
+    let growth = |a: Option<u64>, b: Option<u64>| match (a, b) {
+        (Some(a), Some(b)) if a > 0 => Some(b as f64 / a as f64 - 1.0),
+        _ => None,
+    };
+    let line = json!({
+        "minutes": args.minutes,
+        "wall_s": started.elapsed().as_secs_f64(),
+        "reference_s": reference_s,
+        "soak_s": soak_s,
+        "iterations_completed": count.len(),
+        "iterations_expected": k,
+        "iterations_repeated": repeated,
+        "iterations_missing": missing,
+        "iterations_redone_after_learner_kills": redone,
+        "chunks_dropped": {
+            "stale": s["stale_chunks_dropped"],
+            "malformed": s["malformed_chunks_dropped"],
+        },
+        "actor_restarts": s["actor_restarts"],
+        "actors_lost": s["actors_lost"],
+        "actors_killed": s["actors_killed"],
+        "shares_reassigned": s["shares_reassigned"],
+        "faults": faults,
+        "max_logp_gap": max_gap,
+        "learner_rss_kb": {
+            "start": rss_start,
+            "end": rss_end,
+            "growth": growth(rss_start, rss_end),
+            "last_learner_start": last_start,
+            "last_learner_growth": growth(last_start, rss_end),
+        },
+        "final_return": s["mean_return"],
+        "reference_return": reference["mean_return"],
+        "interrupted": interrupted,
+    });
+    println!("{line}");
+    if interrupted {
+        std::process::exit(1);
+    }
+}
