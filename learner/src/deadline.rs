@@ -300,9 +300,13 @@ impl ProgressJudge {
         if let Some(prev) = self.last_check {
             let gap = now.saturating_duration_since(prev);
             if gap > self.timing.heartbeat_timeout / 2 {
+                // only what was already running before the pause is moved on: a beat
+                // read, or a share asked for, since then owes the pause nothing
                 for a in self.actors.values_mut() {
-                    a.last_beat += gap;
-                    if let Some(sh) = &mut a.share {
+                    if a.last_beat <= prev {
+                        a.last_beat += gap;
+                    }
+                    if let Some(sh) = a.share.as_mut().filter(|sh| sh.since <= prev) {
                         sh.deadline += gap;
                     }
                 }
@@ -514,6 +518,8 @@ mod tests {
         // the learner itself stood still for 5 s (the actor's beats queue up meanwhile)
         assert!(j.check(t0 + ms(5500), 1).is_empty());
         j.heartbeat(10, 0, t0 + ms(5500));
+        // a share asked for after the pause gets no extra time from it
+        j.assign(2, 100, t0 + ms(5500));
         // without beats after that, it is lost once the time-out passes again
         let mut t = t0 + ms(5500);
         while j.check(t, 1).is_empty() {
@@ -521,5 +527,25 @@ mod tests {
             assert!(t < t0 + ms(9000));
         }
         assert_eq!(t, t0 + ms(7600));
+    }
+
+    #[test]
+    fn a_share_asked_for_after_a_pause_gets_no_extra_time() {
+        let (mut j, t0) = judge();
+        j.child_started(10, 0, t0);
+        j.heartbeat(10, 0, t0);
+        j.assign(1, 100, t0);
+        j.chunk(10, 1, 100, t0 + ms(10));
+        assert!(j.check(t0 + ms(10), 1).is_empty());
+        // the learner's update takes 3 s, then it asks for the next share (2 s minimum)
+        let t1 = t0 + ms(3010);
+        j.heartbeat(10, 0, t1);
+        j.assign(2, 100, t1);
+        let lost = beat_along(&mut j, &[10], t1, 2100);
+        assert_eq!(lost.len(), 1, "{lost:?}");
+        assert!(matches!(
+            lost[0].reason,
+            LossReason::MissedDeadline { version: 2, .. }
+        ));
     }
 }
