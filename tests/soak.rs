@@ -1,7 +1,7 @@
 //! The soak driver behind `scripts/soak.sh [--minutes M]` (not part of the test suite).
 //!
 //! 1. A reference run: `learner train` of the config and seed without faults, stopped
-//!    cleanly (SIGINT) after a third of the budget; it completed K iterations.
+//!    cleanly (SIGINT) after 45 % of the budget; it completed K iterations.
 //! 2. The soak run: the same config and seed trained to K iterations while this driver
 //!    kill -9s random child actors, stops actors (children and one started by hand) for
 //!    0.3–5 s and resumes them, sends malformed chunks, and twice kills the learner with
@@ -103,14 +103,40 @@ fn bin(name: &str) -> PathBuf {
     exe.with_file_name(name)
 }
 
-fn rss_kb(pid: u32) -> Option<u64> {
+/// True when `pid` is (still) an actor process of run `run`: a pid is checked before
+/// every signal, so a number reused by another process is never hit.
+fn is_our_actor(pid: u32, run: &str) -> bool {
+    let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+        return false;
+    };
+    let args: Vec<&[u8]> = cmd.split(|&b| b == 0).collect();
+    let exe_ok = args
+        .first()
+        .is_some_and(|a| a.ends_with(b"/actor") || *a == b"actor");
+    exe_ok && args.contains(&run.as_bytes()) && alive(pid)
+}
+
+/// (VmRSS, RssAnon, RssShmem) of a process in kB.
+fn rss_kb(pid: u32) -> Option<(u64, u64, u64)> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    s.lines()
-        .find(|l| l.starts_with("VmRSS:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()
+    let field = |name: &str| -> Option<u64> {
+        s.lines()
+            .find(|l| l.starts_with(name))?
+            .split_whitespace()
+            .nth(1)?
+            .parse()
+            .ok()
+    };
+    Some((field("VmRSS:")?, field("RssAnon:")?, field("RssShmem:")?))
+}
+
+/// A memory sample of a learner process.
+struct Rss {
+    pid: u32,
+    age_s: f64,
+    total: u64,
+    anon: u64,
+    shmem: u64,
 }
 
 fn learner(args: &Args, run_dir: &Path, iterations: u64, resume: bool) -> Proc {
@@ -150,6 +176,11 @@ fn finish(p: &mut Proc, timeout: Duration) -> Option<Value> {
     None
 }
 
+/// Keeps a learner's stderr as `DIR/learner-N.log`.
+fn save_log(dir: &Path, n: usize, p: &Proc) {
+    let _ = std::fs::write(dir.join(format!("learner-{n}.log")), p.stderr_text() + "\n");
+}
+
 fn rows_done(dir: &Path) -> u64 {
     metrics_rows(dir)
         .last()
@@ -181,7 +212,8 @@ fn main() {
 
     // ---- 1. reference ----
     let ref_dir = args.out.join("reference");
-    let ref_time = budget / 3;
+    // the faulty run takes somewhat longer than the reference; both together about M
+    let ref_time = budget.mul_f64(0.45);
     eprintln!("soak: reference run for {:.0} s", ref_time.as_secs_f64());
     let mut r = learner(&args, &ref_dir, 1_000_000, false);
     let t0 = Instant::now();
@@ -214,7 +246,8 @@ fn main() {
     let mut faults: BTreeMap<&str, u64> = BTreeMap::new();
     let mut l = learner(&args, &dir, k, false);
     let mut learner_pids = vec![l.child.id()];
-    let mut rss: Vec<(u32, u64, u64)> = Vec::new(); // (pid, iteration, kB)
+    let mut rss: Vec<Rss> = Vec::new();
+    let mut learner_started = Instant::now();
     // (off the checkpoint period, so that work past the checkpoint is lost and redone)
     let learner_kill_at = [k / 3 + 4, 2 * k / 3 + 7];
     let mut learner_kills = 0usize;
@@ -251,8 +284,14 @@ fn main() {
         // resident memory of the learner
         if now >= next_rss {
             next_rss = now + Duration::from_secs(5);
-            if let Some(kb) = rss_kb(l.child.id()) {
-                rss.push((l.child.id(), done, kb));
+            if let Some((total, anon, shmem)) = rss_kb(l.child.id()) {
+                rss.push(Rss {
+                    pid: l.child.id(),
+                    age_s: learner_started.elapsed().as_secs_f64(),
+                    total,
+                    anon,
+                    shmem,
+                });
             }
         }
         // resume the stopped processes whose time is up
@@ -282,9 +321,11 @@ fn main() {
             let before = rows_done(&dir);
             signal(l.child.id(), libc::SIGKILL);
             let _ = finish(&mut l, Duration::from_secs(10));
+            save_log(&dir, learner_pids.len(), &l);
             learner_kills += 1;
             *faults.entry("learner_kill_9").or_default() += 1;
             l = learner(&args, &dir, k, true);
+            learner_started = Instant::now();
             learner_pids.push(l.child.id());
             // "iterations N..K": the checkpoint it resumed from is N − 1
             let from = Instant::now();
@@ -311,7 +352,7 @@ fn main() {
         let children: Vec<u32> = l
             .actor_pids()
             .into_iter()
-            .filter(|&p| alive(p) && !stopped.iter().any(|s| s.0 == p))
+            .filter(|&p| is_our_actor(p, &run) && !stopped.iter().any(|s| s.0 == p))
             .collect();
         let x = rng.unit();
         if x < 0.4 {
@@ -324,7 +365,7 @@ fn main() {
             let mut candidates = children.clone();
             if let Some(h) = &hand {
                 let hp = h.child.id();
-                if alive(hp) && !stopped.iter().any(|s| s.0 == hp) {
+                if is_our_actor(hp, &run) && !stopped.iter().any(|s| s.0 == hp) {
                     candidates.push(hp);
                 }
             }
@@ -366,6 +407,8 @@ fn main() {
             }
         }
     }
+    save_log(&dir, learner_pids.len(), &l);
+    save_log(&ref_dir, 1, &r);
     for (pid, _) in stopped.drain(..) {
         signal(pid, libc::SIGCONT);
     }
@@ -392,19 +435,22 @@ fn main() {
     let s = summary.unwrap_or(Value::Null);
     let first_pid = learner_pids[0];
     let last_pid = *learner_pids.last().expect("a learner");
-    // start: the first learner once it is warm (5 iterations); end: the last sample of
-    // the last learner
-    let rss_start = rss
-        .iter()
-        .find(|r| r.0 == first_pid && r.1 >= 5)
-        .or_else(|| rss.iter().find(|r| r.0 == first_pid))
-        .map(|r| r.2);
-    let rss_end = rss.iter().rev().find(|r| r.0 == last_pid).map(|r| r.2);
-    let last_start = rss.iter().find(|r| r.0 == last_pid).map(|r| r.2);
-    let growth = |a: Option<u64>, b: Option<u64>| match (a, b) {
-        (Some(a), Some(b)) if a > 0 => Some(b as f64 / a as f64 - 1.0),
+    // start: the first learner once warm (30 s old); end: the last sample of the last
+    // learner; also the last learner alone, from 30 s old to its end
+    let warm = |pid: u32| {
+        rss.iter()
+            .find(|r| r.pid == pid && r.age_s >= 30.0)
+            .or_else(|| rss.iter().find(|r| r.pid == pid))
+    };
+    let rss_start = warm(first_pid);
+    let rss_end = rss.iter().rev().find(|r| r.pid == last_pid);
+    let last_start = warm(last_pid);
+    let growth = |a: Option<&Rss>, b: Option<&Rss>, f: fn(&Rss) -> u64| match (a, b) {
+        (Some(a), Some(b)) if f(a) > 0 => Some(f(b) as f64 / f(a) as f64 - 1.0),
         _ => None,
     };
+    let total = |r: &Rss| r.total;
+    let anon = |r: &Rss| r.anon;
     let line = json!({
         "minutes": args.minutes,
         "wall_s": started.elapsed().as_secs_f64(),
@@ -426,11 +472,15 @@ fn main() {
         "faults": faults,
         "max_logp_gap": max_gap,
         "learner_rss_kb": {
-            "start": rss_start,
-            "end": rss_end,
-            "growth": growth(rss_start, rss_end),
-            "last_learner_start": last_start,
-            "last_learner_growth": growth(last_start, rss_end),
+            "start": rss_start.map(total),
+            "end": rss_end.map(total),
+            "growth": growth(rss_start, rss_end, total),
+            "anon_start": rss_start.map(anon),
+            "anon_end": rss_end.map(anon),
+            "anon_growth": growth(rss_start, rss_end, anon),
+            "shmem_start": rss_start.map(|r| r.shmem),
+            "shmem_end": rss_end.map(|r| r.shmem),
+            "last_learner_growth": growth(last_start, rss_end, total),
         },
         "final_return": s["mean_return"],
         "reference_return": reference["mean_return"],
