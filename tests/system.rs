@@ -6,6 +6,8 @@ use common::transport::ActorPorts;
 use std::time::Duration;
 use system_tests::*;
 
+mod tb_check;
+
 const T: Duration = Duration::from_secs(120);
 
 /// A temporary directory, the small test config in it (400-step batches) and a run
@@ -122,6 +124,9 @@ fn sigterm_checkpoints_and_resume_continues_the_count() {
         .map(|r| r[0].parse().unwrap())
         .collect();
     assert_eq!(its, (1..=target).collect::<Vec<_>>());
+    // TensorBoard: the resumed run appended to the same event file
+    let tb = tb_check::assert_tensorboard_matches_metrics(&run);
+    tb_check::assert_flipped_byte_is_detected(&tb);
 }
 
 #[test]
@@ -146,6 +151,8 @@ fn kill_9_of_the_learner_then_resume_starts_cleanly() {
     assert_eq!(r.wait(T), 0, "stderr:\n{}", r.stderr_text());
     let s = r.summary();
     assert_eq!(s["iterations"], 8);
+    // rows and events past the checkpoint were dropped on resume, in both files alike
+    tb_check::assert_tensorboard_matches_metrics(&run);
     // the orphaned actors of the killed learner notice that it is gone and exit
     assert!(
         wait_for(Duration::from_secs(30), || orphans

@@ -11,6 +11,7 @@ pub mod rollout_buffer;
 pub mod runner;
 pub mod supervisor;
 pub mod surrogate;
+pub mod tensorboard;
 pub mod trpo;
 pub mod update;
 pub mod value_fit;

@@ -102,6 +102,8 @@ impl Row {
 pub struct MetricsWriter {
     path: PathBuf,
     file: File,
+    /// TensorBoard events of the same rows (step = env_steps), when attached.
+    tb: Option<crate::tensorboard::TbWriter>,
 }
 
 impl MetricsWriter {
@@ -140,13 +142,27 @@ impl MetricsWriter {
         Ok(Self {
             path: path.to_path_buf(),
             file,
+            tb: None,
         })
     }
 
+    /// Also write every appended row to TensorBoard event files in `dir` (see
+    /// [`crate::tensorboard`]); `resume_at` is the env-step count of the checkpoint a
+    /// resumed run continues from.
+    pub fn attach_tensorboard(&mut self, dir: &Path, resume_at: Option<u64>) -> Result<(), String> {
+        self.tb = Some(crate::tensorboard::TbWriter::open(dir, resume_at)?);
+        Ok(())
+    }
+
     pub fn append(&mut self, row: &Row) -> Result<(), String> {
-        writeln!(self.file, "{}", row.cells().join(","))
+        let cells = row.cells();
+        writeln!(self.file, "{}", cells.join(","))
             .and_then(|_| self.file.flush())
-            .map_err(|e| format!("{}: {e}", self.path.display()))
+            .map_err(|e| format!("{}: {e}", self.path.display()))?;
+        if let Some(tb) = &mut self.tb {
+            tb.append_cells(row.env_steps, &COLUMNS, &cells)?;
+        }
+        Ok(())
     }
 }
 

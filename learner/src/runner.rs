@@ -256,6 +256,10 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         &run_dir.join("metrics.csv"),
         args.resume.then_some(progress.iteration),
     )?;
+    metrics.attach_tensorboard(
+        &run_dir.join("tb"),
+        args.resume.then_some(progress.env_steps),
+    )?;
 
     // ---- actors ----
     let mut sup = Supervisor::new(
