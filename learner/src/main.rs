@@ -16,6 +16,9 @@ enum Command {
     Bench(learner::bench::BenchArgs),
     /// Train: start and supervise the actors, run TRPO, log metrics, checkpoint.
     Train(learner::runner::TrainArgs),
+    /// Export a checkpoint's policy: policy.onnx (raw observation in, deterministic
+    /// action out), policy.safetensors (f32 weights) and policy.json (its meaning).
+    Export(learner::export::ExportArgs),
     /// Rollout throughput of N actor processes against one process without IPC.
     BenchRollout(learner::bench_rollout::BenchRolloutArgs),
     /// Draw learning curves (episode return against env steps, mean and min–max over the
@@ -35,6 +38,7 @@ fn main() {
     let result = match cli.command {
         Command::Bench(args) => learner::bench::run(&args),
         Command::Train(args) => train(&args),
+        Command::Export(args) => learner::export::run(&args),
         Command::BenchRollout(args) => learner::bench_rollout::run(&args),
         Command::Plot { runs, out } => {
             learner::plot::learning_curves(&out, &learner::plot::label_runs(&runs))
