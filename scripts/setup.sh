@@ -34,6 +34,29 @@ PY
   mv "$tmp/mujoco/libmujoco.so.$VERSION" "$LIB"
   echo "setup: installed $LIB"
 fi
+
+# Offscreen rendering (`actor render` and its tests): EGL with Mesa's software
+# rasterizer. Installed when missing if we are root on Debian; otherwise named.
+GL_PKGS="libegl1 libegl-mesa0 libgl1-mesa-dri"
+if command -v dpkg-query >/dev/null 2>&1; then
+  missing=""
+  for p in $GL_PKGS; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+  done
+  if [ -n "$missing" ]; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+      echo "setup: installing$missing (offscreen rendering)"
+      apt-get update -qq
+      DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $missing >/dev/null
+    else
+      echo "setup: offscreen rendering needs the Debian packages:$missing (apt-get install$missing, as root)" >&2
+    fi
+  else
+    echo "setup: $GL_PKGS present"
+  fi
+else
+  echo "setup: not Debian: offscreen rendering needs EGL and Mesa's llvmpipe (Debian:$GL_PKGS)" >&2
+fi
 ln -sfn "libmujoco.so.$VERSION" "$LIBDIR/libmujoco.so"
 ln -sfn "libmujoco.so.$VERSION" "$LIBDIR/libmujoco.so.3"
 echo "setup: done"

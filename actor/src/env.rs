@@ -177,6 +177,11 @@ impl Go1Env {
         &self.data.qpos()[7..19]
     }
 
+    /// The simulator state, for rendering (MuJoCo's scene update takes it mutably).
+    pub fn mj_data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+
     /// A constant external force on the trunk (world frame, N) until changed or reset.
     pub fn set_push(&mut self, force: [f64; 3]) {
         self.push = force;

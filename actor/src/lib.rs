@@ -9,5 +9,6 @@ pub mod model;
 pub mod observation;
 pub mod pd;
 pub mod plots;
+pub mod render;
 pub mod reward;
 pub mod worker;

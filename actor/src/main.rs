@@ -1,7 +1,7 @@
 //! `actor`: the Go1 environment's command line — the prior baseline, the speed
 //! benchmark, and (later) the rollout worker and evaluation.
 
-use actor::{bench, episodes, eval, worker};
+use actor::{bench, episodes, eval, render, worker};
 use clap::{Parser, Subcommand};
 use common::config::{ActionMode, Config};
 use std::path::PathBuf;
@@ -52,6 +52,38 @@ enum Cmd {
         /// Experiment config; default: the one the learner of this run published.
         #[arg(long)]
         config: Option<PathBuf>,
+    },
+    /// Render one evaluation episode (the policy's mean action) offscreen to an H.264
+    /// MP4 or a GIF, with a camera tracking the trunk from the side; prints JSON.
+    Render {
+        /// Training checkpoint; its config is used.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Output file, FILE.mp4 or FILE.gif.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seconds of simulated time (the video is shorter if the robot falls).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        #[arg(long, default_value_t = 360)]
+        height: u32,
+        /// Frames per second (default: the control rate; must divide it).
+        #[arg(long)]
+        fps: Option<f64>,
+        /// Environment seed of the episode.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Render the prior alone (Δa = 0): with --config, or with a checkpoint's config.
+        #[arg(long)]
+        prior_only: bool,
+        /// Experiment config (TOML), with --prior-only.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Push the trunk with this force (N), as `actor eval --push-newtons`.
+        #[arg(long)]
+        push_newtons: Option<f64>,
     },
     /// Measure env steps/s against bare mj_step/s of the same model; prints JSON.
     Bench {
@@ -168,6 +200,35 @@ fn run(cli: Cli) -> Result<(), String> {
                 plots,
             };
             let report = eval::evaluate(&cfg, policy.as_ref(), &opts)?;
+            println!(
+                "{}",
+                serde_json::to_string(&report).map_err(|e| e.to_string())?
+            );
+        }
+        Cmd::Render {
+            checkpoint,
+            out,
+            seconds,
+            width,
+            height,
+            fps,
+            seed,
+            prior_only,
+            config,
+            push_newtons,
+        } => {
+            let (cfg, policy) =
+                eval::resolve(checkpoint.as_deref(), config.as_deref(), prior_only)?;
+            let opts = render::RenderOptions {
+                out,
+                seconds,
+                width,
+                height,
+                seed,
+                fps,
+                push_newtons,
+            };
+            let report = render::render(&cfg, policy.as_ref(), &opts)?;
             println!(
                 "{}",
                 serde_json::to_string(&report).map_err(|e| e.to_string())?
