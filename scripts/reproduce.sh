@@ -5,7 +5,7 @@
 #
 #   scripts/reproduce.sh [--budget-steps N] [--seeds K] [--configs "a b c"] [--out DIR]
 #                        [--runs-dir DIR] [--episodes E] [--eval-seed S] [--push-newtons F]
-#                        [--actors A] [--threads T] [--bin-dir DIR]
+#                        [--actors A] [--threads T] [--bin-dir DIR] [--video-seconds S]
 #
 # Runs go to RUNS_DIR/<config>_seed<k> (default runs/reproduce). Interrupted runs resume: a run
 # directory with a checkpoint but no completed training summary for this budget is continued
@@ -16,7 +16,10 @@
 # Outputs (DIR, default results): results.json, results.md, learning_curves.png (vanilla
 # against residual, Fig. 2), learning_curves_alpha.png (the α ablation), plots/<config>/ (gait
 # diagram and FR joint trajectories of the best seed), raw/ (evaluation JSON of the prior and
-# the push evaluations), checkpoints/<config>.ckpt (the best seed's final checkpoint).
+# the push evaluations), checkpoints/<config>.ckpt (the best seed's final checkpoint),
+# videos/<config>.mp4 (S seconds, default 10, of the best seed's policy; git-ignored) and
+# gifs/{residual_trpo,vanilla_trpo}.gif (5 s or S if shorter, 320x180 at 10 fps: the
+# README's); --video-seconds 0 renders nothing.
 set -euo pipefail
 
 budget=4000000
@@ -30,6 +33,7 @@ push_newtons=20
 actors=$(nproc)
 threads=$(nproc)
 bin_dir=
+video_seconds=10
 
 usage() { sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'; }
 while [[ $# -gt 0 ]]; do
@@ -45,6 +49,7 @@ while [[ $# -gt 0 ]]; do
     --actors) actors=$2; shift 2 ;;
     --threads) threads=$2; shift 2 ;;
     --bin-dir) bin_dir=$2; shift 2 ;;
+    --video-seconds) video_seconds=$2; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "reproduce.sh: unknown argument $1" >&2; usage >&2; exit 2 ;;
   esac
@@ -53,6 +58,7 @@ for v in budget seeds episodes eval_seed actors threads; do
   [[ ${!v} =~ ^[0-9]+$ ]] || { echo "reproduce.sh: --${v//_/-} must be a non-negative integer, got '${!v}'" >&2; exit 2; }
 done
 [[ $push_newtons =~ ^[0-9]+([.][0-9]+)?$ ]] || { echo "reproduce.sh: --push-newtons must be a number >= 0" >&2; exit 2; }
+[[ $video_seconds =~ ^[0-9]+([.][0-9]+)?$ ]] || { echo "reproduce.sh: --video-seconds must be a number >= 0" >&2; exit 2; }
 (( seeds >= 1 && episodes >= 1 && budget >= 1 )) || { echo "reproduce.sh: --seeds, --episodes and --budget-steps must be >= 1" >&2; exit 2; }
 
 # Paths given relative to the caller's directory; then work from the repository root.
@@ -164,6 +170,21 @@ for c in $configs; do
       "${eval_args[@]}" --push-newtons "$push_newtons"
   fi
 done
+
+# ---- videos of the best seeds (headless: EGL with Mesa's llvmpipe) ----
+if [[ $video_seconds != 0 && $video_seconds != 0.0 ]]; then
+  gif_seconds=$(awk -v s="$video_seconds" 'BEGIN { print (s < 5) ? s : 5 }')
+  mkdir -p "$out/videos" "$out/gifs"
+  for c in $configs; do
+    log "$c: rendering $out/videos/$c.mp4"
+    "$actor" render --checkpoint "$out/checkpoints/$c.ckpt" --out "$out/videos/$c.mp4" \
+      --seconds "$video_seconds" --seed "$eval_seed" > /dev/null
+    if [[ $c == residual_trpo || $c == vanilla_trpo ]]; then
+      "$actor" render --checkpoint "$out/checkpoints/$c.ckpt" --out "$out/gifs/$c.gif" \
+        --seconds "$gif_seconds" --width 320 --height 180 --fps 10 --seed "$eval_seed" > /dev/null
+    fi
+  done
+fi
 
 # ---- learning curves ----
 curves() {

@@ -35,7 +35,7 @@ fn run_script(out: &Path, runs: &Path, bins: &Path) -> std::process::Output {
         .args(["--budget-steps", "1600", "--seeds", "1"])
         .args(["--configs", "vanilla_trpo residual_trpo"])
         .args(["--episodes", "3", "--actors", "2", "--threads", "2"])
-        .args(["--push-newtons", "20"])
+        .args(["--push-newtons", "20", "--video-seconds", "0.25"])
         .arg("--out")
         .arg(out)
         .arg("--runs-dir")
@@ -129,6 +129,13 @@ fn reproduce_script_end_to_end_with_a_tiny_budget() {
     assert_eq!(r["prior_only"]["episodes"], 3);
     assert!(r["prior_only_push"]["push_survival_rate"].is_number());
     is_png(&out.join("learning_curves.png"));
+    // the videos of the best seeds: an MP4 per config and the README's GIFs
+    for name in ["vanilla_trpo", "residual_trpo"] {
+        let mp4 = std::fs::read(out.join("videos").join(format!("{name}.mp4"))).unwrap();
+        assert_eq!(&mp4[4..8], b"ftyp", "{name}.mp4");
+        let gif = std::fs::read(out.join("gifs").join(format!("{name}.gif"))).unwrap();
+        assert_eq!(&gif[..6], b"GIF89a", "{name}.gif");
+    }
 
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
     for needle in [
