@@ -379,11 +379,8 @@ mod tests {
     fn crc32c_and_mask_match_known_values() {
         // CRC-32C check value of "123456789" (RFC 3720 / the Castagnoli polynomial)
         assert_eq!(crc32c::crc32c(b"123456789"), 0xe306_9283);
-        let c: u32 = 0xe306_9283;
-        assert_eq!(
-            masked_crc(b"123456789"),
-            ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
-        );
+        // ((c >> 15) | (c << 17)) + 0xa282ead8, worked out by hand
+        assert_eq!(masked_crc(b"123456789"), 0xc78a_b0e5);
     }
 
     #[test]
