@@ -145,7 +145,9 @@ impl Crew {
 
     /// Stops every child (SIGTERM, then SIGKILL after `grace`), hung ones included.
     pub fn stop_all(&mut self, grace: Duration) {
-        self.sup.stop_all(grace);
+        for e in self.sup.stop_all(grace) {
+            log_event(&e);
+        }
     }
 }
 

@@ -276,10 +276,19 @@ impl Supervisor {
     }
 
     /// Ask every child to stop (SIGTERM), wait up to `grace`, then SIGKILL the rest.
-    pub fn stop_all(&mut self, grace: Duration) {
+    /// Hung children still being killed are SIGKILLed and reaped at once; returns their
+    /// [`ActorEvent::Reaped`] events.
+    pub fn stop_all(&mut self, grace: Duration) -> Vec<ActorEvent> {
+        let mut ev = Vec::new();
         for mut d in self.dying.drain(..) {
             let _ = d.child.kill();
-            let _ = d.child.wait();
+            if let Ok(status) = d.child.wait() {
+                ev.push(ActorEvent::Reaped {
+                    id: d.id,
+                    pid: d.child.id(),
+                    status: status.to_string(),
+                });
+            }
         }
         for s in &self.slots {
             if let Some(c) = &s.child {
@@ -307,11 +316,12 @@ impl Supervisor {
                 }
             }
         }
+        ev
     }
 }
 
 impl Drop for Supervisor {
     fn drop(&mut self) {
-        self.stop_all(Duration::from_secs(2));
+        let _ = self.stop_all(Duration::from_secs(2));
     }
 }
