@@ -85,6 +85,7 @@ DEFAULTS = {
         "hidden": [128, 128],
         "init_log_std": math.log(0.2),
         "phase_in_state": False,
+        "init": "he_uniform",  # our learner's; sb3 keeps its orthogonal init
     },
     "reward": {
         "velocity_weight": 2.0,
@@ -103,8 +104,18 @@ DEFAULTS = {
         "iterations": 5000,
         "normalize_advantages": True,
         "fisher_subsample": 5,
+        # our learner's; sb3-contrib always averages the KL over action dimensions and
+        # shrinks by 0.8 (scripts/reference/train_sb3.py)
+        "kl_mean_over_action_dims": False,
+        "line_search_shrink": 0.5,
     },
-    "value": {"hidden": [128, 128], "learning_rate": 3e-4, "epochs": 5, "minibatch": 64},
+    "value": {
+        "hidden": [128, 128],
+        "learning_rate": 3e-4,
+        "epochs": 5,
+        "minibatch": 64,
+        "init": "he_uniform",  # our learner's
+    },
     "obs_norm": {"enabled": True, "clip": 5.0},
     "run": {"seed": 0, "checkpoint_every": 10},
 }

@@ -59,6 +59,7 @@ import sb3_contrib.trpo.trpo as sb3_trpo_module
 import stable_baselines3
 from sb3_contrib import TRPO
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
@@ -103,6 +104,26 @@ def _counting_kl_divergence(*args, **kwargs):
 sb3_trpo_module.kl_divergence = _counting_kl_divergence
 
 
+class DeferredObsStats(RunningMeanStd):
+    """VecNormalize's obs_rms with our learner's timing (ablation `--obs-norm-update
+    per-batch`): normalization reads statistics frozen for the whole rollout, `update` only
+    collects the raw observations, and `merge` folds them in at the rollout's end. Before the
+    first merge they are mean 0, variance 1 (raw observations, clipped), as ours are before
+    the first batch."""
+
+    def __init__(self, shape):
+        super().__init__(shape=shape)
+        self.pending = []
+
+    def update(self, x):
+        self.pending.append(np.array(x, dtype=np.float64))
+
+    def merge(self):
+        if self.pending:
+            super().update(np.concatenate(self.pending))
+            self.pending = []
+
+
 class EpisodeWindow(BaseCallback):
     """Collects the `go1_episode` summaries the environments attach to an episode's last step."""
 
@@ -111,6 +132,12 @@ class EpisodeWindow(BaseCallback):
         self.recent = collections.deque(maxlen=EPISODE_WINDOW)
         self.finished_in_update = 0
         self.finished_total = 0
+
+    def _on_rollout_end(self) -> None:
+        # per-batch normalizer timing: the rollout's statistics join after it (ours)
+        stats = getattr(self.training_env, "obs_rms", None)
+        if isinstance(stats, DeferredObsStats):
+            stats.merge()
 
     def _on_step(self) -> bool:
         for info in self.locals["infos"]:
@@ -229,7 +256,7 @@ class MeasuredTRPO(TRPO):
             )
 
 
-def make_model(cfg: dict, config_path: str, seed: int, n_envs: int, device: str):
+def make_model(cfg: dict, config_path: str, seed: int, n_envs: int, device: str, obs_norm_update: str = "per-step"):
     t, pol, val = cfg["trpo"], cfg["policy"], cfg["value"]
     if t["batch_steps"] % n_envs:
         raise SystemExit(f"trpo.batch_steps {t['batch_steps']} is not a multiple of {n_envs} envs")
@@ -241,6 +268,8 @@ def make_model(cfg: dict, config_path: str, seed: int, n_envs: int, device: str)
         clip_obs=float(cfg["obs_norm"]["clip"]),
         gamma=t["gamma"],
     )
+    if obs_norm_update == "per-batch":
+        venv.obs_rms = DeferredObsStats(venv.obs_rms.mean.shape)
     with warnings.catch_warnings():
         # 800 steps in minibatches of 128 leave one of 32 per epoch: sb3's default, intended.
         warnings.filterwarnings("ignore", message=".*mini-batch size.*")
@@ -340,6 +369,13 @@ def main() -> None:
         help="torch threads (default 1; 0: torch's own choice, one per core)",
     )
     ap.add_argument("--device", default="cpu")
+    ap.add_argument(
+        "--obs-norm-update",
+        choices=["per-step", "per-batch"],
+        default="per-step",
+        help="when the observation statistics change: VecNormalize's own per-step update "
+        "(default) or ours, frozen during a rollout and merged after it (an ablation)",
+    )
     args = ap.parse_args()
     # One thread by default: the batches are small, and torch's one thread per core spins
     # against the environment stepping and any other load (on the 2-core VM, under load, an
@@ -360,7 +396,7 @@ def main() -> None:
         return
 
     t_start = time.perf_counter()
-    model, venv = make_model(cfg, args.config, args.seed, args.n_envs, args.device)
+    model, venv = make_model(cfg, args.config, args.seed, args.n_envs, args.device, args.obs_norm_update)
     episodes = EpisodeWindow()
     model.recorder = MetricsRecorder(run_dir / "metrics.csv", episodes, t_start)
     print(
@@ -374,6 +410,11 @@ def main() -> None:
     train_s = time.perf_counter() - t_start
     last_row = model.recorder.last_row
     model.save(run_dir / "model.zip", exclude=["recorder"])
+    if isinstance(venv.obs_rms, DeferredObsStats):
+        venv.obs_rms.merge()
+        plain = RunningMeanStd(shape=venv.obs_rms.mean.shape)
+        plain.mean, plain.var, plain.count = venv.obs_rms.mean, venv.obs_rms.var, venv.obs_rms.count
+        venv.obs_rms = plain
     venv.save(str(run_dir / "vecnormalize.pkl"))
 
     summary = {
@@ -393,6 +434,7 @@ def main() -> None:
         "seed": args.seed,
         "total_steps": args.total_steps,
         "n_envs": args.n_envs,
+        "obs_norm_update": args.obs_norm_update,
         "n_steps": model.n_steps,
         "torch_threads": th.get_num_threads(),
         "device": args.device,
