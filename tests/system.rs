@@ -64,6 +64,29 @@ fn short_run_writes_metrics_and_a_checkpoint() {
 }
 
 #[test]
+fn per_step_normalizer_statistics_are_replayed_exactly_by_the_learner() {
+    // obs_norm.update = "per_step": each actor's copy of the statistics takes in every
+    // observation; the learner's replay must give the very log-probabilities the actors got
+    let (_dir, cfg, run) = fresh_run("per-step");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    assert!(text.contains("update = \"per_batch\""));
+    std::fs::write(
+        &cfg,
+        text.replace("update = \"per_batch\"", "update = \"per_step\""),
+    )
+    .unwrap();
+    let mut p = train(&cfg, &run, 2, 3);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let gap = column(&run, "logp_gap");
+    let rows = metrics_rows(&run);
+    assert_eq!(rows.len(), 3);
+    for r in rows {
+        let g: f64 = r[gap].parse().unwrap();
+        assert!(g < 1e-12, "iteration {}: log-prob gap {g}", r[0]);
+    }
+}
+
+#[test]
 fn kill_9_of_an_actor_never_stops_the_run() {
     let (_dir, cfg, run) = fresh_run("kill-actor");
     let iterations = 25;

@@ -54,8 +54,7 @@ pub struct TrainedPolicy {
 
 /// Read the policy snapshot at the front of a training checkpoint: its config and policy.
 pub fn load_policy(checkpoint: &Path) -> Result<(Config, TrainedPolicy), String> {
-    let snap: PolicySnapshot =
-        common::checkpoint::load_prefix(checkpoint).map_err(|e| e.to_string())?;
+    let snap = PolicySnapshot::load(checkpoint).map_err(|e| e.to_string())?;
     snap.validate(checkpoint)?;
     let cfg = snap.config;
     let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);

@@ -6,6 +6,7 @@ use crate::env::Go1Env;
 use common::config::Config;
 use common::gaussian::GaussianPolicy;
 use common::msg::{ChunkLayout, WEIGHTS_FLAG_STOP};
+use common::normalizer::RunningNorm;
 use common::transport::ActorPorts;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -24,8 +25,8 @@ struct Weights {
     version: u64,
     steps: usize,
     params: Vec<f64>,
-    mean: Vec<f64>,
-    std: Vec<f64>,
+    /// The learner's normalizer statistics, bit for bit.
+    norm: RunningNorm,
 }
 
 /// An episode in progress (it may span several chunks).
@@ -120,8 +121,7 @@ pub fn run_worker(
                 version: w.version(),
                 steps: 0,
                 params: Vec::new(),
-                mean: Vec::new(),
-                std: Vec::new(),
+                norm: RunningNorm::from_config(obs_dim, &cfg.obs_norm),
             });
             continue;
         }
@@ -129,14 +129,20 @@ pub fn run_worker(
             version: w.version(),
             steps: w.header().steps_per_actor as usize,
             params: w.params().to_vec(),
-            mean: w.obs_mean().to_vec(),
-            std: w.obs_std().to_vec(),
+            norm: RunningNorm::with_stats(
+                &cfg.obs_norm,
+                w.header().obs_count,
+                w.obs_mean(),
+                w.obs_m2(),
+            ),
         };
         if cur.steps == 0 {
             weights = Some(cur);
             continue;
         }
         let mut chunk = ports.loan_chunk(cur.steps).map_err(|e| e.to_string())?;
+        // each chunk starts from the shipped statistics (the learner replays it so)
+        let mut norm = cur.norm.clone();
         let (mut falls, mut truncations) = (0u32, 0u32);
         {
             let mut b = chunk.blocks_mut();
@@ -150,7 +156,7 @@ pub fn run_worker(
                     last_beat = Instant::now();
                 }
                 let obs = env.obs();
-                normalize(cfg, obs, &cur.mean, &cur.std, &mut norm_obs);
+                norm.observe_and_normalize(cfg.obs_norm.update, obs, &mut norm_obs);
                 b.obs_row(t).copy_from_slice(obs);
                 let logp = policy.act(
                     &cur.params,

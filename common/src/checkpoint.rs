@@ -25,10 +25,12 @@ use std::path::{Path, PathBuf};
 pub const MAGIC: [u8; 8] = *b"GO1TRPO\0";
 /// Current format version; bump it whenever the checkpointed types change shape.
 /// Version 2 added supervision counters to the training progress and, in the embedded
-/// config, the KL convention, the line-search shrink and the network initialization.
-pub const FORMAT_VERSION: u32 = 2;
+/// config, the KL convention, the line-search shrink and the network initialization;
+/// version 3 the normalizer's update timing (`obs_norm.update`).
+pub const FORMAT_VERSION: u32 = 3;
 /// Older versions whose leading policy snapshot has the shape of the current one, so
-/// that [`load_prefix`] (`actor eval`) still reads them. None: version 1's config differs.
+/// that [`load_prefix`] (`actor eval`) still reads them. None: version 1's and 2's configs
+/// differ (`policy_snapshot::PolicySnapshot::load` reads version 2's snapshot itself).
 pub const PREFIX_COMPATIBLE_VERSIONS: [u32; 0] = [];
 /// Size of the fixed header in bytes.
 pub const HEADER_LEN: usize = 8 + 4 + 8 + 4;
@@ -195,6 +197,15 @@ pub fn load_prefix<T: DeserializeOwned>(path: &Path) -> Result<T, CheckpointErro
     let mut versions = vec![FORMAT_VERSION];
     versions.extend(PREFIX_COMPATIBLE_VERSIONS);
     load_impl(path, &versions, true)
+}
+
+/// The value at the front of a checkpoint of format `version` exactly (trailing bytes
+/// allowed), for readers of an older format's types.
+pub fn load_prefix_of_version<T: DeserializeOwned>(
+    path: &Path,
+    version: u32,
+) -> Result<T, CheckpointError> {
+    load_impl(path, &[version], true)
 }
 
 fn load_impl<T: DeserializeOwned>(

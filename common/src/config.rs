@@ -266,6 +266,17 @@ impl Default for ValueConfig {
     }
 }
 
+/// When the normalizer's statistics take in new observations (see `normalizer`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NormUpdate {
+    /// Frozen for a whole batch; the batch's observations are merged after the update.
+    PerBatch,
+    /// As well, each actor's copy takes in every observation before normalizing it
+    /// (Stable-Baselines3's `VecNormalize` timing); the learner replays it chunk by chunk.
+    PerStep,
+}
+
 /// Running observation normalization.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -273,6 +284,8 @@ pub struct NormConfig {
     pub enabled: bool,
     /// Normalized observations are clipped to ±clip.
     pub clip: f64,
+    /// When the statistics change during collection.
+    pub update: NormUpdate,
 }
 
 impl Default for NormConfig {
@@ -280,6 +293,7 @@ impl Default for NormConfig {
         Self {
             enabled: true,
             clip: 5.0,
+            update: NormUpdate::PerBatch,
         }
     }
 }

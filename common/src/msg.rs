@@ -25,18 +25,21 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const WEIGHTS_FLAG_STOP: u32 = 1;
 
 /// User header of a weights sample. Body: `params[n_policy_params]`, `mean[obs_dim]`,
-/// `std[obs_dim]` (see [`WeightsLayout`]).
+/// `m2[obs_dim]` (see [`WeightsLayout`]): with `obs_count`, the learner's normalizer
+/// statistics exactly (`normalizer::RunningNorm::with_stats`).
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::WeightsHeader")]
+#[type_name("go1trpo::WeightsHeader.v2")]
 #[repr(C)]
 pub struct WeightsHeader {
     /// Policy version; chunks collected with these weights carry it back.
     pub version: u64,
     /// Wall-clock (`CLOCK_REALTIME`) nanoseconds at publication; diagnostics only.
     pub sent_at_ns: u64,
+    /// Observations behind the normalizer statistics in the body (0: none yet).
+    pub obs_count: u64,
     /// Number of flat policy parameters at the start of the body.
     pub n_policy_params: u32,
-    /// Observation dimension (length of `mean` and of `std`).
+    /// Observation dimension (length of `mean` and of `m2`).
     pub obs_dim: u32,
     /// Action dimension of the policy.
     pub act_dim: u32,
@@ -94,7 +97,7 @@ pub struct Heartbeat {
     pub pid: u32,
 }
 
-/// Layout of a weights body: `params | mean | std`.
+/// Layout of a weights body: `params | mean | m2`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct WeightsLayout {
     /// Number of flat policy parameters.
@@ -124,8 +127,8 @@ impl WeightsLayout {
         self.n_policy_params..self.n_policy_params + self.obs_dim
     }
 
-    /// Range of the observation-normalization standard deviation.
-    pub fn std(&self) -> Range<usize> {
+    /// Range of the observation-normalization sums of squared deviations (M2).
+    pub fn m2(&self) -> Range<usize> {
         self.n_policy_params + self.obs_dim..self.len()
     }
 
@@ -731,7 +734,7 @@ mod tests {
         };
         assert_eq!(w.len(), n + 72);
         assert_eq!(w.mean(), n..n + 36);
-        assert_eq!(w.std(), n + 36..n + 72);
+        assert_eq!(w.m2(), n + 36..n + 72);
     }
 
     #[test]

@@ -1,9 +1,15 @@
 //! Running observation normalization: mean and variance merged over batches
 //! (Chan et al.'s parallel form of Welford's update), clipped normalized output.
 //!
-//! Owned by the learner, shipped to the actors with the weights, stored in checkpoints.
+//! Owned by the learner, shipped to the actors with the weights (count, mean and M2, so an
+//! actor holds the very same statistics), stored in checkpoints. With
+//! [`NormUpdate::PerStep`] an actor's copy also takes in each observation before it
+//! normalizes it, as Stable-Baselines3's `VecNormalize` does during a rollout; the learner
+//! replays that from the chunk's raw observations ([`RunningNorm::observe_and_normalize`]
+//! on both sides), so the two agree bit for bit. Either way the learner merges the whole
+//! batch into its own statistics after the update.
 
-use crate::config::NormConfig;
+use crate::config::{NormConfig, NormUpdate};
 use serde::{Deserialize, Serialize};
 
 /// Added to the variance before the square root so constant features do not divide by 0.
@@ -83,6 +89,47 @@ impl RunningNorm {
 
     pub fn mean(&self) -> &[f64] {
         &self.mean
+    }
+
+    /// Sum of squared deviations from the mean per feature (Welford's M2).
+    pub fn m2(&self) -> &[f64] {
+        &self.m2
+    }
+
+    /// A normalizer holding the statistics `(count, mean, m2)` (as shipped with the
+    /// weights), enabled and clipped as `cfg` says.
+    pub fn with_stats(cfg: &NormConfig, count: u64, mean: &[f64], m2: &[f64]) -> Self {
+        assert_eq!(mean.len(), m2.len());
+        Self {
+            enabled: cfg.enabled,
+            clip: cfg.clip,
+            count,
+            mean: mean.to_vec(),
+            m2: m2.to_vec(),
+        }
+    }
+
+    /// Take in one observation (Welford): n ← n + 1, δ = x − μ, μ ← μ + δ/n,
+    /// M2 ← M2 + δ (x − μ).
+    pub fn push(&mut self, x: &[f64]) {
+        assert_eq!(x.len(), self.dim());
+        self.count += 1;
+        let n = self.count as f64;
+        for ((m, m2), &xj) in self.mean.iter_mut().zip(&mut self.m2).zip(x) {
+            let d = xj - *m;
+            *m += d / n;
+            *m2 += d * (xj - *m);
+        }
+    }
+
+    /// One observation during collection: with [`NormUpdate::PerStep`] (and normalization
+    /// on) take `raw` in first, then normalize it into `out`. Actors and the learner's
+    /// replay both go through here.
+    pub fn observe_and_normalize(&mut self, update: NormUpdate, raw: &[f64], out: &mut [f64]) {
+        if self.enabled && update == NormUpdate::PerStep {
+            self.push(raw);
+        }
+        self.normalize_into(raw, out);
     }
 
     /// Population variance per feature (1 before any data, so normalization is the identity).
@@ -218,10 +265,47 @@ mod tests {
             &NormConfig {
                 enabled: false,
                 clip: 1.0,
+                ..NormConfig::default()
             },
         );
         off.normalize_into(&[100.0, 9.0], &mut out);
         assert_eq!(out, [100.0, 9.0]);
+    }
+
+    #[test]
+    fn one_at_a_time_equals_the_batch_statistics_and_per_step_normalizes_after_taking_in() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let d = 2;
+        let data: Vec<f64> = (0..d * 500)
+            .map(|i| 3.0 * (i % d) as f64 + rng.random_range(-1.0..1.0))
+            .collect();
+        let mut start = RunningNorm::new(d, 5.0);
+        start.update(&data[..100 * d]);
+        let mut batch = start.clone();
+        batch.update(&data[100 * d..]);
+        let cfg = NormConfig::default();
+        let mut one = RunningNorm::with_stats(&cfg, start.count(), start.mean(), start.m2());
+        assert_eq!(one, start);
+        for r in data[100 * d..].chunks_exact(d) {
+            one.push(r);
+        }
+        assert_eq!(one.count(), batch.count());
+        for j in 0..d {
+            assert!((one.mean()[j] - batch.mean()[j]).abs() < 1e-12);
+            assert!((one.var(j) - batch.var(j)).abs() < 1e-12);
+        }
+        // per step: the first observation of an empty normalizer maps to 0 (it is the mean)
+        let mut fresh = RunningNorm::new(d, 5.0);
+        let mut out = [9.0; 2];
+        fresh.observe_and_normalize(NormUpdate::PerStep, &[4.0, -2.0], &mut out);
+        assert_eq!((fresh.count(), out), (1, [0.0, 0.0]));
+        // per batch: nothing is taken in
+        let mut frozen = start.clone();
+        frozen.observe_and_normalize(NormUpdate::PerBatch, &data[..d], &mut out);
+        assert_eq!(frozen, start);
+        let mut expect = [0.0; 2];
+        start.normalize_into(&data[..d], &mut expect);
+        assert_eq!(out, expect);
     }
 
     #[test]

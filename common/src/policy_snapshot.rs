@@ -3,7 +3,11 @@
 //! checkpoint, so `actor eval` reads a training checkpoint without knowing the learner's
 //! state (see [`crate::checkpoint::load_prefix`]).
 
-use crate::config::{Config, ConfigError};
+use crate::checkpoint::{CheckpointError, load_prefix, load_prefix_of_version};
+use crate::config::{
+    Config, ConfigError, NormConfig, NormUpdate, PolicyConfig, PriorConfig, RewardConfig,
+    RunConfig, SimConfig, TrpoConfig, ValueConfig,
+};
 use crate::msg::mlp_param_count;
 use crate::normalizer::RunningNorm;
 use serde::{Deserialize, Serialize};
@@ -21,7 +25,74 @@ pub struct PolicySnapshot {
     pub obs_norm: RunningNorm,
 }
 
+/// Format 2's snapshot: the same but for the config's `obs_norm`, which had no `update`
+/// (its statistics changed once per batch).
+#[derive(Deserialize)]
+struct SnapshotV2 {
+    config: ConfigV2,
+    iteration: u64,
+    env_steps: u64,
+    policy_params: Vec<f64>,
+    obs_norm: RunningNorm,
+}
+
+#[derive(Deserialize)]
+struct ConfigV2 {
+    sim: SimConfig,
+    prior: PriorConfig,
+    policy: PolicyConfig,
+    reward: RewardConfig,
+    trpo: TrpoConfig,
+    value: ValueConfig,
+    obs_norm: NormConfigV2,
+    run: RunConfig,
+}
+
+#[derive(Deserialize)]
+struct NormConfigV2 {
+    enabled: bool,
+    clip: f64,
+}
+
+impl From<SnapshotV2> for PolicySnapshot {
+    fn from(s: SnapshotV2) -> Self {
+        let c = s.config;
+        Self {
+            config: Config {
+                sim: c.sim,
+                prior: c.prior,
+                policy: c.policy,
+                reward: c.reward,
+                trpo: c.trpo,
+                value: c.value,
+                obs_norm: NormConfig {
+                    enabled: c.obs_norm.enabled,
+                    clip: c.obs_norm.clip,
+                    update: NormUpdate::PerBatch,
+                },
+                run: c.run,
+            },
+            iteration: s.iteration,
+            env_steps: s.env_steps,
+            policy_params: s.policy_params,
+            obs_norm: s.obs_norm,
+        }
+    }
+}
+
 impl PolicySnapshot {
+    /// The snapshot at the front of a training checkpoint of the current format, or of
+    /// format 2 (whose config is read with `obs_norm.update = "per_batch"`, what it did).
+    /// Not validated: see [`PolicySnapshot::validate`].
+    pub fn load(path: &Path) -> Result<Self, CheckpointError> {
+        match load_prefix::<Self>(path) {
+            Err(CheckpointError::WrongVersion { found: 2, .. }) => {
+                load_prefix_of_version::<SnapshotV2>(path, 2).map(Self::from)
+            }
+            other => other,
+        }
+    }
+
     /// Checks a snapshot read from `file` (a checkpoint that passed its checksum): the
     /// embedded config by the rules of a config file, then the policy parameters and the
     /// normalizer against the sizes that config gives. The config comes first: the sizes

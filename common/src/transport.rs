@@ -439,33 +439,33 @@ impl LearnerPorts {
         version: u64,
         params: &[f64],
         mean: &[f64],
-        std: &[f64],
+        m2: &[f64],
     ) -> Result<(), IpcError> {
         let header = WeightsHeader {
             version,
             ..Default::default()
         };
-        self.publish_weights_with(header, params, mean, std)
+        self.publish_weights_with(header, params, mean, m2)
     }
 
-    /// Publishes weights with a full header: `version`, `steps_per_actor` and `flags` are taken
-    /// from `header`; sizes and the timestamp are filled in here.
+    /// Publishes weights with a full header: `version`, `steps_per_actor`, `flags` and
+    /// `obs_count` are taken from `header`; sizes and the timestamp are filled in here.
     pub fn publish_weights_with(
         &self,
         header: WeightsHeader,
         params: &[f64],
         mean: &[f64],
-        std: &[f64],
+        m2: &[f64],
     ) -> Result<(), IpcError> {
         let l = self.weights_layout;
-        if params.len() != l.n_policy_params || mean.len() != l.obs_dim || std.len() != l.obs_dim {
+        if params.len() != l.n_policy_params || mean.len() != l.obs_dim || m2.len() != l.obs_dim {
             return Err(IpcError {
                 op: "publish weights".into(),
                 detail: format!(
-                    "sizes params {} mean {} std {} differ from the layout {l:?}",
+                    "sizes params {} mean {} m2 {} differ from the layout {l:?}",
                     params.len(),
                     mean.len(),
-                    std.len()
+                    m2.len()
                 ),
             });
         }
@@ -479,7 +479,7 @@ impl LearnerPorts {
             } else if i < l.n_policy_params + l.obs_dim {
                 mean[i - l.n_policy_params]
             } else {
-                std[i - l.n_policy_params - l.obs_dim]
+                m2[i - l.n_policy_params - l.obs_dim]
             }
         });
         *sample.user_header_mut() = WeightsHeader {
@@ -598,9 +598,9 @@ impl ReceivedWeights {
         self.part(WeightsLayout::of(self.header()).mean())
     }
 
-    /// Observation-normalization standard deviation.
-    pub fn obs_std(&self) -> &[f64] {
-        self.part(WeightsLayout::of(self.header()).std())
+    /// Observation-normalization sums of squared deviations (M2).
+    pub fn obs_m2(&self) -> &[f64] {
+        self.part(WeightsLayout::of(self.header()).m2())
     }
 
     /// True when the body length matches the header.

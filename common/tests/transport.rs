@@ -89,7 +89,7 @@ fn child_actor(ports: &mut ActorPorts) {
     assert!(w.is_consistent());
     assert_eq!(w.params(), params(3).as_slice());
     assert_eq!(w.obs_mean(), &[0.5; OBS]);
-    assert_eq!(w.obs_std(), &[2.0; OBS]);
+    assert_eq!(w.obs_m2(), &[2.0; OBS]);
     assert_eq!(w.header().act_dim as usize, ACT);
     let p0 = w.params()[1];
     let mut chunk = ports.loan_chunk(5).unwrap();

@@ -99,21 +99,18 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
     );
     sup.start_missing()?;
     let norm = &learner.state.obs_norm;
-    let (mean, std) = (
-        PolicySnapshot::obs_mean(norm),
-        PolicySnapshot::obs_std(norm),
-    );
     let publish = |version: u64, flags: u32| {
         ports.publish_weights_with(
             WeightsHeader {
                 version,
                 steps_per_actor: cfg.trpo.batch_steps.div_ceil(args.actors.max(1)) as u32,
                 flags,
+                obs_count: norm.count(),
                 ..Default::default()
             },
             &learner.state.policy_params,
-            &mean,
-            &std,
+            norm.mean(),
+            norm.m2(),
         )
     };
     // Warm-up: one full batch, so process start and model loading are not timed.

@@ -3,6 +3,7 @@
 //! and turned into a normalized [`Batch`] for the update.
 
 use crate::update::Batch;
+use common::config::NormUpdate;
 use common::msg::{ChunkView, EpisodeRecord};
 use common::normalizer::RunningNorm;
 use faer::Mat;
@@ -86,24 +87,35 @@ impl RolloutBuffer {
         &self.obs
     }
 
-    /// The update's batch, observations normalized with `norm` (the statistics that
-    /// were shipped with the weights that collected it).
-    pub fn to_batch(&self, norm: &RunningNorm) -> Batch {
+    /// The update's batch, observations normalized as the actors normalized them: with
+    /// `norm` (the statistics shipped with the weights that collected it), and with
+    /// [`NormUpdate::PerStep`] each chunk replayed from those statistics, taking in every
+    /// observation before normalizing it (as the actor did). s'_t is normalized with the
+    /// statistics that have taken it in as well (those s_{t+1} gets when no reset follows).
+    pub fn to_batch(&self, norm: &RunningNorm, update: NormUpdate) -> Batch {
         let (n, d, a) = (self.len(), self.obs_dim, self.act_dim);
-        let normalized = |raw: &[f64]| {
-            let mut m = Mat::<f64>::zeros(n, d);
-            let mut row = vec![0.0; d];
-            for i in 0..n {
-                norm.normalize_into(&raw[i * d..(i + 1) * d], &mut row);
-                for j in 0..d {
-                    m[(i, j)] = row[j];
-                }
+        let mut obs = Mat::<f64>::zeros(n, d);
+        let mut next_obs = Mat::<f64>::zeros(n, d);
+        let mut row = vec![0.0; d];
+        let mut local = norm.clone();
+        let mut ahead = norm.clone();
+        for i in 0..n {
+            if i == 0 || self.chunk_end[i - 1] {
+                local.clone_from(norm);
             }
-            m
-        };
+            local.observe_and_normalize(update, &self.obs[i * d..(i + 1) * d], &mut row);
+            for j in 0..d {
+                obs[(i, j)] = row[j];
+            }
+            ahead.clone_from(&local);
+            ahead.observe_and_normalize(update, &self.next_obs[i * d..(i + 1) * d], &mut row);
+            for j in 0..d {
+                next_obs[(i, j)] = row[j];
+            }
+        }
         Batch {
-            obs: normalized(&self.obs),
-            next_obs: normalized(&self.next_obs),
+            obs,
+            next_obs,
             actions: Mat::from_fn(n, a, |i, j| self.actions[i * a + j]),
             behaviour_logp: self.logp.clone(),
             rewards: self.rewards.clone(),
@@ -111,5 +123,64 @@ impl RolloutBuffer {
             truncated: self.truncated.clone(),
             chunk_end: self.chunk_end.clone(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::msg::ChunkLayout;
+
+    /// A chunk of `t` steps whose observations are `base + step` in every feature.
+    fn chunk_body(layout: &ChunkLayout, base: f64) -> Vec<f64> {
+        let mut body = vec![0.0; layout.len()];
+        let mut v = layout.view_mut(&mut body);
+        for s in 0..layout.steps {
+            v.obs_row(s).fill(base + s as f64);
+            v.next_obs_row(s).fill(base + s as f64 + 1.0);
+        }
+        body
+    }
+
+    #[test]
+    fn per_step_replay_restarts_each_chunk_from_the_shipped_statistics() {
+        let layout = ChunkLayout {
+            steps: 3,
+            obs_dim: 2,
+            act_dim: 1,
+        };
+        let (a, b) = (chunk_body(&layout, 0.0), chunk_body(&layout, 10.0));
+        let mut buf = RolloutBuffer::new(2, 1);
+        buf.push(&layout.view(&a));
+        buf.push(&layout.view(&b));
+        let mut shipped = RunningNorm::new(2, 5.0);
+        shipped.update(&[1.0, 1.0, 3.0, 3.0]); // mean 2, var 1
+        // what an actor computes, chunk by chunk, from the shipped statistics
+        let mut expect = Vec::new();
+        for body in [&a, &b] {
+            let view = layout.view(body);
+            let mut local = shipped.clone();
+            for s in 0..3 {
+                let mut z = [0.0; 2];
+                local.observe_and_normalize(NormUpdate::PerStep, view.obs_row(s), &mut z);
+                expect.push(z[0]);
+            }
+        }
+        let batch = buf.to_batch(&shipped, NormUpdate::PerStep);
+        let got: Vec<f64> = (0..6).map(|i| batch.obs[(i, 0)]).collect();
+        assert_eq!(got, expect);
+        // step 0 of chunk b: mean (2·2 + 10)/3, M2 2 + (8² · 2/3) → z = (10 − μ)/σ
+        let (m, var) = (14.0 / 3.0, (2.0 + 64.0 * 2.0 / 3.0) / 3.0);
+        assert!((got[3] - ((10.0 - m) / (var + 1e-8f64).sqrt()).min(5.0)).abs() < 1e-12);
+        // s'_t is normalized with the statistics s_{t+1} gets: equal rows when no reset
+        for i in [0, 1, 3, 4] {
+            assert_eq!(batch.next_obs[(i, 1)], batch.obs[(i + 1, 1)], "row {i}");
+        }
+        // per batch: every row with the shipped statistics
+        let frozen = buf.to_batch(&shipped, NormUpdate::PerBatch);
+        let mut z = [0.0; 2];
+        shipped.normalize_into(&[11.0, 11.0], &mut z);
+        assert_eq!(frozen.obs[(4, 0)], z[0]);
+        assert_eq!(frozen.next_obs[(3, 0)], z[0]);
     }
 }

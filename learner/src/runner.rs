@@ -304,8 +304,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     'training: while progress.iteration < total_iterations {
         // ---- line 4: collect trajectories with the current policy ----
         let iter_start = Instant::now();
-        let mean = PolicySnapshot::obs_mean(&learner.state.obs_norm);
-        let std = PolicySnapshot::obs_std(&learner.state.obs_norm);
+        let norm = &learner.state.obs_norm;
         // Every publication gets a new version. A top-up (more steps asked for the same
         // parameters, after an actor was lost) gets one too, and chunks of every version
         // since `first_version` are of the current parameters: on-policy.
@@ -314,11 +313,12 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
                 WeightsHeader {
                     version,
                     steps_per_actor: need.div_ceil(live.max(1)) as u32,
+                    obs_count: norm.count(),
                     ..Default::default()
                 },
                 &learner.state.policy_params,
-                &mean,
-                &std,
+                norm.mean(),
+                norm.m2(),
             )
         };
         progress.policy_version += 1;
@@ -403,7 +403,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         // ---- lines 5–9: GAE, value fit, TRPO step ----
         let collect_s = iter_start.elapsed().as_secs_f64();
         let update_start = Instant::now();
-        let batch = buffer.to_batch(&learner.state.obs_norm);
+        let batch = buffer.to_batch(&learner.state.obs_norm, cfg.obs_norm.update);
         let stats = learner.update(&batch);
         learner.state.obs_norm.update(buffer.raw_obs());
         let update_s = update_start.elapsed().as_secs_f64();
@@ -474,17 +474,17 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
     progress.actor_seed_next = crew.next_seed();
     save(&ckpt_path, &cfg, &learner, &progress)?;
-    let mean = PolicySnapshot::obs_mean(&learner.state.obs_norm);
-    let std = PolicySnapshot::obs_std(&learner.state.obs_norm);
+    let norm = &learner.state.obs_norm;
     let _ = ports.publish_weights_with(
         WeightsHeader {
             version: progress.policy_version + 1,
             flags: WEIGHTS_FLAG_STOP,
+            obs_count: norm.count(),
             ..Default::default()
         },
         &learner.state.policy_params,
-        &mean,
-        &std,
+        norm.mean(),
+        norm.m2(),
     );
     crew.stop_all(Duration::from_secs(3));
     let _ = std::fs::remove_file(&shared_cfg);

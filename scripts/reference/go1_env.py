@@ -116,7 +116,9 @@ DEFAULTS = {
         "minibatch": 64,
         "init": "he_uniform",  # our learner's
     },
-    "obs_norm": {"enabled": True, "clip": 5.0},
+    # update: our learner's timing ("per_batch" or "per_step"); sb3's VecNormalize updates
+    # per step unless train_sb3.py --obs-norm-update per-batch
+    "obs_norm": {"enabled": True, "clip": 5.0, "update": "per_batch"},
     "run": {"seed": 0, "checkpoint_every": 10},
 }
 
