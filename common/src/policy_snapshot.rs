@@ -146,3 +146,72 @@ impl PolicySnapshot {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::checkpoint::save_atomic_with_version;
+    use serde::Serialize;
+
+    /// Format 2's layout, written the way format-2 builds wrote it.
+    #[derive(Serialize)]
+    struct WriteV2<'a> {
+        config: WriteConfigV2<'a>,
+        iteration: u64,
+        env_steps: u64,
+        policy_params: &'a [f64],
+        obs_norm: &'a RunningNorm,
+    }
+
+    #[derive(Serialize)]
+    struct WriteConfigV2<'a> {
+        sim: &'a SimConfig,
+        prior: &'a PriorConfig,
+        policy: &'a PolicyConfig,
+        reward: &'a RewardConfig,
+        trpo: &'a TrpoConfig,
+        value: &'a ValueConfig,
+        obs_norm: (bool, f64),
+        run: &'a RunConfig,
+    }
+
+    #[test]
+    fn a_format_2_snapshot_loads_with_per_batch_updates_and_format_1_is_refused() {
+        let dir = std::env::temp_dir().join(format!("go1trpo-snap-v2-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let c = Config::default();
+        let mut norm = RunningNorm::from_config(c.obs_dim(), &c.obs_norm);
+        norm.update(&vec![0.5; c.obs_dim() * 3]);
+        let params = vec![0.25; 7];
+        let v2 = WriteV2 {
+            config: WriteConfigV2 {
+                sim: &c.sim,
+                prior: &c.prior,
+                policy: &c.policy,
+                reward: &c.reward,
+                trpo: &c.trpo,
+                value: &c.value,
+                obs_norm: (c.obs_norm.enabled, 4.0),
+                run: &c.run,
+            },
+            iteration: 12,
+            env_steps: 9600,
+            policy_params: &params,
+            obs_norm: &norm,
+        };
+        let path = dir.join("v2.ckpt");
+        save_atomic_with_version(&path, &v2, 2).unwrap();
+        let snap = PolicySnapshot::load(&path).unwrap();
+        assert_eq!(snap.config.obs_norm.update, NormUpdate::PerBatch);
+        assert_eq!(snap.config.obs_norm.clip, 4.0);
+        assert_eq!(
+            (snap.iteration, snap.env_steps, &snap.policy_params),
+            (12, 9600, &params)
+        );
+        assert_eq!(snap.obs_norm, norm);
+        save_atomic_with_version(&path, &v2, 1).unwrap();
+        let e = PolicySnapshot::load(&path).unwrap_err().to_string();
+        assert!(e.contains("v2.ckpt"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
