@@ -258,6 +258,43 @@ struct EpisodeResult {
     trace: Option<Trace>,
 }
 
+/// `actor eval --both`: the same episodes (seeds) with the mean action and with sampled
+/// actions, since the paper does not say which its Table I used.
+#[derive(Debug, Clone, Serialize)]
+pub struct BothReport {
+    pub mean_action: EvalReport,
+    pub stochastic: EvalReport,
+}
+
+/// [`evaluate`] twice, mean action then sampled (plots, if asked for, of the mean action).
+pub fn evaluate_both(
+    cfg: &Config,
+    policy: &TrainedPolicy,
+    opts: &EvalOptions,
+) -> Result<BothReport, String> {
+    let mean_action = evaluate(
+        cfg,
+        Some(policy),
+        &EvalOptions {
+            stochastic: false,
+            ..opts.clone()
+        },
+    )?;
+    let stochastic = evaluate(
+        cfg,
+        Some(policy),
+        &EvalOptions {
+            stochastic: true,
+            plots: None,
+            ..opts.clone()
+        },
+    )?;
+    Ok(BothReport {
+        mean_action,
+        stochastic,
+    })
+}
+
 /// The report `actor eval` prints as JSON.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {

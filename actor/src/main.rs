@@ -109,6 +109,10 @@ enum Cmd {
         /// Sample Δa from the policy instead of taking its mean.
         #[arg(long)]
         stochastic: bool,
+        /// Evaluate the same episodes twice, with the mean action and with sampled actions:
+        /// one JSON object with the sections `mean_action` and `stochastic`.
+        #[arg(long, conflicts_with_all = ["stochastic", "prior_only"])]
+        both: bool,
         /// Push the trunk with this force (N): random forward/backward/left/right pushes
         /// of 0.2 s every 2–4 s.
         #[arg(long)]
@@ -183,6 +187,7 @@ fn run(cli: Cli) -> Result<(), String> {
             episodes,
             seed,
             stochastic,
+            both,
             push_newtons,
             prior_only,
             config,
@@ -199,11 +204,13 @@ fn run(cli: Cli) -> Result<(), String> {
                 threads: threads.unwrap_or_else(cores),
                 plots,
             };
-            let report = eval::evaluate(&cfg, policy.as_ref(), &opts)?;
-            println!(
-                "{}",
-                serde_json::to_string(&report).map_err(|e| e.to_string())?
-            );
+            let json = if both {
+                let policy = policy.as_ref().ok_or("--both needs --checkpoint")?;
+                serde_json::to_string(&eval::evaluate_both(&cfg, policy, &opts)?)
+            } else {
+                serde_json::to_string(&eval::evaluate(&cfg, policy.as_ref(), &opts)?)
+            };
+            println!("{}", json.map_err(|e| e.to_string())?);
         }
         Cmd::Render {
             checkpoint,

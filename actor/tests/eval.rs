@@ -2,7 +2,7 @@
 //! the colleague's episode runner, the policy path, pushes and survival, the plots.
 
 use actor::episodes::{self, ZeroController};
-use actor::eval::{EvalOptions, EvalReport, evaluate, load_policy, resolve};
+use actor::eval::{EvalOptions, EvalReport, evaluate, evaluate_both, load_policy, resolve};
 use common::config::{ActionMode, Config, workspace_root};
 use common::gaussian::GaussianPolicy;
 use common::normalizer::RunningNorm;
@@ -100,6 +100,11 @@ fn checkpoint_eval_is_deterministic_for_a_seed_and_independent_of_threads() {
     let s2 = evaluate(&cfg, Some(&policy), &o).unwrap();
     assert_eq!(json(&s1), json(&s2));
     assert_ne!(s1.table.mean_return, a.table.mean_return);
+    // --both: exactly the two evaluations, in their sections
+    let both = evaluate_both(&cfg, &policy, &opts(4, 11, 2)).unwrap();
+    assert_eq!(json(&both.mean_action), json(&a));
+    assert_eq!(json(&both.stochastic), json(&s1));
+    assert!(!both.mean_action.stochastic && both.stochastic.stochastic);
 }
 
 #[test]
