@@ -68,13 +68,9 @@ fn per_step_normalizer_statistics_are_replayed_exactly_by_the_learner() {
     // obs_norm.update = "per_step": each actor's copy of the statistics takes in every
     // observation; the learner's replay must give the very log-probabilities the actors got
     let (_dir, cfg, run) = fresh_run("per-step");
+    // (the shipped configs use it)
     let text = std::fs::read_to_string(&cfg).unwrap();
-    assert!(text.contains("update = \"per_batch\""));
-    std::fs::write(
-        &cfg,
-        text.replace("update = \"per_batch\"", "update = \"per_step\""),
-    )
-    .unwrap();
+    assert!(text.contains("update = \"per_step\""), "{text}");
     let mut p = train(&cfg, &run, 2, 3);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let gap = column(&run, "logp_gap");
