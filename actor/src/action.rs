@@ -2,8 +2,7 @@
 
 use common::config::ActionMode;
 
-/// Joint ranges per joint of a leg (abduction, hip, knee), in rad.
-pub const JOINT_RANGES: [(f64, f64); 3] = [(-0.863, 0.863), (-0.686, 4.501), (-2.818, -0.888)];
+pub use common::go1::JOINT_RANGES;
 
 /// Compute the 12 joint targets.
 /// - Residual: a = a_prior + clip(Δa, −α, α) (eq. 14),

@@ -5,9 +5,17 @@
 //! `physics_steps_per_sec` is bare MuJoCo speed on exactly the states the env visits,
 //! and `overhead` is the share of time spent outside mj_step (prior, PD law, reward,
 //! observation, contact checks).
+//!
+//! With `--with-policy` it times instead what an actor does per step without IPC:
+//! normalization, a sampled action of a freshly initialized policy and the env step; the
+//! single-process baseline that `learner bench-rollout` compares its actor processes to.
 
 use crate::env::Go1Env;
 use common::config::{ActionMode, Config};
+use common::gaussian::GaussianPolicy;
+use common::normalizer::{RunningNorm, normalize};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::time::{Duration, Instant};
 
@@ -52,5 +60,45 @@ pub fn bench(cfg: &Config, seconds: f64) -> Result<BenchResult, String> {
         frame_skip: cfg.sim.frame_skip,
         env_steps,
         seconds: total,
+    })
+}
+
+#[derive(Debug, Serialize)]
+pub struct PolicyBenchResult {
+    /// Env steps/s with normalization and the policy's sampled action each step.
+    pub env_steps_per_sec: f64,
+    pub env_steps: u64,
+    pub seconds: f64,
+}
+
+/// Env + normalization + policy forward in one process, as an actor does it, with the
+/// initial policy of a run of seed 7 and the normalizer before any data.
+pub fn bench_with_policy(cfg: &Config, seconds: f64) -> Result<PolicyBenchResult, String> {
+    let mut env = Go1Env::new(cfg, 7)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
+    let params = policy.init_with(&mut rng, cfg.policy.init_log_std, cfg.policy.init);
+    let mut ws = policy.workspace();
+    let norm = RunningNorm::from_config(cfg.obs_dim(), &cfg.obs_norm);
+    let (mean, std) = (norm.shipped_mean(), norm.shipped_std());
+    let mut z = vec![0.0; cfg.obs_dim()];
+    let mut a = vec![0.0; cfg.act_dim()];
+    let mut steps = 0u64;
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < seconds {
+        for _ in 0..50 {
+            normalize(&cfg.obs_norm, env.obs(), &mean, &std, &mut z);
+            policy.act(&params, &z, &mut ws, &mut rng, true, &mut a);
+            if env.step(&a).done() {
+                env.reset();
+            }
+        }
+        steps += 50;
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    Ok(PolicyBenchResult {
+        env_steps_per_sec: steps as f64 / secs,
+        env_steps: steps,
+        seconds: secs,
     })
 }

@@ -14,9 +14,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
-/// Home pose of each leg: hip, thigh, calf (rad); trunk height 0.27 m.
-pub const HOME_LEG: [f64; 3] = [0.0, 0.9, -1.8];
-pub const HOME_HEIGHT: f64 = 0.27;
+pub use common::go1::{HOME_HEIGHT, HOME_LEG};
 
 /// What one control step produced.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

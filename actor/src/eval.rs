@@ -17,12 +17,11 @@ use crate::env::Go1Env;
 use crate::episodes::{self, Controller, EpisodeSummary, TableStats, run_episode, table_stats};
 use crate::gait_metrics::{GaitMetrics, mean_over_episodes};
 use crate::observation::QUAT;
-use crate::plots::{gait_diagram, joint_trajectories};
-use crate::worker::normalize;
 use common::config::{ActionMode, Config};
-use common::gaussian::GaussianPolicy;
 use common::mlp::Workspace;
-use common::policy_snapshot::PolicySnapshot;
+use common::normalizer::normalize;
+use common::plot::gait::{gait_diagram, joint_trajectories};
+use nalgebra::{Rotation2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -40,55 +39,7 @@ pub const PLOT_SECONDS: f64 = 5.0;
 const NOISE_SALT: u64 = 0x6a09_e667_f3bc_c908;
 const PUSH_SALT: u64 = 0xbb67_ae85_84ca_a73b;
 
-/// A trained policy ready to act: network, flat parameters and the normalizer statistics the
-/// actors used during training.
-pub struct TrainedPolicy {
-    pub policy: GaussianPolicy,
-    pub params: Vec<f64>,
-    pub obs_mean: Vec<f64>,
-    pub obs_std: Vec<f64>,
-    /// Training iterations and env steps behind the snapshot.
-    pub iteration: u64,
-    pub env_steps: u64,
-}
-
-/// Read the policy snapshot at the front of a training checkpoint: its config and policy.
-pub fn load_policy(checkpoint: &Path) -> Result<(Config, TrainedPolicy), String> {
-    let snap: PolicySnapshot =
-        common::checkpoint::load_prefix(checkpoint).map_err(|e| e.to_string())?;
-    snap.validate(checkpoint)?;
-    let cfg = snap.config;
-    let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
-    if snap.policy_params.len() != policy.num_params() {
-        return Err(format!(
-            "checkpoint {}: {} policy parameters, but its config's network has {}",
-            checkpoint.display(),
-            snap.policy_params.len(),
-            policy.num_params()
-        ));
-    }
-    let obs_mean = PolicySnapshot::obs_mean(&snap.obs_norm);
-    let obs_std = PolicySnapshot::obs_std(&snap.obs_norm);
-    if obs_mean.len() != cfg.obs_dim() {
-        return Err(format!(
-            "checkpoint {}: normalizer of dimension {}, observation of {}",
-            checkpoint.display(),
-            obs_mean.len(),
-            cfg.obs_dim()
-        ));
-    }
-    Ok((
-        cfg,
-        TrainedPolicy {
-            policy,
-            params: snap.policy_params,
-            obs_mean,
-            obs_std,
-            iteration: snap.iteration,
-            env_steps: snap.env_steps,
-        },
-    ))
-}
+pub use common::policy_snapshot::{TrainedPolicy, load_policy};
 
 /// What to evaluate and how.
 #[derive(Debug, Clone)]
@@ -138,11 +89,22 @@ pub fn push_schedule(episode_seed: u64, episode_steps: usize, dt: f64, force: f6
     pushes
 }
 
-/// Heading (yaw, rad) of the trunk from the quaternion (w, x, y, z) of the observation.
+/// Heading (yaw, rad) of the trunk from the quaternion (w, x, y, z) of the observation:
+/// the z-y-x Euler yaw, atan2(R₁₀, R₀₀), the direction of its x axis projected on the
+/// floor. Written out, with nalgebra's `UnitQuaternion::euler_angles` as the test oracle,
+/// because nalgebra forms R₀₀ as w² + x² − y² − z² where this has 1 − 2(y² + z²): the
+/// last-bit difference would move every push of an evaluation.
 pub fn heading_yaw(obs: &[f64]) -> f64 {
     let q = &obs[QUAT];
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// The world-frame force of a push `heading_relative` (x forward, y left of the trunk's
+/// heading `yaw`), horizontal.
+pub fn push_force(heading_relative: [f64; 2], yaw: f64) -> [f64; 3] {
+    let f = Rotation2::new(yaw) * Vector2::from(heading_relative);
+    [f.x, f.y, 0.0]
 }
 
 /// Per-step record of an episode, sampled after each control step.
@@ -212,9 +174,7 @@ impl Controller for EvalController<'_> {
         let next = self.pushes_started;
         if self.active.is_none() && next < self.pushes.len() && step >= self.pushes[next].start {
             let p = self.pushes[next];
-            let (sin, cos) = heading_yaw(obs).sin_cos();
-            let [f, l] = p.heading_relative;
-            env.set_push([f * cos - l * sin, f * sin + l * cos, 0.0]);
+            env.set_push(push_force(p.heading_relative, heading_yaw(obs)));
             self.active = Some(p);
             self.pushes_started += 1;
         }
@@ -225,7 +185,13 @@ impl Controller for EvalController<'_> {
             delta.fill(0.0);
             return;
         };
-        normalize(self.cfg, obs, &p.obs_mean, &p.obs_std, &mut self.norm_obs);
+        normalize(
+            &self.cfg.obs_norm,
+            obs,
+            &p.obs_mean,
+            &p.obs_std,
+            &mut self.norm_obs,
+        );
         p.policy.act(
             &p.params,
             &self.norm_obs,
@@ -433,6 +399,51 @@ mod tests {
         let mut obs = vec![0.0; 34];
         obs[QUAT].copy_from_slice(&[cy * cp, -sy * sp, cy * sp, sy * cp]);
         assert!((heading_yaw(&obs) - y).abs() < 1e-12);
+    }
+
+    /// Roll and pitch of the trunk leave the heading alone; with both, the heading is the
+    /// yaw of nalgebra's z-y-x Euler angles.
+    #[test]
+    fn heading_yaw_under_roll_and_pitch() {
+        use nalgebra::UnitQuaternion;
+        let euler = |roll: f64, pitch: f64, yaw: f64| {
+            let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+            let mut obs = vec![0.0; 34];
+            obs[QUAT].copy_from_slice(&[q.w, q.i, q.j, q.k]);
+            obs
+        };
+        for (roll, pitch, yaw) in [
+            (0.3, 0.0, 0.0),
+            (-0.4, 0.0, 1.1),
+            (0.0, 0.35, -2.0),
+            (0.2, -0.3, 2.9),
+            (-0.25, 0.1, -0.7),
+        ] {
+            let obs = euler(roll, pitch, yaw);
+            let h = heading_yaw(&obs);
+            assert!(
+                (h - yaw).abs() < 1e-12,
+                "roll {roll} pitch {pitch}: {h} against {yaw}"
+            );
+            let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+            assert!((h - q.euler_angles().2).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn pushes_point_along_the_heading() {
+        let close = |a: [f64; 3], b: [f64; 3]| a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-12);
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        assert!(close(push_force([20.0, 0.0], 0.0), [20.0, 0.0, 0.0]));
+        assert!(close(push_force([20.0, 0.0], half_pi), [0.0, 20.0, 0.0]));
+        assert!(
+            close(push_force([0.0, 20.0], half_pi), [-20.0, 0.0, 0.0]),
+            "left of +y is -x"
+        );
+        assert!(close(
+            push_force([-20.0, 0.0], 0.3),
+            [-20.0 * 0.3f64.cos(), -20.0 * 0.3f64.sin(), 0.0]
+        ));
     }
 
     #[test]

@@ -18,10 +18,8 @@ pub const FL: usize = 1;
 pub const RR: usize = 2;
 /// Rear left.
 pub const RL: usize = 3;
-/// Leg names in index order.
-pub const LEG_NAMES: [&str; 4] = ["FR", "FL", "RR", "RL"];
-/// Joint names within a leg, in index order.
-pub const JOINT_NAMES: [&str; 3] = ["hip", "thigh", "calf"];
+/// Leg names in index order, and joint names within a leg.
+pub use common::prior::{JOINTS as JOINT_NAMES, LEGS as LEG_NAMES};
 
 const RIGHT_LEGS: [usize; 2] = [FR, RR];
 const LEFT_LEGS: [usize; 2] = [FL, RL];
@@ -114,7 +112,7 @@ pub fn dominant_frequency_hz(signals: &[Vec<f64>], dt: f64) -> f64 {
         .iter()
         .map(|s| {
             let s = &s[..n];
-            let mean = s.iter().sum::<f64>() / n as f64;
+            let mean = common::stats::mean(s);
             s.iter().zip(&window).map(|(x, w)| (x - mean) * w).collect()
         })
         .collect();
@@ -251,14 +249,8 @@ fn robinson(left: f64, right: f64) -> f64 {
 
 /// Standard deviation of one joint angle over the episode.
 fn joint_std(joint_pos: &[[f64; 12]], index: usize) -> f64 {
-    let n = joint_pos.len() as f64;
-    let mean = joint_pos.iter().map(|q| q[index]).sum::<f64>() / n;
-    (joint_pos
-        .iter()
-        .map(|q| (q[index] - mean).powi(2))
-        .sum::<f64>()
-        / n)
-        .sqrt()
+    let angles: Vec<f64> = joint_pos.iter().map(|q| q[index]).collect();
+    common::stats::mean_std(&angles).1
 }
 
 /// Symmetry index (0 = left and right legs alike; at most 2): the mean of four Robinson

@@ -1,4 +1,5 @@
-//! The MuJoCo Go1 environment and the rollout worker.
+//! The MuJoCo Go1 environment and everything that steps it: the rollout worker, evaluation
+//! and gait metrics, rendering, and the env benchmark.
 pub mod action;
 pub mod bench;
 pub mod env;
@@ -8,7 +9,6 @@ pub mod gait_metrics;
 pub mod model;
 pub mod observation;
 pub mod pd;
-pub mod plots;
 pub mod render;
 pub mod reward;
 pub mod worker;

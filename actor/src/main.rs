@@ -1,5 +1,5 @@
-//! `actor`: the Go1 environment's command line — the prior baseline, the speed
-//! benchmark, and (later) the rollout worker and evaluation.
+//! `actor`: the Go1 environment's command line — the rollout worker (`run`), the prior
+//! baseline, evaluation, rendering and the speed benchmark.
 
 use actor::{bench, episodes, eval, render, worker};
 use clap::{Parser, Subcommand};
@@ -92,6 +92,11 @@ enum Cmd {
         /// Measurement time in seconds.
         #[arg(long, default_value_t = 5.0)]
         seconds: f64,
+        /// Instead: env steps/s of a rollout as an actor does it (normalization and a
+        /// freshly initialized policy's sampled action each step), with no IPC; the
+        /// baseline of `learner bench-rollout`.
+        #[arg(long)]
+        with_policy: bool,
     },
     /// Evaluate a training checkpoint (its mean action unless --stochastic), or the prior
     /// alone with --prior-only: Table I statistics, gait metrics and, with
@@ -234,10 +239,18 @@ fn run(cli: Cli) -> Result<(), String> {
                 serde_json::to_string(&report).map_err(|e| e.to_string())?
             );
         }
-        Cmd::Bench { config, seconds } => {
+        Cmd::Bench {
+            config,
+            seconds,
+            with_policy,
+        } => {
             let cfg = Config::load(&config).map_err(|e| e.to_string())?;
-            let r = bench::bench(&cfg, seconds)?;
-            println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+            let json = if with_policy {
+                serde_json::to_string(&bench::bench_with_policy(&cfg, seconds)?)
+            } else {
+                serde_json::to_string(&bench::bench(&cfg, seconds)?)
+            };
+            println!("{}", json.map_err(|e| e.to_string())?);
         }
     }
     Ok(())

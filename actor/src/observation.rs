@@ -4,15 +4,13 @@
 //! legs FR, FL, RR, RL and joints hip, thigh, calf. With the phase option, sin φ and
 //! cos φ of the prior phase follow (2 more).
 
-pub const QUAT: std::ops::Range<usize> = 0..4;
-pub const LIN_VEL: std::ops::Range<usize> = 4..7;
-pub const ANG_VEL: std::ops::Range<usize> = 7..10;
-pub const JOINT_POS: std::ops::Range<usize> = 10..22;
-pub const JOINT_VEL: std::ops::Range<usize> = 22..34;
-pub const PHASE: std::ops::Range<usize> = 34..36;
+pub use common::go1::obs::{ANG_VEL, JOINT_POS, JOINT_VEL, LIN_VEL, PHASE, QUAT};
 
 /// Rotate a world-frame vector into the body frame of unit quaternion q (w, x, y, z):
-/// v_body = R(q)ᵀ v_world.
+/// v_body = R(q)ᵀ v_world. Written out rather than through nalgebra's `UnitQuaternion`
+/// (the tests check it against that) because it is part of every observation: nalgebra
+/// forms the diagonal of R as w² + x² − y² − z² where this has 1 − 2(y² + z²), a last-bit
+/// difference that would change every training run of a seed.
 pub fn world_to_body(q: &[f64], v: &[f64]) -> [f64; 3] {
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
     // rows of R are the body axes in world coordinates; Rᵀ v dots v with the columns
@@ -59,6 +57,7 @@ pub fn write_observation(qpos: &[f64], qvel: &[f64], phase: Option<f64>, obs: &m
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
 
     #[test]
     fn yaw_rotation_maps_world_x_to_body() {
@@ -67,5 +66,60 @@ mod tests {
         let q = [h.cos(), 0.0, 0.0, h.sin()];
         let v = world_to_body(&q, &[0.0, 1.0, 0.0]);
         assert!((v[0] - 1.0).abs() < 1e-12 && v[1].abs() < 1e-12 && v[2].abs() < 1e-12);
+    }
+
+    fn close(a: [f64; 3], b: [f64; 3]) -> bool {
+        a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-12)
+    }
+
+    fn wxyz(q: UnitQuaternion<f64>) -> [f64; 4] {
+        [q.w, q.i, q.j, q.k]
+    }
+
+    #[test]
+    fn roll_and_pitch_rotations_map_world_axes_to_body() {
+        let h = std::f64::consts::FRAC_PI_4;
+        // 90° roll (about x): body y points along world z, so world z is body +y
+        let roll = [h.cos(), h.sin(), 0.0, 0.0];
+        assert!(close(
+            world_to_body(&roll, &[0.0, 0.0, 1.0]),
+            [0.0, 1.0, 0.0]
+        ));
+        assert!(close(
+            world_to_body(&roll, &[1.0, 0.0, 0.0]),
+            [1.0, 0.0, 0.0]
+        ));
+        // 90° pitch (about y): body x points along world −z, so world z is body −x
+        let pitch = [h.cos(), 0.0, h.sin(), 0.0];
+        assert!(close(
+            world_to_body(&pitch, &[0.0, 0.0, 1.0]),
+            [-1.0, 0.0, 0.0]
+        ));
+        assert!(close(
+            world_to_body(&pitch, &[0.0, 1.0, 0.0]),
+            [0.0, 1.0, 0.0]
+        ));
+    }
+
+    /// Against nalgebra's quaternion rotation, for rolls, pitches, yaws and mixtures.
+    #[test]
+    fn agrees_with_nalgebra_for_any_orientation() {
+        let v = Vector3::new(0.7, -1.3, 0.25);
+        for (roll, pitch, yaw) in [
+            (0.5, 0.0, 0.0),
+            (0.0, -0.6, 0.0),
+            (0.0, 0.0, 2.2),
+            (0.3, -0.2, 1.0),
+            (-1.1, 0.8, -2.7),
+            (3.0, 1.4, 0.1),
+        ] {
+            let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+            let expected = q.inverse_transform_vector(&v);
+            let got = world_to_body(&wxyz(q), v.as_slice());
+            assert!(
+                close(got, [expected.x, expected.y, expected.z]),
+                "roll {roll} pitch {pitch} yaw {yaw}: {got:?} against {expected:?}"
+            );
+        }
     }
 }

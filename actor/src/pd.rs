@@ -1,8 +1,7 @@
 //! The PD law that turns joint position targets into motor torques (Sec. IV-B):
 //! τ = Kp (q* − q) − Kd q̇, clipped to the Go1 torque limits, at every physics step.
 
-/// Go1 torque limits per joint of a leg: abduction, hip (thigh), knee (calf), in N·m.
-pub const TORQUE_LIMITS: [f64; 3] = [23.7, 23.7, 35.55];
+pub use common::go1::TORQUE_LIMITS;
 
 /// Write the 12 clipped PD torques into `tau`.
 pub fn pd_torques(kp: f64, kd: f64, target: &[f64; 12], q: &[f64], qd: &[f64], tau: &mut [f64]) {

@@ -1,5 +1,5 @@
 //! `actor eval` on the real MuJoCo model: determinism for a seed, the prior-only row against
-//! the colleague's episode runner, the policy path, pushes and survival, the plots.
+//! the episode runner of `actor::episodes`, the policy path, pushes and survival, the plots.
 
 use actor::episodes::{self, ZeroController};
 use actor::eval::{EvalOptions, EvalReport, evaluate, load_policy, resolve};

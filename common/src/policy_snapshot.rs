@@ -4,6 +4,7 @@
 //! state (see [`crate::checkpoint::load_prefix`]).
 
 use crate::config::{Config, ConfigError};
+use crate::gaussian::GaussianPolicy;
 use crate::msg::mlp_param_count;
 use crate::normalizer::RunningNorm;
 use serde::{Deserialize, Serialize};
@@ -51,27 +52,54 @@ impl PolicySnapshot {
         }
         self.obs_norm.check(obs, &cfg.obs_norm).map_err(at)
     }
+}
 
-    /// The per-feature σ the actors divide by: exactly what `RunningNorm::normalize_into`
-    /// uses, so that actor and learner normalize bit for bit alike.
-    pub fn obs_std(norm: &RunningNorm) -> Vec<f64> {
-        (0..norm.dim())
-            .map(|j| {
-                if norm.count() == 0 {
-                    1.0
-                } else {
-                    (norm.var(j) + crate::normalizer::VAR_EPS).sqrt()
-                }
-            })
-            .collect()
-    }
+/// A trained policy ready to act: network, flat parameters and the normalizer statistics the
+/// actors used during training.
+pub struct TrainedPolicy {
+    pub policy: GaussianPolicy,
+    pub params: Vec<f64>,
+    pub obs_mean: Vec<f64>,
+    pub obs_std: Vec<f64>,
+    /// Training iterations and env steps behind the snapshot.
+    pub iteration: u64,
+    pub env_steps: u64,
+}
 
-    /// The per-feature mean the actors subtract (0 before any data).
-    pub fn obs_mean(norm: &RunningNorm) -> Vec<f64> {
-        if norm.count() == 0 {
-            vec![0.0; norm.dim()]
-        } else {
-            norm.mean().to_vec()
-        }
+/// Read the policy snapshot at the front of a training checkpoint: its config and policy.
+pub fn load_policy(checkpoint: &Path) -> Result<(Config, TrainedPolicy), String> {
+    let snap: PolicySnapshot =
+        crate::checkpoint::load_prefix(checkpoint).map_err(|e| e.to_string())?;
+    snap.validate(checkpoint)?;
+    let cfg = snap.config;
+    let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
+    if snap.policy_params.len() != policy.num_params() {
+        return Err(format!(
+            "checkpoint {}: {} policy parameters, but its config's network has {}",
+            checkpoint.display(),
+            snap.policy_params.len(),
+            policy.num_params()
+        ));
     }
+    let obs_mean = snap.obs_norm.shipped_mean();
+    let obs_std = snap.obs_norm.shipped_std();
+    if obs_mean.len() != cfg.obs_dim() {
+        return Err(format!(
+            "checkpoint {}: normalizer of dimension {}, observation of {}",
+            checkpoint.display(),
+            obs_mean.len(),
+            cfg.obs_dim()
+        ));
+    }
+    Ok((
+        cfg,
+        TrainedPolicy {
+            policy,
+            params: snap.policy_params,
+            obs_mean,
+            obs_std,
+            iteration: snap.iteration,
+            env_steps: snap.env_steps,
+        },
+    ))
 }

@@ -6,8 +6,11 @@
 use crate::config::PriorConfig;
 use std::f64::consts::{PI, TAU};
 
-/// Leg names in the project's order.
+/// Leg names in the project's order (index 0..4).
 pub const LEGS: [&str; 4] = ["FR", "FL", "RR", "RL"];
+
+/// Joint names within a leg, in index order.
+pub const JOINTS: [&str; 3] = ["hip", "thigh", "calf"];
 
 /// Phase offset of each leg relative to the global phase φ(t), eqs. 7–10:
 /// FR and RL at φ, FL and RR at φ + π.

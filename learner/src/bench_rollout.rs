@@ -1,20 +1,16 @@
 //! `learner bench-rollout`: rollout throughput of N actor processes over iceoryx2
-//! against the same environment and policy stepped in this process with no IPC,
-//! both measured in one run. The learner republishes the weights as soon as a batch
+//! against the same environment and policy stepped in one process with no IPC (the actor
+//! binary's `bench --with-policy`, so the learner links no simulator), both measured in
+//! one run. The learner republishes the weights as soon as a batch
 //! is complete (no update), so the figure is collection speed alone.
 
+use crate::algorithm::Learner;
 use crate::supervisor::{Supervisor, actor_binary};
-use crate::update::Learner;
-use actor::env::Go1Env;
-use actor::worker::normalize;
 use common::config::Config;
 use common::msg::{ChunkExpect, WEIGHTS_FLAG_STOP, WeightsHeader};
-use common::policy_snapshot::PolicySnapshot;
 use common::transport::cleanup_dead_nodes;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -41,44 +37,36 @@ pub struct BenchRolloutResult {
     pub seconds: f64,
 }
 
-/// Env + normalization + policy forward in one process, as an actor does it.
-fn single_process(cfg: &Config, learner: &Learner, seconds: f64) -> Result<f64, String> {
-    let mut env = Go1Env::new(cfg, 7)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let mut ws = learner.policy.workspace();
-    let norm = &learner.state.obs_norm;
-    let (mean, std) = (
-        PolicySnapshot::obs_mean(norm),
-        PolicySnapshot::obs_std(norm),
-    );
-    let mut z = vec![0.0; cfg.obs_dim()];
-    let mut a = vec![0.0; cfg.act_dim()];
-    let mut steps = 0u64;
-    let t0 = Instant::now();
-    while t0.elapsed().as_secs_f64() < seconds {
-        for _ in 0..50 {
-            normalize(cfg, env.obs(), &mean, &std, &mut z);
-            learner.policy.act(
-                &learner.state.policy_params,
-                &z,
-                &mut ws,
-                &mut rng,
-                true,
-                &mut a,
-            );
-            if env.step(&a).done() {
-                env.reset();
-            }
-        }
-        steps += 50;
+/// Env + normalization + policy forward in one process, as an actor does it: the actor
+/// binary's `bench --with-policy`, whose last line is JSON with `env_steps_per_sec`.
+fn single_process(actor: &Path, cfg_path: &Path, seconds: f64) -> Result<f64, String> {
+    let out = std::process::Command::new(actor)
+        .arg("bench")
+        .arg("--with-policy")
+        .arg("--config")
+        .arg(cfg_path)
+        .arg("--seconds")
+        .arg(seconds.to_string())
+        .stderr(std::process::Stdio::inherit())
+        .output()
+        .map_err(|e| format!("{}: {e}", actor.display()))?;
+    if !out.status.success() {
+        return Err(format!("{} bench failed: {}", actor.display(), out.status));
     }
-    Ok(steps as f64 / t0.elapsed().as_secs_f64())
+    let text = String::from_utf8_lossy(&out.stdout);
+    let last = text.lines().last().unwrap_or_default();
+    let v: serde_json::Value =
+        serde_json::from_str(last).map_err(|e| format!("actor bench printed `{last}`: {e}"))?;
+    v["env_steps_per_sec"]
+        .as_f64()
+        .ok_or_else(|| format!("actor bench printed no env_steps_per_sec: `{last}`"))
 }
 
 pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
     let cfg = Config::load(&args.config).map_err(|e| e.to_string())?;
     let learner = Learner::new(&cfg);
-    let single = single_process(&cfg, &learner, args.seconds)?;
+    let actor = actor_binary()?;
+    let single = single_process(&actor, &args.config, args.seconds)?;
 
     let dir = std::env::temp_dir().join(format!("go1trpo-bench-rollout-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
@@ -89,20 +77,10 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
     cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
     let ports = crate::runner::open_ports(&run, &cfg, learner.policy.num_params())?;
-    let mut sup = Supervisor::new(
-        actor_binary()?,
-        &run,
-        &cfg_path,
-        &dir.join("logs"),
-        args.actors,
-        100,
-    );
+    let mut sup = Supervisor::new(actor, &run, &cfg_path, &dir.join("logs"), args.actors, 100);
     sup.start_missing()?;
     let norm = &learner.state.obs_norm;
-    let (mean, std) = (
-        PolicySnapshot::obs_mean(norm),
-        PolicySnapshot::obs_std(norm),
-    );
+    let (mean, std) = (norm.shipped_mean(), norm.shipped_std());
     let publish = |version: u64, flags: u32| {
         ports.publish_weights_with(
             WeightsHeader {

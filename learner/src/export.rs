@@ -1,7 +1,7 @@
 //! `learner export`: a trained policy in formats other tools read.
 //!
 //! - `policy.onnx` (opset 13): input `observation` [batch, obs_dim] f32, the raw state
-//!   of `actor::observation` (34 values, 36 with the phase); output `action`
+//!   of the actor's `observation` module (34 values, 36 with the phase); output `action`
 //!   [batch, 12] f32, the deterministic action (the policy's mean). Normalization
 //!   (Sub mean, Div std, Clip ±clip) and, in residual mode, the clip of Δa to ±α are in
 //!   the graph, so in residual mode the output is clip(Δa, −α, α) and the joint targets
@@ -15,8 +15,8 @@
 //!   parameters and formula, the normalizer, the PD law and the control rate.
 
 use crate::onnx_proto::{self as pb, float_tensor, float_value_info, node};
-use actor::eval::{TrainedPolicy, load_policy};
 use common::config::{ActionMode, Config};
+use common::policy_snapshot::{TrainedPolicy, load_policy};
 use prost::Message;
 use safetensors::tensor::{Dtype, TensorView};
 use serde_json::json;
@@ -50,7 +50,7 @@ pub struct Exported {
 /// do, the policy mean, then clip(·, −α, α) in residual mode.
 pub fn reference_action(cfg: &Config, p: &TrainedPolicy, raw_obs: &[f64], out: &mut [f64]) {
     let mut norm = vec![0.0; raw_obs.len()];
-    actor::worker::normalize(cfg, raw_obs, &p.obs_mean, &p.obs_std, &mut norm);
+    common::normalizer::normalize(&cfg.obs_norm, raw_obs, &p.obs_mean, &p.obs_std, &mut norm);
     let mut ws = p.policy.workspace();
     p.policy.mean_into(&p.params, &norm, &mut ws, out);
     if cfg.policy.mode == ActionMode::Residual {
@@ -241,7 +241,7 @@ fn safetensors_bytes(cfg: &Config, p: &TrainedPolicy) -> Result<Vec<u8>, String>
 }
 
 fn observation_layout(cfg: &Config) -> serde_json::Value {
-    use actor::observation::*;
+    use common::go1::obs::*;
     let r = |r: std::ops::Range<usize>| json!([r.start, r.end]);
     let mut v = vec![
         json!({"name": "base_quat", "range": r(QUAT), "meaning": "trunk orientation quaternion w, x, y, z (world frame)"}),
@@ -270,7 +270,7 @@ fn policy_json(cfg: &Config, p: &TrainedPolicy) -> serde_json::Value {
         ),
         ActionMode::PriorOnly => ("ignored", "q_target = clip_joint_range(a_prior(t))"),
     };
-    let ranges: Vec<_> = actor::action::JOINT_RANGES
+    let ranges: Vec<_> = common::go1::JOINT_RANGES
         .iter()
         .map(|(lo, hi)| json!([lo, hi]))
         .collect();
@@ -300,7 +300,7 @@ fn policy_json(cfg: &Config, p: &TrainedPolicy) -> serde_json::Value {
             "alpha": cfg.policy.alpha,
             "onnx_output": output,
             "joint_targets": targets,
-            "q_home": actor::env::HOME_LEG,
+            "q_home": common::go1::HOME_LEG,
             "joint_ranges_rad": ranges,
             "order": "legs FR FL RR RL x joints hip thigh calf",
             "deterministic": "the Gaussian policy's mean; training sampled N(mean, exp(log_std)^2)",
@@ -327,7 +327,7 @@ fn policy_json(cfg: &Config, p: &TrainedPolicy) -> serde_json::Value {
             "formula": "tau = clip(kp (q_target - q) - kd qdot, -limit, limit) at every physics step",
             "kp": cfg.sim.kp,
             "kd": cfg.sim.kd,
-            "torque_limits_nm": actor::pd::TORQUE_LIMITS,
+            "torque_limits_nm": common::go1::TORQUE_LIMITS,
         },
         "network": {
             "sizes": p.policy.mlp().sizes(),

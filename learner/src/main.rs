@@ -41,7 +41,7 @@ fn main() {
         Command::Export(args) => learner::export::run(&args),
         Command::BenchRollout(args) => learner::bench_rollout::run(&args),
         Command::Plot { runs, out } => {
-            learner::plot::learning_curves(&out, &learner::plot::label_runs(&runs))
+            common::plot::learning_curves(&out, &common::curves::label_runs(&runs))
                 .map_err(|e| e.to_string())
         }
     };

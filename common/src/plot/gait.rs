@@ -1,90 +1,13 @@
-//! Evaluation pictures (PNG, plotters bitmap backend): the footfall (gait) diagram of the four
-//! legs and the joint trajectories of one leg, gait prior (eqs. 7–13) against the executed target
-//! (eq. 14).
-//!
-//! Text needs a system font (plotters' `ttf` feature, through fontconfig). Where no font can be
-//! loaded the pictures are drawn without any text (no axis labels, captions or legend) and a
-//! warning is printed once on stderr, so that a machine without fonts still gets its plots.
+//! Evaluation pictures of one episode: the footfall (gait) diagram of the four legs and the
+//! joint trajectories of one leg, gait prior (eqs. 7–13) against the executed target (eq. 14).
 
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
-use crate::gait_metrics::{JOINT_NAMES, LEG_NAMES};
-
-/// Why a picture could not be drawn.
-#[derive(Debug, thiserror::Error)]
-pub enum PlotError {
-    /// There was nothing to draw.
-    #[error("nothing to plot for {path}: {reason}")]
-    Empty {
-        /// The PNG that was asked for.
-        path: PathBuf,
-        /// What was missing.
-        reason: String,
-    },
-    /// Drawing or writing the file failed.
-    #[error("cannot draw {path}: {message}")]
-    Draw {
-        /// The PNG that was asked for.
-        path: PathBuf,
-        /// The backend's message.
-        message: String,
-    },
-}
-
-/// The font family every picture uses.
-pub const FONT: &str = "sans-serif";
-
-/// Whether a system font can be loaded for text (checked once per process).
-pub fn fonts_available() -> bool {
-    static AVAILABLE: OnceLock<bool> = OnceLock::new();
-    *AVAILABLE.get_or_init(|| {
-        let probe = FontDesc::new(FontFamily::Name(FONT), 14.0, FontStyle::Normal).box_size("FR");
-        match probe {
-            Ok(_) => true,
-            Err(e) => {
-                eprintln!(
-                    "plots: no system font can be loaded ({e}); drawing without text \
-                     (Debian: apt-get install -y fontconfig fonts-dejavu-core)"
-                );
-                false
-            }
-        }
-    })
-}
-
-/// Colours of the two diagonal pairs: FR and RL share one, FL and RR the other, so a trot
-/// shows as two alternating colours.
-pub fn leg_colour(leg: usize) -> RGBColor {
-    const BLUE: RGBColor = RGBColor(31, 119, 180);
-    const ORANGE: RGBColor = RGBColor(230, 120, 20);
-    if leg == 0 || leg == 3 { BLUE } else { ORANGE }
-}
-
-type DrawResult = Result<(), Box<dyn std::error::Error>>;
-
-fn finish(path: &Path, result: DrawResult) -> Result<(), PlotError> {
-    result.map_err(|e| PlotError::Draw {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })
-}
-
-fn create_parent(path: &Path) -> Result<(), PlotError> {
-    match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => {
-            std::fs::create_dir_all(dir).map_err(|e| PlotError::Draw {
-                path: path.to_path_buf(),
-                message: format!("cannot create {}: {e}", dir.display()),
-            })
-        }
-        _ => Ok(()),
-    }
-}
+use super::{DrawResult, FONT, PlotError, create_parent, finish, fonts_available, leg_colour};
+use crate::prior::{JOINTS, LEGS};
 
 /// Draws the footfall chart of the first `seconds` seconds of an episode to the PNG at `path`:
 /// one row per leg (FR, FL, RR, RL from the top), a filled bar while the foot touches the floor,
@@ -172,7 +95,7 @@ fn draw_gait_diagram(
             .x_desc("time (s)")
             .x_labels((span.ceil() as usize + 1).min(30))
             .y_label_formatter(&|v| match v {
-                SegmentValue::CenterOf(r) if *r < 4 => LEG_NAMES[3 - *r as usize].to_string(),
+                SegmentValue::CenterOf(r) if *r < 4 => LEGS[3 - *r as usize].to_string(),
                 _ => String::new(),
             })
             .label_style((FONT, 16))
@@ -313,7 +236,7 @@ fn draw_joint_trajectories(
             chart
                 .configure_mesh()
                 .x_desc(if j == 2 { "time (s)" } else { "" })
-                .y_desc(format!("{} (rad)", JOINT_NAMES[j]))
+                .y_desc(format!("{} (rad)", JOINTS[j]))
                 .label_style((FONT, 14))
                 .draw()?;
         } else {
@@ -367,6 +290,7 @@ fn draw_joint_trajectories(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
 
     const DT: f64 = 0.05;
     const GREY: RGBColor = RGBColor(110, 110, 110);
@@ -375,7 +299,7 @@ mod tests {
 
     fn scratch(name: &str) -> PathBuf {
         std::env::temp_dir()
-            .join(format!("actor-plots-{}", std::process::id()))
+            .join(format!("common-plots-{}", std::process::id()))
             .join(name)
     }
 
@@ -482,7 +406,7 @@ mod tests {
     #[ignore = "run in a child process without fonts"]
     fn no_font_child() {
         // Only meaningful inside the child (e.g. not under `--include-ignored`).
-        let Ok(dir) = std::env::var("ACTOR_PLOTS_CHILD_DIR") else {
+        let Ok(dir) = std::env::var("COMMON_PLOTS_CHILD_DIR") else {
             return;
         };
         let dir = PathBuf::from(dir);
@@ -511,13 +435,13 @@ mod tests {
         .unwrap();
         let out = std::process::Command::new(std::env::current_exe().unwrap())
             .args([
-                "plots::tests::no_font_child",
+                "plot::gait::tests::no_font_child",
                 "--exact",
                 "--ignored",
                 "--nocapture",
             ])
             .env("FONTCONFIG_FILE", &conf)
-            .env("ACTOR_PLOTS_CHILD_DIR", &dir)
+            .env("COMMON_PLOTS_CHILD_DIR", &dir)
             .output()
             .unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
