@@ -1,9 +1,9 @@
 //! `learner bench`: wall-clock cost of one full update (GAE + value fit + TRPO step) and of
 //! one Fisher-vector product on a synthetic batch with the configured (paper) networks.
 
+use crate::algorithm::{Batch, Learner};
 use crate::fvp::Fisher;
 use crate::trpo::trpo_step;
-use crate::update::{Batch, Learner};
 use crate::value_fit::fit_value;
 use common::config::Config;
 use faer::Mat;

@@ -4,7 +4,7 @@
 //! file would be refused for, or state vectors that do not fit the networks. Everything
 //! is checked here before any network is built from it.
 
-use crate::runner::TrainCheckpoint;
+use crate::train_state::TrainCheckpoint;
 use common::msg::mlp_param_count;
 use std::path::Path;
 
@@ -53,8 +53,8 @@ pub fn validate(path: &Path, ck: &TrainCheckpoint) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runner::{Progress, load_checkpoint};
-    use crate::update::Learner;
+    use crate::algorithm::Learner;
+    use crate::train_state::{Progress, load_checkpoint};
     use common::checkpoint::save_atomic;
     use common::config::Config;
     use common::policy_snapshot::PolicySnapshot;

@@ -6,8 +6,8 @@
 //! counts all of it in the run's [`Progress`].
 
 use crate::deadline::{Beat, Origin, ProgressJudge, Timing};
-use crate::runner::Progress;
 use crate::supervisor::{ActorEvent, Supervisor};
+use crate::train_state::Progress;
 use common::transport::{LearnerPorts, cleanup_dead_nodes};
 use std::time::{Duration, Instant};
 

@@ -2,9 +2,9 @@
 //! out of shared memory as they arrive (so their samples go back to the actors at once)
 //! and turned into a normalized [`Batch`] for the update.
 
-use crate::update::Batch;
+use crate::algorithm::Batch;
 use common::msg::{ChunkView, EpisodeRecord};
-use common::normalizer::RunningNorm;
+use common::normalizer::{RunningNorm, normalize};
 use faer::Mat;
 
 #[derive(Debug)]
@@ -90,11 +90,12 @@ impl RolloutBuffer {
     /// were shipped with the weights that collected it).
     pub fn to_batch(&self, norm: &RunningNorm) -> Batch {
         let (n, d, a) = (self.len(), self.obs_dim, self.act_dim);
+        let (settings, mean, std) = (norm.settings(), norm.shipped_mean(), norm.shipped_std());
         let normalized = |raw: &[f64]| {
             let mut m = Mat::<f64>::zeros(n, d);
             let mut row = vec![0.0; d];
             for i in 0..n {
-                norm.normalize_into(&raw[i * d..(i + 1) * d], &mut row);
+                normalize(&settings, &raw[i * d..(i + 1) * d], &mean, &std, &mut row);
                 for j in 0..d {
                     m[(i, j)] = row[j];
                 }
@@ -112,4 +113,53 @@ impl RolloutBuffer {
             chunk_end: self.chunk_end.clone(),
         }
     }
+}
+
+/// A buffer of one chunk of `steps` made-up steps (an episode ends every 25 steps), for
+/// tests of what consumes a batch.
+#[cfg(test)]
+pub(crate) fn test_buffer(
+    obs_dim: usize,
+    act_dim: usize,
+    steps: usize,
+    seed: u64,
+) -> RolloutBuffer {
+    use common::msg::ChunkLayout;
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut draw = |n: usize| -> Vec<f64> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let (obs, next_obs, actions) = (
+        draw(steps * obs_dim),
+        draw(steps * obs_dim),
+        draw(steps * act_dim),
+    );
+    let (logp, rewards) = (
+        draw(steps).iter().map(|x| x - 3.0).collect::<Vec<_>>(),
+        draw(steps),
+    );
+    let ends: Vec<f64> = (0..steps)
+        .map(|t| if t % 25 == 24 { 1.0 } else { 0.0 })
+        .collect();
+    let zeros = vec![0.0; steps];
+    let lengths: Vec<f64> = ends.iter().map(|e| e * 25.0).collect();
+    let view = ChunkView {
+        layout: ChunkLayout {
+            steps,
+            obs_dim,
+            act_dim,
+        },
+        obs: &obs,
+        next_obs: &next_obs,
+        actions: &actions,
+        logp: &logp,
+        rewards: &rewards,
+        terminated: &zeros,
+        truncated: &ends,
+        episode_return: &ends,
+        episode_velocity: &zeros,
+        episode_length: &lengths,
+    };
+    let mut b = RolloutBuffer::new(obs_dim, act_dim);
+    b.push(&view);
+    b
 }

@@ -1,4 +1,5 @@
-//! One full learner update from a batch (Algorithm 1, lines 5–9): values, GAE (eq. 6),
+//! The learning algorithm: the [`Learner`] (policy and value networks, hyperparameters,
+//! state) and one full update from a batch (Algorithm 1, lines 5–9): values, GAE (eq. 6),
 //! advantage normalization, value fit, TRPO step. All learner state is in the serializable
 //! [`LearnerState`] so a checkpoint can store and restore it.
 //!
@@ -8,6 +9,7 @@
 
 use crate::adam::Adam;
 use crate::gae::{Transitions, gae, normalize_advantages};
+use crate::rollout_buffer::RolloutBuffer;
 use crate::surrogate::{PolicyBatch, log_probs};
 use crate::trpo::{TrpoStats, trpo_step};
 use crate::value_fit::{ValueFitStats, fit_value_from};
@@ -15,6 +17,7 @@ use common::config::{Config, NetInit, TrpoConfig, ValueConfig};
 use common::gaussian::GaussianPolicy;
 use common::mlp::{Mlp, Tape};
 use common::normalizer::RunningNorm;
+use common::stats::mean_var;
 use faer::{Mat, MatRef};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -199,6 +202,17 @@ impl Learner {
         v.col(0).iter().copied().collect()
     }
 
+    /// The "update" step of the loop, Algorithm 1 lines 5–9 on one collected batch: its
+    /// observations normalized with the statistics shipped with the weights that collected
+    /// it, one [`Learner::update`], then its raw observations folded into the normalizer
+    /// for the next iteration.
+    pub fn learn(&mut self, collected: &RolloutBuffer) -> UpdateStats {
+        let batch = collected.to_batch(&self.state.obs_norm);
+        let stats = self.update(&batch);
+        self.state.obs_norm.update(collected.raw_obs());
+        stats
+    }
+
     /// One full update from `batch`. Panics on a batch that fails [`Batch::validate`].
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
         if let Err(e) = batch.validate(self.policy.obs_dim(), self.policy.act_dim()) {
@@ -312,14 +326,9 @@ fn policy_step(
 
 /// 1 − Var(y − ŷ) / Var(y) (NaN when y is constant).
 pub fn explained_variance(y: &[f64], pred: &[f64]) -> f64 {
-    let n = y.len() as f64;
-    let var = |it: &mut dyn Iterator<Item = f64>| {
-        let v: Vec<f64> = it.collect();
-        let m = v.iter().sum::<f64>() / n;
-        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
-    };
-    let vy = var(&mut y.iter().copied());
-    let vr = var(&mut y.iter().zip(pred).map(|(a, b)| a - b));
+    let residual: Vec<f64> = y.iter().zip(pred).map(|(a, b)| a - b).collect();
+    let (_, vy) = mean_var(y);
+    let (_, vr) = mean_var(&residual);
     1.0 - vr / vy
 }
 
@@ -334,6 +343,24 @@ mod tests {
         cfg.policy.hidden = vec![16, 16];
         cfg.value.hidden = vec![16, 16];
         cfg
+    }
+
+    #[test]
+    fn learning_normalizes_with_the_shipped_statistics_then_updates_them() {
+        let cfg = small_config();
+        let mut learner = Learner::with_dims(&cfg, 3, 2);
+        let first = crate::rollout_buffer::test_buffer(3, 2, 64, 1);
+        learner.learn(&first);
+        assert_eq!(learner.state.obs_norm.count(), 64);
+        let second = crate::rollout_buffer::test_buffer(3, 2, 64, 2);
+        let mut by_hand = learner.clone();
+        let stats = learner.learn(&second);
+        let batch = second.to_batch(&by_hand.state.obs_norm);
+        let expected = by_hand.update(&batch);
+        by_hand.state.obs_norm.update(second.raw_obs());
+        assert_eq!(stats, expected);
+        assert_eq!(learner.state, by_hand.state);
+        assert_eq!(learner.state.obs_norm.count(), 128);
     }
 
     #[test]

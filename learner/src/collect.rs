@@ -1,0 +1,172 @@
+//! The "collect" step of the loop (Algorithm 1, line 4): publish the current parameters,
+//! gather one batch of the current policy version from the actors into the rollout
+//! buffer, ask again for the share of a lost actor or of a batch that stopped growing, and
+//! drop stale and malformed chunks.
+
+use crate::algorithm::LearnerState;
+use crate::crew::Crew;
+use crate::rollout_buffer::RolloutBuffer;
+use crate::train_state::Progress;
+use common::config::Config;
+use common::msg::{ChunkExpect, WeightsHeader};
+use common::transport::LearnerPorts;
+use std::ops::RangeInclusive;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// A batch that has not grown for this long is asked for again (top-up).
+pub const STALL_TOP_UP: Duration = Duration::from_secs(10);
+
+/// How a collection ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Collected {
+    /// The buffer holds a full batch.
+    Batch,
+    /// SIGINT/SIGTERM arrived first: the iteration is abandoned.
+    Interrupted,
+}
+
+/// Steps asked of each of `live` actors for `need` steps (at least one actor counted).
+pub fn steps_per_actor(need: usize, live: usize) -> usize {
+    need.div_ceil(live.max(1))
+}
+
+/// The version a chunk claiming version `got` must carry to be accepted. Every version
+/// published for this batch (`current`: from its first publication to the latest top-up)
+/// has the current parameters, so such a chunk is on-policy; any other is held against
+/// the latest version and turns out stale.
+pub fn expected_version(current: RangeInclusive<u64>, got: u64) -> u64 {
+    if current.contains(&got) {
+        got
+    } else {
+        *current.end()
+    }
+}
+
+/// Gather one batch of `cfg.trpo.batch_steps` steps of the parameters in `state` into
+/// `buffer` (cleared first). Every publication, the first and each top-up, takes a new
+/// policy version from `progress`.
+pub fn collect(
+    ports: &LearnerPorts,
+    crew: &mut Crew,
+    cfg: &Config,
+    state: &LearnerState,
+    progress: &mut Progress,
+    buffer: &mut RolloutBuffer,
+    term: &AtomicBool,
+) -> Result<Collected, String> {
+    let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
+    let batch_steps = cfg.trpo.batch_steps;
+    let mean = state.obs_norm.shipped_mean();
+    let std = state.obs_norm.shipped_std();
+    let publish = |version: u64, need: usize, live: usize| {
+        ports
+            .publish_weights_with(
+                WeightsHeader {
+                    version,
+                    steps_per_actor: steps_per_actor(need, live) as u32,
+                    ..Default::default()
+                },
+                &state.policy_params,
+                &mean,
+                &std,
+            )
+            .map_err(|e| e.to_string())
+    };
+    progress.policy_version += 1;
+    let first_version = progress.policy_version;
+    publish(first_version, batch_steps, crew.live())?;
+    crew.assign(first_version, steps_per_actor(batch_steps, crew.live()));
+    let mut last_progress = Instant::now();
+    buffer.clear();
+    while buffer.len() < batch_steps {
+        if term.load(Ordering::Relaxed) {
+            eprintln!(
+                "learner: signal received; abandoning iteration {}",
+                progress.iteration + 1
+            );
+            return Ok(Collected::Interrupted);
+        }
+        // children reaped and replaced, heartbeats read, every actor judged
+        let lost_actor = crew.tend(ports, progress)?;
+        // A lost actor's share, or a batch that stopped growing, is asked for again.
+        if lost_actor || last_progress.elapsed() >= STALL_TOP_UP {
+            let need = batch_steps - buffer.len();
+            progress.policy_version += 1;
+            if lost_actor {
+                progress.shares_reassigned += 1;
+            }
+            eprintln!(
+                "learner: asking the actors for the missing {need} steps (version {})",
+                progress.policy_version
+            );
+            publish(progress.policy_version, need, crew.live())?;
+            crew.assign(progress.policy_version, steps_per_actor(need, crew.live()));
+            last_progress = Instant::now();
+        }
+        let Some(chunk) = ports
+            .wait_chunk(Duration::from_millis(200))
+            .map_err(|e| e.to_string())?
+        else {
+            continue;
+        };
+        let got = chunk.header().policy_version;
+        let pid = chunk.header().actor_pid;
+        if crew.is_void(pid, got) {
+            // from an actor judged lost after this version went out: its share was
+            // asked of the others
+            progress.stale_chunks_dropped += 1;
+            eprintln!(
+                "learner: dropped a late chunk of version {got} from lost actor {} (pid {pid})",
+                chunk.header().actor_id
+            );
+            continue;
+        }
+        let expect = ChunkExpect {
+            policy_version: expected_version(first_version..=progress.policy_version, got),
+            obs_dim,
+            act_dim,
+            max_steps: batch_steps,
+        };
+        match chunk.validate(&expect) {
+            Ok(view) => {
+                buffer.push(&view);
+                crew.delivered(pid, got, view.layout.steps);
+                last_progress = Instant::now();
+            }
+            Err(e) if e.is_stale() => progress.stale_chunks_dropped += 1,
+            Err(e) => {
+                progress.malformed_chunks_dropped += 1;
+                eprintln!(
+                    "learner: dropped a malformed chunk from actor {} (pid {}): {e}",
+                    chunk.header().actor_id,
+                    chunk.header().actor_pid
+                );
+            }
+        }
+    }
+    Ok(Collected::Batch)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shares_round_up_and_survive_no_live_actor() {
+        assert_eq!(steps_per_actor(800, 2), 400);
+        assert_eq!(steps_per_actor(801, 2), 401);
+        assert_eq!(steps_per_actor(800, 3), 267);
+        assert_eq!(steps_per_actor(800, 0), 800);
+    }
+
+    #[test]
+    fn chunks_of_any_version_of_this_batch_are_on_policy() {
+        assert_eq!(expected_version(5..=7, 5), 5);
+        assert_eq!(expected_version(5..=7, 7), 7);
+        // older (a previous iteration) or newer (a lost learner's) versions: judged
+        // against the latest, and rejected as stale by the chunk check
+        assert_eq!(expected_version(5..=7, 4), 7);
+        assert_eq!(expected_version(5..=7, 8), 7);
+    }
+}
