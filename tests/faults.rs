@@ -2,6 +2,7 @@
 //! hand-started actor that is stopped and wakes up late, a second learner on a live run
 //! directory, kill -9 of the learner and the lock, and crafted checkpoints that pass
 //! their checksum but carry a bad config or wrong lengths.
+#![forbid(unsafe_code)]
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -89,7 +90,7 @@ fn a_stopped_child_actor_is_killed_and_replaced_and_the_run_finishes() {
     let mut p = train(&cfg, &run, 2, iterations);
     p.until(T, || metrics_rows(&run).len() >= 3);
     let victim = p.actor_pids()[0];
-    signal(victim, libc::SIGSTOP);
+    signal(victim, Signal::SIGSTOP);
     let stopped_at = Instant::now();
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let took = stopped_at.elapsed();
@@ -146,12 +147,12 @@ fn a_stopped_actor_started_by_hand_wakes_up_to_find_its_late_chunk_dropped() {
     // stopped while idle it has no chunk in hand: then try again
     for attempt in 1..=6 {
         let losses = err().matches(&lost).count();
-        signal(pid, libc::SIGSTOP);
+        signal(pid, Signal::SIGSTOP);
         p.until(T, || err().matches(&lost).count() > losses);
         // its share went to the child; the run goes on without it
         let n = metrics_rows(&run).len();
         p.until(T, || metrics_rows(&run).len() > n);
-        signal(pid, libc::SIGCONT);
+        signal(pid, Signal::SIGCONT);
         if wait_for(Duration::from_secs(5), || err().contains(&late)) {
             eprintln!("late chunk dropped at attempt {attempt}");
             dropped = true;
@@ -166,7 +167,7 @@ fn a_stopped_actor_started_by_hand_wakes_up_to_find_its_late_chunk_dropped() {
         metrics_rows(&run).last().is_some_and(|r| r[chunks] == "2")
     });
     let stale = last(&run, "stale_chunks_dropped");
-    signal(p.child.id(), libc::SIGTERM);
+    signal(p.child.id(), Signal::SIGTERM);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     assert!(stale >= 1, "stale_chunks_dropped {stale}");
     let s = p.summary();
@@ -203,7 +204,7 @@ fn a_second_learner_on_a_live_run_directory_is_refused() {
     assert!(second.actor_pids().is_empty());
     let n = metrics_rows(&run).len();
     p.until(T, || metrics_rows(&run).len() >= n + 2);
-    signal(p.child.id(), libc::SIGTERM);
+    signal(p.child.id(), Signal::SIGTERM);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let done = p.summary()["iterations"].as_u64().unwrap();
     assert_each_iteration_once(&run, done);
@@ -217,7 +218,7 @@ fn kill_9_of_the_learner_then_a_resume_takes_the_lock() {
     let old = p.child.id();
     assert_eq!(lock_pid(&run), Some(old));
     let orphans = p.actor_pids();
-    signal(old, libc::SIGKILL);
+    signal(old, Signal::SIGKILL);
     p.wait(Duration::from_secs(10));
     // the lock file still names the dead holder, but the kernel released the lock
     assert_eq!(lock_pid(&run), Some(old));
@@ -244,7 +245,7 @@ fn crafted(path: &Path, edit: impl FnOnce(&mut learner::runner::TrainCheckpoint)
     use common::policy_snapshot::PolicySnapshot;
     let cfg =
         Config::load(&common::config::workspace_root().join("configs/residual_trpo.toml")).unwrap();
-    let l = learner::update::Learner::new(&cfg);
+    let l = learner::algorithm::Learner::new(&cfg);
     let mut ck = learner::runner::TrainCheckpoint {
         policy: PolicySnapshot {
             config: cfg,
@@ -280,7 +281,7 @@ fn crafted_checkpoints_with_a_bad_config_or_wrong_lengths_are_refused() {
             Box::new(|c| {
                 let mut other = c.policy.config.clone();
                 other.value.hidden = vec![64, 64];
-                c.learner.value_adam = learner::update::Learner::new(&other).state.value_adam;
+                c.learner.value_adam = learner::algorithm::Learner::new(&other).state.value_adam;
             }),
             "Adam moments",
         ),
@@ -289,7 +290,7 @@ fn crafted_checkpoints_with_a_bad_config_or_wrong_lengths_are_refused() {
             Box::new(|c| {
                 let mut other = c.policy.config.clone();
                 other.policy.phase_in_state = true;
-                let n = learner::update::Learner::new(&other).state.obs_norm;
+                let n = learner::algorithm::Learner::new(&other).state.obs_norm;
                 c.policy.obs_norm = n.clone();
                 c.learner.obs_norm = n;
             }),

@@ -1,6 +1,8 @@
 //! Helpers for the system tests: locate the built binaries, run them with captured
 //! output, write small configs, wait for conditions with deadlines.
+#![forbid(unsafe_code)]
 
+pub use nix::sys::signal::Signal;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -213,9 +215,8 @@ pub fn alive(pid: u32) -> bool {
     }
 }
 
-pub fn signal(pid: u32, sig: i32) {
-    // SAFETY: kill(2) with a pid the test started or was told about.
-    unsafe {
-        libc::kill(pid as libc::pid_t, sig);
-    }
+/// Send `sig` to `pid` (a process the test started or was told about); a process that is
+/// gone already is no error.
+pub fn signal(pid: u32, sig: Signal) {
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid as i32), sig);
 }

@@ -13,6 +13,7 @@
 //!
 //! SIGINT/SIGTERM stop the faults, stop the learner cleanly and print the line with
 //! `"interrupted": true`.
+#![forbid(unsafe_code)]
 
 use common::msg::ChunkLayout;
 use common::transport::ActorPorts;
@@ -20,14 +21,12 @@ use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, LazyLock};
 use std::time::{Duration, Instant};
-use system_tests::{Proc, alive, metrics_rows, signal};
+use system_tests::{Proc, Signal, alive, metrics_rows, signal};
 
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
-}
+/// Set by SIGINT/SIGTERM: the soak stops early and still reports.
+static STOP: LazyLock<Arc<AtomicBool>> = LazyLock::new(|| Arc::new(AtomicBool::new(false)));
 
 struct Args {
     minutes: f64,
@@ -196,10 +195,11 @@ fn main() {
             std::process::exit(2);
         }
     };
-    // SAFETY: installing a handler that only stores to an atomic.
-    unsafe {
-        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&STOP)) {
+            eprintln!("soak: cannot handle signal {sig}: {e}");
+            std::process::exit(2);
+        }
     }
     if let Err(e) = common::config::Config::load(&args.config) {
         eprintln!("soak: {e}");
@@ -224,7 +224,7 @@ fn main() {
         }
         std::thread::sleep(Duration::from_millis(200));
     }
-    signal(r.child.id(), libc::SIGINT);
+    signal(r.child.id(), Signal::SIGINT);
     let Some(reference) = finish(&mut r, Duration::from_secs(60)) else {
         eprintln!(
             "soak: no summary from the reference run:\n{}",
@@ -270,9 +270,9 @@ fn main() {
         if STOP.load(Ordering::Relaxed) || soak_start.elapsed() > hard_limit {
             interrupted = true;
             for (pid, _) in stopped.drain(..) {
-                signal(pid, libc::SIGCONT);
+                signal(pid, Signal::SIGCONT);
             }
-            signal(l.child.id(), libc::SIGINT);
+            signal(l.child.id(), Signal::SIGINT);
             summary = finish(&mut l, Duration::from_secs(60));
             break;
         }
@@ -297,7 +297,7 @@ fn main() {
         // resume the stopped processes whose time is up
         stopped.retain(|&(pid, until)| {
             if now >= until {
-                signal(pid, libc::SIGCONT);
+                signal(pid, Signal::SIGCONT);
                 false
             } else {
                 true
@@ -319,7 +319,7 @@ fn main() {
         // the learner is killed -9 twice and resumed at once
         if learner_kills < learner_kill_at.len() && done >= learner_kill_at[learner_kills] {
             let before = rows_done(&dir);
-            signal(l.child.id(), libc::SIGKILL);
+            signal(l.child.id(), Signal::SIGKILL);
             let _ = finish(&mut l, Duration::from_secs(10));
             save_log(&dir, learner_pids.len(), &l);
             learner_kills += 1;
@@ -357,7 +357,7 @@ fn main() {
         let x = rng.unit();
         if x < 0.4 {
             if let Some(v) = rng.pick(&children) {
-                signal(v, libc::SIGKILL);
+                signal(v, Signal::SIGKILL);
                 *faults.entry("actor_kill_9").or_default() += 1;
             }
         } else if x < 0.8 {
@@ -371,7 +371,7 @@ fn main() {
             }
             if let Some(v) = rng.pick(&candidates) {
                 let secs = rng.range(0.3, 5.0);
-                signal(v, libc::SIGSTOP);
+                signal(v, Signal::SIGSTOP);
                 stopped.push((v, now + Duration::from_secs_f64(secs)));
                 let key = if hand.as_ref().is_some_and(|h| h.child.id() == v) {
                     "stop_cont_by_hand"
@@ -410,7 +410,7 @@ fn main() {
     save_log(&dir, learner_pids.len(), &l);
     save_log(&ref_dir, 1, &r);
     for (pid, _) in stopped.drain(..) {
-        signal(pid, libc::SIGCONT);
+        signal(pid, Signal::SIGCONT);
     }
     if let Some(h) = hand.as_mut() {
         let _ = finish(h, Duration::from_secs(20));

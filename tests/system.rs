@@ -1,5 +1,6 @@
 //! System tests: the real `learner` and `actor` binaries, several processes, signals,
 //! crashes, resumes, corrupt inputs and a foreign process sending malformed chunks.
+#![forbid(unsafe_code)]
 
 use common::msg::ChunkLayout;
 use common::transport::ActorPorts;
@@ -70,7 +71,7 @@ fn kill_9_of_an_actor_never_stops_the_run() {
     let mut p = train(&cfg, &run, 2, iterations);
     p.until(T, || metrics_rows(&run).len() >= 3);
     let victim = p.actor_pids()[0];
-    signal(victim, libc::SIGKILL);
+    signal(victim, Signal::SIGKILL);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let s = p.summary();
     assert_eq!(s["iterations"], iterations);
@@ -89,7 +90,7 @@ fn sigterm_checkpoints_and_resume_continues_the_count() {
     let (_dir, cfg, run) = fresh_run("sigterm");
     let mut p = train(&cfg, &run, 2, 1000);
     p.until(T, || metrics_rows(&run).len() >= 3);
-    signal(p.child.id(), libc::SIGTERM);
+    signal(p.child.id(), Signal::SIGTERM);
     assert_eq!(
         p.wait(Duration::from_secs(20)),
         0,
@@ -136,7 +137,7 @@ fn kill_9_of_the_learner_then_resume_starts_cleanly() {
     // checkpoints are written every 2 iterations in the small config
     p.until(T, || metrics_rows(&run).len() >= 5);
     let orphans = p.actor_pids();
-    signal(p.child.id(), libc::SIGKILL);
+    signal(p.child.id(), Signal::SIGKILL);
     p.wait(Duration::from_secs(10));
     let mut r = Proc::learner(&[
         "train",
@@ -268,7 +269,7 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
     let before = metrics_rows(&run).len();
     p.until(T, || metrics_rows(&run).len() >= before + 3);
     drop(ports);
-    signal(p.child.id(), libc::SIGTERM);
+    signal(p.child.id(), Signal::SIGTERM);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let s = p.summary();
     let (m, st) = (
@@ -298,7 +299,7 @@ fn shared_memory_segments_are_owner_only() {
         checked += 1;
     }
     assert!(checked > 0, "no iceoryx2 segments found");
-    signal(p.child.id(), libc::SIGTERM);
+    signal(p.child.id(), Signal::SIGTERM);
     assert_eq!(p.wait(Duration::from_secs(20)), 0);
 }
 
@@ -307,10 +308,10 @@ fn a_second_signal_exits_at_once() {
     let (_dir, cfg, run) = fresh_run("second-signal");
     let mut p = train(&cfg, &run, 1, 1000);
     p.until(T, || !metrics_rows(&run).is_empty());
-    signal(p.child.id(), libc::SIGINT);
+    signal(p.child.id(), Signal::SIGINT);
     // (two signals sent back to back could merge into one pending signal)
     std::thread::sleep(Duration::from_millis(10));
-    signal(p.child.id(), libc::SIGINT);
+    signal(p.child.id(), Signal::SIGINT);
     let code = p.wait(Duration::from_secs(10));
     assert_eq!(code, 130, "stderr:\n{}", p.stderr_text());
     // its actors notice that the learner is gone and exit by themselves
@@ -337,7 +338,7 @@ fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
     p.until(T, || {
         metrics_rows(&run).last().is_some_and(|r| r[chunks] == "2")
     });
-    signal(a.child.id(), libc::SIGKILL);
+    signal(a.child.id(), Signal::SIGKILL);
     a.wait(Duration::from_secs(10));
     // the learner notices the missed heartbeats, asks the others for the missing share,
     // and keeps training
@@ -351,7 +352,7 @@ fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
         p.stderr_text()
             .contains("started by hand) missed its heartbeats")
     );
-    signal(p.child.id(), libc::SIGTERM);
+    signal(p.child.id(), Signal::SIGTERM);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     assert_on_policy(&run);
 }

@@ -4,9 +4,10 @@
 //! holder's pid so that a refused learner can name it. The descriptor is close-on-exec,
 //! so the actor children never hold the lock.
 
+use nix::errno::Errno;
+use nix::fcntl::{Flock, FlockArg};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
-use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 
 /// Name of the lock file inside the run directory.
@@ -16,7 +17,7 @@ pub const LOCK_FILE: &str = "learner.lock";
 #[derive(Debug)]
 pub struct RunLock {
     path: PathBuf,
-    _file: File,
+    _file: Flock<File>,
 }
 
 impl RunLock {
@@ -25,18 +26,19 @@ impl RunLock {
     pub fn acquire(dir: &Path) -> Result<Self, String> {
         let path = dir.join(LOCK_FILE);
         let err = |what: &str, e: std::io::Error| format!("{}: {what}: {e}", path.display());
-        let mut file = OpenOptions::new()
+        let file = OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
             .open(&path)
             .map_err(|e| err("cannot open the lock file", e))?;
-        // SAFETY: flock(2) on a descriptor we own.
-        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-        if rc != 0 {
-            let e = std::io::Error::last_os_error();
-            if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+        let mut file = match Flock::lock(file, FlockArg::LockExclusiveNonblock) {
+            Ok(locked) => locked,
+            Err((mut file, errno)) => {
+                if errno != Errno::EWOULDBLOCK {
+                    return Err(err("cannot lock", errno.into()));
+                }
                 let mut text = String::new();
                 let _ = file.read_to_string(&mut text);
                 let holder = match text.trim().parse::<u32>() {
@@ -49,8 +51,7 @@ impl RunLock {
                     path.display()
                 ));
             }
-            return Err(err("cannot lock", e));
-        }
+        };
         file.set_len(0)
             .and_then(|_| file.seek(SeekFrom::Start(0)))
             .and_then(|_| writeln!(file, "{}", std::process::id()))

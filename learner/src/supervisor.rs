@@ -6,6 +6,9 @@
 //! when the learner dies (`PR_SET_PDEATHSIG`), so a killed learner leaves no orphans that
 //! would join the next learner of the run.
 
+use nix::sys::prctl::set_pdeathsig;
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::{Pid, getppid};
 use std::fs::OpenOptions;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -149,17 +152,15 @@ impl Supervisor {
             .append(true)
             .open(&log_path)
             .map_err(|e| format!("{}: {e}", log_path.display()))?;
-        let parent = std::process::id() as libc::pid_t;
+        let parent = Pid::this();
         let mut cmd = Command::new(&self.actor_bin);
         // SAFETY: the closure runs in the forked child before exec and only makes
         // async-signal-safe calls (prctl, getppid).
         unsafe {
             cmd.pre_exec(move || {
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
+                set_pdeathsig(Signal::SIGTERM)?;
                 // the learner may have died before the prctl took effect
-                if libc::getppid() != parent {
+                if getppid() != parent {
                     return Err(std::io::Error::other("the learner exited"));
                 }
                 Ok(())
@@ -206,10 +207,8 @@ impl Supervisor {
             return Ok(Vec::new());
         };
         let child = self.slots[i].child.take().expect("running child");
-        // SAFETY: kill(2) on the pid of our own unreaped child.
-        unsafe {
-            libc::kill(pid as libc::pid_t, libc::SIGTERM);
-        }
+        // our own unreaped child: the pid cannot have been reused
+        let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
         let id = self.slots[i].id;
         self.dying.push(Dying {
             id,
@@ -292,10 +291,8 @@ impl Supervisor {
         }
         for s in &self.slots {
             if let Some(c) = &s.child {
-                // SAFETY: kill(2) on the pid of our own unreaped child.
-                unsafe {
-                    libc::kill(c.id() as libc::pid_t, libc::SIGTERM);
-                }
+                // our own unreaped child: the pid cannot have been reused
+                let _ = kill(Pid::from_raw(c.id() as i32), Signal::SIGTERM);
             }
         }
         let deadline = Instant::now() + grace;
