@@ -131,14 +131,10 @@ pub struct TableStats {
     pub fall_rate: f64,
 }
 
-pub fn mean_std(xs: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
-    let n = xs.clone().count();
-    if n == 0 {
-        return (f64::NAN, f64::NAN);
-    }
-    let mean = xs.clone().sum::<f64>() / n as f64;
-    let var = xs.map(|x| (x - mean) * (x - mean)).sum::<f64>() / n as f64;
-    (mean, var.sqrt())
+/// Mean and population standard deviation of the values (NaN for none).
+pub fn mean_std(xs: impl Iterator<Item = f64>) -> (f64, f64) {
+    let xs: Vec<f64> = xs.collect();
+    common::stats::mean_std(&xs)
 }
 
 pub fn table_stats(eps: &[EpisodeSummary]) -> TableStats {

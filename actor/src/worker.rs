@@ -6,6 +6,7 @@ use crate::env::Go1Env;
 use common::config::Config;
 use common::gaussian::GaussianPolicy;
 use common::msg::{ChunkLayout, WEIGHTS_FLAG_STOP};
+use common::normalizer::normalize;
 use common::transport::ActorPorts;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -150,7 +151,7 @@ pub fn run_worker(
                     last_beat = Instant::now();
                 }
                 let obs = env.obs();
-                normalize(cfg, obs, &cur.mean, &cur.std, &mut norm_obs);
+                normalize(&cfg.obs_norm, obs, &cur.mean, &cur.std, &mut norm_obs);
                 b.obs_row(t).copy_from_slice(obs);
                 let logp = policy.act(
                     &cur.params,
@@ -199,18 +200,5 @@ pub fn run_worker(
                 "actor {id}: injected failure after {chunks_sent} chunks (GO1TRPO_FAIL_AFTER_CHUNKS)"
             );
         }
-    }
-}
-
-/// The learner's normalization, from the statistics shipped with the weights:
-/// clip((raw − μ)/σ, ±clip), or the raw state when normalization is off.
-pub fn normalize(cfg: &Config, raw: &[f64], mean: &[f64], std: &[f64], out: &mut [f64]) {
-    if !cfg.obs_norm.enabled {
-        out.copy_from_slice(raw);
-        return;
-    }
-    let clip = cfg.obs_norm.clip;
-    for j in 0..raw.len() {
-        out[j] = ((raw[j] - mean[j]) / std[j]).clamp(-clip, clip);
     }
 }

@@ -133,7 +133,7 @@ impl Default for PriorConfig {
             a_calf: 0.6,
             psi_thigh: -std::f64::consts::FRAC_PI_4,
             psi_calf: -std::f64::consts::FRAC_PI_3,
-            neutral: [0.0, 0.9, -1.8],
+            neutral: crate::go1::HOME_LEG,
             abduction_sign: [1.0; 4],
         }
     }

@@ -31,7 +31,7 @@ impl RunningNorm {
         }
     }
 
-    /// From the config; when `enabled` is false, `normalize_into` copies its input unchanged.
+    /// From the config; when `enabled` is false, [`normalize`] copies its input unchanged.
     pub fn from_config(dim: usize, cfg: &NormConfig) -> Self {
         Self {
             enabled: cfg.enabled,
@@ -141,22 +141,51 @@ impl RunningNorm {
         self.merge_stats(n as u64, &mean, &m2);
     }
 
-    /// clip((raw − μ) / sqrt(var + ε), ±clip) into `out` (before any data: clip(raw)); no allocation.
-    pub fn normalize_into(&self, raw: &[f64], out: &mut [f64]) {
-        assert_eq!(raw.len(), self.dim());
-        assert_eq!(out.len(), self.dim());
-        if !self.enabled {
-            out.copy_from_slice(raw);
-            return;
+    /// This normalizer's settings (as in the config it was made from).
+    pub fn settings(&self) -> NormConfig {
+        NormConfig {
+            enabled: self.enabled,
+            clip: self.clip,
         }
-        for j in 0..raw.len() {
-            let z = if self.count == 0 {
-                raw[j]
-            } else {
-                (raw[j] - self.mean[j]) / (self.var(j) + VAR_EPS).sqrt()
-            };
-            out[j] = z.clamp(-self.clip, self.clip);
+    }
+
+    /// The per-feature mean μ the actors subtract (0 before any data).
+    pub fn shipped_mean(&self) -> Vec<f64> {
+        if self.count == 0 {
+            vec![0.0; self.dim()]
+        } else {
+            self.mean.clone()
         }
+    }
+
+    /// The per-feature σ = sqrt(var + ε) the actors divide by (1 before any data).
+    pub fn shipped_std(&self) -> Vec<f64> {
+        (0..self.dim())
+            .map(|j| {
+                if self.count == 0 {
+                    1.0
+                } else {
+                    (self.var(j) + VAR_EPS).sqrt()
+                }
+            })
+            .collect()
+    }
+}
+
+/// The one observation normalization: the actors apply it with the statistics shipped with
+/// the weights, the learner to its batch with the same statistics
+/// ([`RunningNorm::shipped_mean`], [`RunningNorm::shipped_std`]), so both agree bit for bit:
+/// clip((raw − μ) / σ, ±clip) into `out`, or `raw` unchanged when normalization is off.
+/// No allocation.
+pub fn normalize(cfg: &NormConfig, raw: &[f64], mean: &[f64], std: &[f64], out: &mut [f64]) {
+    assert_eq!(raw.len(), out.len());
+    if !cfg.enabled {
+        out.copy_from_slice(raw);
+        return;
+    }
+    let clip = cfg.clip;
+    for j in 0..raw.len() {
+        out[j] = ((raw[j] - mean[j]) / std[j]).clamp(-clip, clip);
     }
 }
 
@@ -201,17 +230,22 @@ mod tests {
         }
     }
 
+    fn normalize_into(norm: &RunningNorm, raw: &[f64], out: &mut [f64]) {
+        let (mean, std) = (norm.shipped_mean(), norm.shipped_std());
+        normalize(&norm.settings(), raw, &mean, &std, out);
+    }
+
     #[test]
     fn normalizes_and_clips() {
         let mut norm = RunningNorm::new(2, 3.0);
         let mut out = [0.0; 2];
-        norm.normalize_into(&[2.0, -1.0], &mut out);
+        normalize_into(&norm, &[2.0, -1.0], &mut out);
         assert_eq!(out, [2.0, -1.0], "identity before any data");
         norm.update(&[0.0, 10.0, 2.0, 10.0, 4.0, 10.0]); // mean (2, 10), var (8/3, 0)
-        norm.normalize_into(&[4.0, 10.0], &mut out);
+        normalize_into(&norm, &[4.0, 10.0], &mut out);
         assert!((out[0] - 2.0 / (8.0f64 / 3.0 + VAR_EPS).sqrt()).abs() < 1e-12);
         assert_eq!(out[1], 0.0);
-        norm.normalize_into(&[100.0, 9.0], &mut out);
+        normalize_into(&norm, &[100.0, 9.0], &mut out);
         assert_eq!(out, [3.0, -3.0]);
         let off = RunningNorm::from_config(
             2,
@@ -220,8 +254,35 @@ mod tests {
                 clip: 1.0,
             },
         );
-        off.normalize_into(&[100.0, 9.0], &mut out);
+        normalize_into(&off, &[100.0, 9.0], &mut out);
         assert_eq!(out, [100.0, 9.0]);
+    }
+
+    /// The shipped statistics reproduce the normalizer's own formula bit for bit, before
+    /// and after data, so actor and learner see the same numbers.
+    #[test]
+    fn shipped_statistics_normalize_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut norm = RunningNorm::new(5, 4.0);
+        for round in 0..3 {
+            let raw: Vec<f64> = (0..5).map(|_| rng.random_range(-30.0..30.0)).collect();
+            let mut out = [0.0; 5];
+            normalize_into(&norm, &raw, &mut out);
+            for j in 0..5 {
+                let z = if norm.count() == 0 {
+                    raw[j]
+                } else {
+                    (raw[j] - norm.mean()[j]) / (norm.var(j) + VAR_EPS).sqrt()
+                };
+                assert_eq!(
+                    out[j].to_bits(),
+                    z.clamp(-4.0, 4.0).to_bits(),
+                    "round {round}"
+                );
+            }
+            let batch: Vec<f64> = (0..50).map(|_| rng.random_range(-3.0..9.0)).collect();
+            norm.update(&batch);
+        }
     }
 
     #[test]

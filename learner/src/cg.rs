@@ -14,9 +14,7 @@ pub struct CgStats {
     pub non_positive_curvature: bool,
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
+use common::stats::dot;
 
 /// Solve F x = b; `apply(v, out)` writes F v into `out`. `x` is overwritten.
 pub fn conjugate_gradient(

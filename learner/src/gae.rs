@@ -69,10 +69,7 @@ pub fn normalize_advantages(adv: &mut [f64]) {
     if adv.is_empty() {
         return;
     }
-    let n = adv.len() as f64;
-    let mean = adv.iter().sum::<f64>() / n;
-    let var = adv.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / n;
-    let std = var.sqrt();
+    let (mean, std) = common::stats::mean_std(adv);
     let scale = if std > 1e-8 { 1.0 / std } else { 1.0 };
     adv.iter_mut().for_each(|a| *a = (*a - mean) * scale);
 }

@@ -76,7 +76,9 @@ pub fn surrogate(
     ratio_weighted_mean(&lp, batch)
 }
 
-fn ratio_weighted_mean(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
+/// The mean over the batch of ratio_i Â_i, ratio_i = exp(log π(a_i) − log π_old(a_i)):
+/// L of eq. 2 from the log-probabilities `lp` of the batch's actions.
+pub fn ratio_weighted_mean(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
     let s: f64 = lp
         .iter()
         .zip(batch.old_logp)

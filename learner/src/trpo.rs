@@ -18,10 +18,11 @@
 
 use crate::cg::conjugate_gradient;
 use crate::fvp::Fisher;
-use crate::surrogate::{PolicyBatch, log_probs, surrogate_and_grad};
+use crate::surrogate::{PolicyBatch, log_probs, ratio_weighted_mean, surrogate_and_grad};
 use common::config::TrpoConfig;
 use common::gaussian::GaussianPolicy;
 use common::mlp::Tape;
+use common::stats::dot;
 use faer::MatRef;
 use serde::{Deserialize, Serialize};
 
@@ -73,10 +74,6 @@ pub fn mean_kl(
         s += n as f64 * (log_std_new[j] - log_std_old[j] + vo / (2.0 * vn) - 0.5) + sq / (2.0 * vn);
     }
     s / n as f64
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// One TRPO step on `params` (updated in place: every entry, log σ included).
@@ -164,13 +161,7 @@ pub fn trpo_step(
         let (net, log_std) = policy.split(params);
         let mean = policy.mlp().forward(net, batch.obs, &mut tape);
         log_probs(mean, log_std, batch.actions, &mut lp);
-        let surr = lp
-            .iter()
-            .zip(batch.old_logp)
-            .zip(batch.advantages)
-            .map(|((l, o), a)| (l - o).exp() * a)
-            .sum::<f64>()
-            / n as f64;
+        let surr = ratio_weighted_mean(&lp, batch);
         let kl = mean_kl(old_mean.as_ref(), old_log_std, mean, log_std) / kl_div;
         if k == 0 {
             stats.full_step_kl = kl;

@@ -1,8 +1,8 @@
-//! The actor's per-step calls (`normalize_into`, `GaussianPolicy::act`, `mean_into`) do not
+//! The actor's per-step calls (`normalize`, `GaussianPolicy::act`, `mean_into`) do not
 //! allocate: counted with a global allocator wrapper on the paper network.
 
 use common::gaussian::GaussianPolicy;
-use common::normalizer::RunningNorm;
+use common::normalizer::{RunningNorm, normalize};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -38,6 +38,7 @@ fn control_step_allocates_nothing() {
     let params = policy.init(&mut rng, 0.2f64.ln());
     let mut norm = RunningNorm::new(34, 5.0);
     norm.update(&(0..34 * 10).map(|i| i as f64 * 0.01).collect::<Vec<_>>());
+    let (settings, mean, std) = (norm.settings(), norm.shipped_mean(), norm.shipped_std());
     let mut ws = policy.workspace();
     let raw = [0.3; 34];
     let mut obs = [0.0; 34];
@@ -45,7 +46,7 @@ fn control_step_allocates_nothing() {
     let before = ALLOCS.with(|c| c.get());
     let mut lp_sum = 0.0;
     for step in 0..1000 {
-        norm.normalize_into(&raw, &mut obs);
+        normalize(&settings, &raw, &mean, &std, &mut obs);
         lp_sum += policy.act(&params, &obs, &mut ws, &mut rng, step % 2 == 0, &mut action);
         policy.mean_into(&params, &obs, &mut ws, &mut action);
     }
