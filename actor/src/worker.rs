@@ -207,16 +207,3 @@ pub fn run_worker(
         }
     }
 }
-
-/// The learner's normalization, from the statistics shipped with the weights:
-/// clip((raw − μ)/σ, ±clip), or the raw state when normalization is off.
-pub fn normalize(cfg: &Config, raw: &[f64], mean: &[f64], std: &[f64], out: &mut [f64]) {
-    if !cfg.obs_norm.enabled {
-        out.copy_from_slice(raw);
-        return;
-    }
-    let clip = cfg.obs_norm.clip;
-    for j in 0..raw.len() {
-        out[j] = ((raw[j] - mean[j]) / std[j]).clamp(-clip, clip);
-    }
-}
