@@ -37,6 +37,10 @@ pub enum ActionMode {
     Residual,
     /// target = q_home + Δa, clipped to the joint ranges (vanilla TRPO).
     Vanilla,
+    /// target = mid + half · tanh(Δa): an absolute target squashed into each joint's range
+    /// (mid and half its centre and half-width; another reading of vanilla TRPO's "the
+    /// policy outputs target joint positions").
+    VanillaTanh,
     /// target = prior(t), Δa ignored.
     PriorOnly,
 }

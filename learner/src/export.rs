@@ -181,6 +181,7 @@ fn mode_name(m: ActionMode) -> &'static str {
     match m {
         ActionMode::Residual => "residual",
         ActionMode::Vanilla => "vanilla",
+        ActionMode::VanillaTanh => "vanilla_tanh",
         ActionMode::PriorOnly => "prior_only",
     }
 }
@@ -267,6 +268,10 @@ fn policy_json(cfg: &Config, p: &TrainedPolicy) -> serde_json::Value {
         ActionMode::Vanilla => (
             "delta_a: the offset from the home pose",
             "q_target = clip_joint_range(q_home + action)",
+        ),
+        ActionMode::VanillaTanh => (
+            "u: the joint target before squashing into the joint range",
+            "q_target = (lo + hi) / 2 + (hi - lo) / 2 * tanh(action), [lo, hi] = joint_ranges_rad",
         ),
         ActionMode::PriorOnly => ("ignored", "q_target = clip_joint_range(a_prior(t))"),
     };

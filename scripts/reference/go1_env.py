@@ -145,7 +145,7 @@ def load_config(path: str | pathlib.Path) -> dict:
             cfg[section][key] = value
     if cfg["sim"]["contact"] not in CONTACT_MODELS:
         raise ValueError(f"config {path}: key `sim.contact`: unknown model {cfg['sim']['contact']!r}")
-    if cfg["policy"]["mode"] not in ("residual", "vanilla", "prior_only"):
+    if cfg["policy"]["mode"] not in ("residual", "vanilla", "vanilla_tanh", "prior_only"):
         raise ValueError(f"config {path}: key `policy.mode`: unknown mode {cfg['policy']['mode']!r}")
     return cfg
 
@@ -252,6 +252,9 @@ class Go1TrotEnv(gym.Env):
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
         if self.mode == "vanilla":
             low, high = self.range_lo - self.home, self.range_hi - self.home
+        elif self.mode == "vanilla_tanh":
+            # tanh is flat beyond ±4, so sb3's clip to the box changes nothing there
+            low, high = np.full(12, -4.0), np.full(12, 4.0)
         else:
             low, high = np.full(12, -self.alpha), np.full(12, self.alpha)
         self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
@@ -329,13 +332,17 @@ class Go1TrotEnv(gym.Env):
         return self.steps * self.control_dt
 
     def joint_targets(self, delta: np.ndarray) -> np.ndarray:
-        """Eq. 14 (residual), q_home + da (vanilla) or the prior alone, clipped to the joint
+        """Eq. 14 (residual), q_home + da (vanilla), mid + half tanh(da) (vanilla_tanh) or the
+        prior alone, clipped to the joint
         ranges; a non-finite value falls back to the prior."""
         prior = prior_targets(self.cfg, self.time())
         if self.mode == "residual":
             a = prior + np.clip(delta, -self.alpha, self.alpha)
         elif self.mode == "vanilla":
             a = self.home + delta
+        elif self.mode == "vanilla_tanh":
+            # an absolute target squashed into the joint range (actor/src/action.rs)
+            a = 0.5 * (self.range_lo + self.range_hi) + 0.5 * (self.range_hi - self.range_lo) * np.tanh(delta)
         else:
             a = prior.copy()
         bad = ~np.isfinite(a)
