@@ -210,11 +210,14 @@ pub fn label_runs(dirs: &[PathBuf]) -> Vec<(String, Vec<PathBuf>)> {
     groups
 }
 
+/// Run directories with a metrics.csv, for the tests of this module and of the plots.
 #[cfg(test)]
-mod tests {
-    use super::*;
+pub(crate) mod test_files {
+    use super::METRICS_FILE;
+    use std::path::{Path, PathBuf};
 
-    fn scratch(name: &str) -> PathBuf {
+    /// A fresh directory `name` under this process's scratch directory.
+    pub(crate) fn scratch(name: &str) -> PathBuf {
         let dir = std::env::temp_dir()
             .join(format!("common-curves-{}", std::process::id()))
             .join(name);
@@ -222,11 +225,18 @@ mod tests {
         dir
     }
 
-    fn write(dir: &Path, csv: &str) -> PathBuf {
+    /// `csv` as `dir`/metrics.csv; returns `dir`.
+    pub(crate) fn write(dir: &Path, csv: &str) -> PathBuf {
         std::fs::create_dir_all(dir).unwrap();
         std::fs::write(dir.join(METRICS_FILE), csv).unwrap();
         dir.to_path_buf()
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_files::{scratch, write};
+    use super::*;
 
     #[test]
     fn csv_is_read_by_header_name_skipping_missing_returns() {

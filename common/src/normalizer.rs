@@ -209,35 +209,29 @@ impl RunningNorm {
             return;
         }
         for j in 0..raw.len() {
-            let (mean, std) = if self.count == 0 {
-                (0.0, 1.0)
-            } else {
-                (self.mean[j], (self.var(j) + VAR_EPS).sqrt())
-            };
+            let (mean, std) = self.shipped(j);
             out[j] = scaled(raw[j], mean, std, self.clip);
+        }
+    }
+
+    /// Feature `j`'s (μ, σ = sqrt(var + ε)) as normalization uses them ((0, 1) before any
+    /// data).
+    fn shipped(&self, j: usize) -> (f64, f64) {
+        if self.count == 0 {
+            (0.0, 1.0)
+        } else {
+            (self.mean[j], (self.var(j) + VAR_EPS).sqrt())
         }
     }
 
     /// The per-feature mean μ the actors subtract (0 before any data).
     pub fn shipped_mean(&self) -> Vec<f64> {
-        if self.count == 0 {
-            vec![0.0; self.dim()]
-        } else {
-            self.mean.clone()
-        }
+        (0..self.dim()).map(|j| self.shipped(j).0).collect()
     }
 
     /// The per-feature σ = sqrt(var + ε) the actors divide by (1 before any data).
     pub fn shipped_std(&self) -> Vec<f64> {
-        (0..self.dim())
-            .map(|j| {
-                if self.count == 0 {
-                    1.0
-                } else {
-                    (self.var(j) + VAR_EPS).sqrt()
-                }
-            })
-            .collect()
+        (0..self.dim()).map(|j| self.shipped(j).1).collect()
     }
 }
 

@@ -163,21 +163,8 @@ fn draw_learning_curves(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::curves::test_files::{scratch, write};
     use crate::curves::{METRICS_FILE, SeedBand, read_metrics_csv, seed_band};
-
-    fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir()
-            .join(format!("common-plot-curves-{}", std::process::id()))
-            .join(name);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
-
-    fn write(dir: &Path, csv: &str) -> PathBuf {
-        std::fs::create_dir_all(dir).unwrap();
-        std::fs::write(dir.join(METRICS_FILE), csv).unwrap();
-        dir.to_path_buf()
-    }
 
     fn two_configs(base: &Path) -> Vec<(String, Vec<PathBuf>)> {
         // Vanilla stays low, residual climbs; three seeds each, 20 iterations of 50k steps.
