@@ -103,12 +103,32 @@ fn riccati_solution_is_the_best_linear_gain() {
 #[test]
 fn trpo_reaches_the_lqr_optimum() {
     for seed in 0..4 {
-        learn(seed);
+        learn(seed, &lqr_config(seed));
     }
 }
 
-fn learn(seed: u64) {
-    let (p, k_opt) = riccati();
+/// The update settings of `configs/residual_trpo.toml` that are ours (Fisher subsample,
+/// line-search shrink, KL averaging, the critic's epochs and minibatch, initialization) on
+/// the same LQR problem: the shipped learner solves it too.
+#[test]
+fn trpo_with_the_shipped_update_settings_reaches_the_lqr_optimum() {
+    let shipped =
+        Config::load(&common::config::workspace_root().join("configs/residual_trpo.toml")).unwrap();
+    for seed in 0..4 {
+        let mut cfg = lqr_config(seed);
+        cfg.trpo.fisher_subsample = shipped.trpo.fisher_subsample;
+        cfg.trpo.line_search_shrink = shipped.trpo.line_search_shrink;
+        cfg.trpo.kl_mean_over_action_dims = shipped.trpo.kl_mean_over_action_dims;
+        cfg.value.epochs = shipped.value.epochs;
+        cfg.value.minibatch = shipped.value.minibatch;
+        cfg.policy.init = shipped.policy.init;
+        cfg.value.init = shipped.value.init;
+        learn(seed, &cfg);
+    }
+}
+
+/// The LQR problem's own settings on top of the code defaults.
+fn lqr_config(seed: u64) -> Config {
     let mut cfg = Config::default();
     cfg.trpo.gamma = GAMMA;
     cfg.trpo.max_kl = 0.02;
@@ -119,7 +139,12 @@ fn learn(seed: u64) {
     cfg.value.epochs = 10;
     cfg.obs_norm.enabled = false;
     cfg.run.seed = seed;
-    let mut learner = Learner::with_dims(&cfg, 1, 1);
+    cfg
+}
+
+fn learn(seed: u64, cfg: &Config) {
+    let (p, k_opt) = riccati();
+    let mut learner = Learner::with_dims(cfg, 1, 1);
     let mut env = Env {
         x: 0.0,
         t: 0,

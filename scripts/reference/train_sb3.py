@@ -11,7 +11,8 @@ policy.hidden / value.hidden with ReLU, policy.init_log_std -> log_std_init, obs
 VecNormalize's clip_obs); everything else is sb3's default: 10 critic epochs of minibatch
 128, line-search shrink factor 0.8, no Fisher subsampling, orthogonal initialization,
 advantage normalization. 2 environments in a DummyVecEnv, observations normalized by
-VecNormalize (rewards not).
+VecNormalize (rewards not). `--critic config` fits the critic with the config's value.epochs and
+value.minibatch instead (the same critic on both sides).
 
 The run directory gets, one row per update, a `metrics.csv` with the column names of
 learner/src/metrics.rs (so `learner plot --runs DIR...` draws it next to our runs):
@@ -256,7 +257,15 @@ class MeasuredTRPO(TRPO):
             )
 
 
-def make_model(cfg: dict, config_path: str, seed: int, n_envs: int, device: str, obs_norm_update: str = "per-step"):
+def make_model(
+    cfg: dict,
+    config_path: str,
+    seed: int,
+    n_envs: int,
+    device: str,
+    obs_norm_update: str = "per-step",
+    critic: str = "sb3",
+):
     t, pol, val = cfg["trpo"], cfg["policy"], cfg["value"]
     if t["batch_steps"] % n_envs:
         raise SystemExit(f"trpo.batch_steps {t['batch_steps']} is not a multiple of {n_envs} envs")
@@ -270,6 +279,9 @@ def make_model(cfg: dict, config_path: str, seed: int, n_envs: int, device: str,
     )
     if obs_norm_update == "per-batch":
         venv.obs_rms = DeferredObsStats(venv.obs_rms.mean.shape)
+    # sb3-contrib's default critic (10 epochs of minibatch 128) or the config's value.epochs and
+    # value.minibatch (an ablation: the same critic fit on both sides).
+    critic_epochs, critic_minibatch = (10, 128) if critic == "sb3" else (val["epochs"], val["minibatch"])
     with warnings.catch_warnings():
         # 800 steps in minibatches of 128 leave one of 32 per epoch: sb3's default, intended.
         warnings.filterwarnings("ignore", message=".*mini-batch size.*")
@@ -278,14 +290,14 @@ def make_model(cfg: dict, config_path: str, seed: int, n_envs: int, device: str,
             venv,
             learning_rate=val["learning_rate"],
             n_steps=t["batch_steps"] // n_envs,
-            batch_size=128,
+            batch_size=critic_minibatch,
             gamma=t["gamma"],
             gae_lambda=t["lambda"],
             cg_max_steps=t["cg_iterations"],
             cg_damping=t["cg_damping"],
             line_search_shrinking_factor=0.8,
             line_search_max_iter=t["line_search_steps"],
-            n_critic_updates=10,
+            n_critic_updates=critic_epochs,
             normalize_advantage=bool(t["normalize_advantages"]),
             target_kl=t["max_kl"],
             sub_sampling_factor=1,
@@ -376,6 +388,13 @@ def main() -> None:
         help="when the observation statistics change: VecNormalize's own per-step update "
         "(default) or ours, frozen during a rollout and merged after it (an ablation)",
     )
+    ap.add_argument(
+        "--critic",
+        choices=["sb3", "config"],
+        default="sb3",
+        help="the critic's fit: sb3-contrib's default 10 epochs of minibatch 128 (default) or "
+        "the config's value.epochs x value.minibatch (an ablation)",
+    )
     args = ap.parse_args()
     # One thread by default: the batches are small, and torch's one thread per core spins
     # against the environment stepping and any other load (on the 2-core VM, under load, an
@@ -396,7 +415,7 @@ def main() -> None:
         return
 
     t_start = time.perf_counter()
-    model, venv = make_model(cfg, args.config, args.seed, args.n_envs, args.device, args.obs_norm_update)
+    model, venv = make_model(cfg, args.config, args.seed, args.n_envs, args.device, args.obs_norm_update, args.critic)
     episodes = EpisodeWindow()
     model.recorder = MetricsRecorder(run_dir / "metrics.csv", episodes, t_start)
     print(
@@ -435,6 +454,7 @@ def main() -> None:
         "total_steps": args.total_steps,
         "n_envs": args.n_envs,
         "obs_norm_update": args.obs_norm_update,
+        "critic": args.critic,
         "n_steps": model.n_steps,
         "torch_threads": th.get_num_threads(),
         "device": args.device,
