@@ -4,8 +4,12 @@
 //! [`LearnerState`] so a checkpoint can store and restore it.
 //!
 //! The value fit and the TRPO step touch disjoint state, so [`Learner::update`] runs them
-//! on two threads (the actors are idle meanwhile); the result is bit for bit the one of
-//! running them in sequence (tested).
+//! on two threads; the result is bit for bit the one of running them in sequence (tested).
+//! The value function is needed again only for the next batch's GAE, so the training loop
+//! lets the fit run on while the actors collect that batch: [`Learner::start_learn`]
+//! returns once the TRPO step is done, with the fit still running as a [`ValueFitInFlight`],
+//! and [`Learner::finish_value_fit`] installs its result (same numbers as [`Learner::learn`],
+//! tested).
 
 use crate::adam::Adam;
 use crate::gae::{Transitions, gae, normalize_advantages};
@@ -22,6 +26,7 @@ use faer::{Mat, MatRef};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::thread::JoinHandle;
 
 /// N transitions in time order; several actor chunks may be concatenated.
 ///
@@ -211,14 +216,44 @@ impl Learner {
     /// [`Learner::update`], then its raw observations folded into the normalizer for the
     /// next iteration.
     pub fn learn(&mut self, collected: &RolloutBuffer) -> UpdateStats {
-        let batch = collected.to_batch(&self.state.obs_norm, self.norm_update);
-        let stats = self.update(&batch);
-        self.state.obs_norm.update(collected.raw_obs());
+        let (mut stats, fit) = self.start_learn(collected);
+        stats.value = self.finish_value_fit(fit);
         stats
+    }
+
+    /// [`Learner::learn`] up to the end of the TRPO step (the new policy and normalizer are
+    /// ready to ship); the value fit (line 6) is still running in the returned handle and
+    /// `stats.value` is [`ValueFitStats::pending`]. Until [`Learner::finish_value_fit`]
+    /// installs the fit, `state.value_params` (and its Adam moments and RNG) are the ones
+    /// before it: neither checkpoint nor update before then.
+    pub fn start_learn(&mut self, collected: &RolloutBuffer) -> (UpdateStats, ValueFitInFlight) {
+        let batch = collected.to_batch(&self.state.obs_norm, self.norm_update);
+        let started = self.start_update(&batch);
+        self.state.obs_norm.update(collected.raw_obs());
+        started
     }
 
     /// One full update from `batch`. Panics on a batch that fails [`Batch::validate`].
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let (mut stats, fit) = self.start_update(batch);
+        stats.value = self.finish_value_fit(fit);
+        stats
+    }
+
+    /// Wait for a value fit started by [`Learner::start_learn`] and install its result.
+    pub fn finish_value_fit(&mut self, fit: ValueFitInFlight) -> ValueFitStats {
+        let done = fit
+            .handle
+            .join()
+            .unwrap_or_else(|e| std::panic::resume_unwind(e));
+        self.state.value_params = done.params;
+        self.state.value_adam = done.adam;
+        self.state.rng = done.rng;
+        done.stats
+    }
+
+    /// Line 5, then line 6 started on its own thread, then lines 7–9 on this one.
+    fn start_update(&mut self, batch: &Batch) -> (UpdateStats, ValueFitInFlight) {
         if let Err(e) = batch.validate(self.policy.obs_dim(), self.policy.act_dim()) {
             panic!("invalid batch: {e}");
         }
@@ -245,57 +280,95 @@ impl Learner {
         if self.trpo.normalize_advantages {
             normalize_advantages(&mut g.advantages);
         }
-        let LearnerState {
-            iteration,
-            policy_params,
-            value_params,
-            value_adam,
-            rng,
-            ..
-        } = &mut self.state;
-        value_adam.lr = self.value_cfg.learning_rate;
-        // Line 6 (value fit on the returns) and lines 7–9 (TRPO step) read only the batch
-        // and the advantages and returns computed above, and write disjoint state (φ with
-        // its Adam moments and RNG; θ), so they run on two threads: same results bit for
-        // bit as one after the other, in the time of the slower one.
-        let (value, (trpo, behaviour_logp_gap)) = std::thread::scope(|scope| {
-            let value_job = scope.spawn(|| {
-                fit_value_from(
-                    &self.value,
-                    value_params,
-                    value_adam,
-                    batch.obs.as_ref(),
-                    &g.returns,
-                    &values,
-                    self.value_cfg.epochs,
-                    self.value_cfg.minibatch,
-                    rng,
-                )
-            });
-            let policy = policy_step(
-                &self.policy,
-                &self.trpo,
-                policy_params,
-                batch,
-                &g.advantages,
-                &mut tape,
-            );
-            let value = value_job
-                .join()
-                .unwrap_or_else(|e| std::panic::resume_unwind(e));
-            (value, policy)
-        });
-        *iteration += 1;
-        let st = &self.state;
-        UpdateStats {
+        // Line 6 (value fit on the returns) reads only the batch's observations, the
+        // returns and values above, and writes φ with its Adam moments and RNG; lines 7–9
+        // (TRPO step) write only θ. So the fit runs on its own thread, on its own copy of
+        // what it reads: same results bit for bit as one after the other.
+        let st = &mut self.state;
+        st.value_adam.lr = self.value_cfg.learning_rate;
+        let job = ValueFitJob {
+            value: self.value.clone(),
+            params: st.value_params.clone(),
+            adam: st.value_adam.clone(),
+            rng: st.rng.clone(),
+            obs: batch.obs.clone(),
+            returns: std::mem::take(&mut g.returns),
+            values,
+            epochs: self.value_cfg.epochs,
+            minibatch: self.value_cfg.minibatch,
+        };
+        let fit = ValueFitInFlight {
+            handle: std::thread::spawn(move || job.run()),
+        };
+        let (trpo, behaviour_logp_gap) = policy_step(
+            &self.policy,
+            &self.trpo,
+            &mut st.policy_params,
+            batch,
+            &g.advantages,
+            &mut tape,
+        );
+        st.iteration += 1;
+        let stats = UpdateStats {
             iteration: st.iteration,
             batch: n,
             trpo,
-            value,
+            value: ValueFitStats::pending(),
             mean_advantage,
             mean_return,
             explained_variance,
             behaviour_logp_gap,
+        };
+        (stats, fit)
+    }
+}
+
+/// A value fit (Algorithm 1, line 6) running on its own thread; see
+/// [`Learner::start_learn`].
+#[derive(Debug)]
+pub struct ValueFitInFlight {
+    handle: JoinHandle<FittedValue>,
+}
+
+/// What the value fit reads, owned by its thread.
+struct ValueFitJob {
+    value: Mlp,
+    params: Vec<f64>,
+    adam: Adam,
+    rng: ChaCha8Rng,
+    obs: Mat<f64>,
+    returns: Vec<f64>,
+    values: Vec<f64>,
+    epochs: usize,
+    minibatch: usize,
+}
+
+/// What the value fit writes.
+struct FittedValue {
+    params: Vec<f64>,
+    adam: Adam,
+    rng: ChaCha8Rng,
+    stats: ValueFitStats,
+}
+
+impl ValueFitJob {
+    fn run(mut self) -> FittedValue {
+        let stats = fit_value_from(
+            &self.value,
+            &mut self.params,
+            &mut self.adam,
+            self.obs.as_ref(),
+            &self.returns,
+            &self.values,
+            self.epochs,
+            self.minibatch,
+            &mut self.rng,
+        );
+        FittedValue {
+            params: self.params,
+            adam: self.adam,
+            rng: self.rng,
+            stats,
         }
     }
 }
@@ -365,6 +438,28 @@ mod tests {
         assert_eq!(stats, expected);
         assert_eq!(learner.state, by_hand.state);
         assert_eq!(learner.state.obs_norm.count(), 128);
+    }
+
+    #[test]
+    fn a_value_fit_left_running_ends_where_learn_does() {
+        let cfg = small_config();
+        let mut learner = Learner::with_dims(&cfg, 3, 2);
+        let mut reference = learner.clone();
+        for seed in 1..4 {
+            let buffer = crate::rollout_buffer::test_buffer(3, 2, 64, seed);
+            let expected = reference.learn(&buffer);
+            let value_before = learner.state.value_params.clone();
+            let (mut stats, fit) = learner.start_learn(&buffer);
+            // the new policy and normalizer are out; φ is the old one until the fit lands
+            assert_eq!(learner.state.policy_params, reference.state.policy_params);
+            assert_eq!(learner.state.obs_norm, reference.state.obs_norm);
+            assert_eq!(learner.state.value_params, value_before);
+            assert!(stats.value.loss_after.is_nan());
+            std::thread::sleep(std::time::Duration::from_millis(5 * seed));
+            stats.value = learner.finish_value_fit(fit);
+            assert_eq!(stats, expected);
+            assert_eq!(learner.state, reference.state);
+        }
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! plumbing: the run-directory lock, the config the actors read, the shared-memory ports,
 //! the metrics files and the supervised actors ([`Session`]).
 
-use crate::algorithm::Learner;
+use crate::algorithm::{Learner, ValueFitInFlight};
 use crate::collect::{Collected, collect};
 use crate::crew::Crew;
 use crate::deadline::Timing;
@@ -15,7 +15,9 @@ use crate::rollout_buffer::RolloutBuffer;
 use crate::run_lock::RunLock;
 use crate::supervisor::{Supervisor, actor_binary};
 use crate::train_state::{save, start};
+use crate::value_fit::ValueFitStats;
 use common::config::{Config, run_config_path};
+use common::metrics::Row as MetricsRow;
 use common::msg::{ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, WeightsLayout};
 use common::transport::{LearnerPorts, cleanup_dead_nodes};
 use serde::Serialize;
@@ -264,15 +266,23 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     let mut interrupted = false;
     let checkpoint_every = cfg.run.checkpoint_every as u64;
 
+    // Iteration k's value fit runs on while the actors collect batch k + 1 (it is needed
+    // only for that batch's GAE); its metrics row waits for it. Checkpoints wait for it too.
+    let mut in_flight: Option<(ValueFitInFlight, MetricsRow)> = None;
+    let mut emit = |mut row: MetricsRow, value: ValueFitStats, session: &mut Session| {
+        row.value_loss = value.loss_after;
+        if first_return.is_none() {
+            first_return = row.mean_return;
+        }
+        session.metrics.append(&row)?;
+        printer.maybe_print(&row, session.crew.live());
+        Ok::<(), String>(())
+    };
+
     while progress.iteration < total_iterations {
         // ---- collect (line 4) ----
         let iter_start = Instant::now();
-        let Session {
-            ports,
-            crew,
-            metrics,
-            ..
-        } = &mut session;
+        let Session { ports, crew, .. } = &mut session;
         let got = collect(
             ports,
             crew,
@@ -288,13 +298,17 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         }
         let collect_s = iter_start.elapsed().as_secs_f64();
 
-        // ---- update (lines 5–9) ----
+        // ---- update (lines 5–9; line 6 of the previous iteration finishes first) ----
         let update_start = Instant::now();
-        let stats = learner.learn(&buffer);
+        if let Some((fit, row)) = in_flight.take() {
+            let value = learner.finish_value_fit(fit);
+            emit(row, value, &mut session)?;
+        }
+        let (stats, fit) = learner.start_learn(&buffer);
         let update_s = update_start.elapsed().as_secs_f64();
         progress.record_iteration(&buffer);
         progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
-        progress.actor_seed_next = crew.next_seed();
+        progress.actor_seed_next = session.crew.next_seed();
 
         // ---- log ----
         let timings = Timings {
@@ -303,16 +317,19 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             steps_per_sec: buffer.len() as f64 / iter_start.elapsed().as_secs_f64(),
         };
         let row = metrics_row(&progress, &buffer, &stats, &timings);
-        if first_return.is_none() {
-            first_return = row.mean_return;
-        }
-        metrics.append(&row)?;
-        printer.maybe_print(&row, crew.live());
 
         // ---- save ----
         if progress.iteration % checkpoint_every == 0 {
+            let value = learner.finish_value_fit(fit);
+            emit(row, value, &mut session)?;
             save(&ckpt_path, &cfg, &learner, &progress)?;
+        } else {
+            in_flight = Some((fit, row));
         }
+    }
+    if let Some((fit, row)) = in_flight.take() {
+        let value = learner.finish_value_fit(fit);
+        emit(row, value, &mut session)?;
     }
 
     // ---- shutdown: checkpoint, stop the actors ----

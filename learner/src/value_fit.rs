@@ -16,6 +16,17 @@ pub struct ValueFitStats {
     pub minibatch_steps: usize,
 }
 
+impl ValueFitStats {
+    /// Stands in for the stats of a fit that has not finished (NaN losses, no steps).
+    pub fn pending() -> Self {
+        Self {
+            loss_before: f64::NAN,
+            loss_after: f64::NAN,
+            minibatch_steps: 0,
+        }
+    }
+}
+
 /// Mean squared error of the scalar network `mlp` on (x, targets).
 pub fn value_loss(
     mlp: &Mlp,
