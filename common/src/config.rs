@@ -613,9 +613,14 @@ mod tests {
 
     #[test]
     fn shipped_configs_load() {
-        for name in ["residual_trpo.toml", "vanilla_trpo.toml"] {
-            let path = workspace_root().join("configs").join(name);
-            Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let mut n = 0;
+        for entry in std::fs::read_dir(workspace_root().join("configs")).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
         }
+        assert!(n >= 10, "only {n} configs found");
     }
 }
