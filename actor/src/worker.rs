@@ -48,6 +48,51 @@ pub enum WorkerExit {
     LearnerGone,
 }
 
+/// True while process `pid` exists and is not a zombie.
+pub fn pid_alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(s) => !s
+            .rsplit_once(") ")
+            .is_some_and(|(_, rest)| rest.starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
+/// Opens the actor's ports. The learner creates the run's services (and sizes them); an actor
+/// started by hand before its learner waits for them up to [`LEARNER_GRACE`], sleeping between
+/// tries. `None` when a signal arrived meanwhile.
+pub fn open_ports(
+    run: &str,
+    id: u32,
+    max_chunk: ChunkLayout,
+    stop: &AtomicBool,
+) -> Result<Option<ActorPorts>, String> {
+    let since = Instant::now();
+    let mut told = false;
+    loop {
+        match ActorPorts::open(run, id, max_chunk) {
+            Ok(p) => return Ok(Some(p)),
+            Err(e) if e.is_missing_service() && since.elapsed() < LEARNER_GRACE => {
+                if !told {
+                    eprintln!("actor {id}: run {run} has no learner yet; waiting for it");
+                    told = true;
+                }
+            }
+            Err(e) if e.is_missing_service() => {
+                return Err(format!(
+                    "{e} (no learner created the services of run {run} within {} s)",
+                    LEARNER_GRACE.as_secs()
+                ));
+            }
+            Err(e) => return Err(e.to_string()),
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
 /// Run actor `id` of run `run` until the learner stops or goes away, or a signal
 /// arrives. `fail_after_chunks` makes the worker panic (test hook for crash recovery).
 pub fn run_worker(
@@ -66,7 +111,9 @@ pub fn run_worker(
         obs_dim,
         act_dim,
     };
-    let mut ports = ActorPorts::open(run, id, max_chunk).map_err(|e| e.to_string())?;
+    let Some(mut ports) = open_ports(run, id, max_chunk, &stop)? else {
+        return Ok(WorkerExit::Signal);
+    };
     let mut env = Go1Env::new(cfg, seed)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
     let mut ws = policy.workspace();
@@ -77,9 +124,12 @@ pub fn run_worker(
     let mut chunks_sent: u64 = 0;
     let mut last_learner_seen = Instant::now();
     let mut last_liveness_check = Instant::now();
+    // report at once: the learner starts its next actors when this one is up
+    ports.heartbeat(0, 0).map_err(|e| e.to_string())?;
     eprintln!(
-        "actor {id}: joined run {run} (pid {}, seed {seed})",
-        std::process::id()
+        "actor {id}: joined run {run} (pid {}, seed {seed}; room for {} actors)",
+        std::process::id(),
+        ports.capacity().actors
     );
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -97,7 +147,15 @@ pub fn run_worker(
                 .map_err(|e| e.to_string())?;
             if last_liveness_check.elapsed() >= Duration::from_secs(1) {
                 last_liveness_check = Instant::now();
-                if ports.learner_alive().map_err(|e| e.to_string())? {
+                // the learner named in its weights, cheaply; iceoryx2's node list (which
+                // reads every node of the machine) only when that one is gone or unknown
+                let known = ports
+                    .latest_weights()
+                    .map_err(|e| e.to_string())?
+                    .map_or(0, |w| w.header().learner_pid);
+                if (known != 0 && pid_alive(known))
+                    || ports.learner_alive().map_err(|e| e.to_string())?
+                {
                     last_learner_seen = Instant::now();
                 } else if last_learner_seen.elapsed() >= LEARNER_GRACE {
                     return Ok(WorkerExit::LearnerGone);
@@ -108,6 +166,17 @@ pub fn run_worker(
         last_learner_seen = Instant::now();
         if w.header().flags & WEIGHTS_FLAG_STOP != 0 {
             return Ok(WorkerExit::LearnerStopped);
+        }
+        let steps = w.share_of(std::process::id());
+        if steps == 0 {
+            // not asked for steps of this version: no need to copy the weights
+            weights = Some(Weights {
+                version: w.version(),
+                steps: 0,
+                params: Vec::new(),
+                norm: RunningNorm::from_config(obs_dim, &cfg.obs_norm),
+            });
+            continue;
         }
         if !w.is_consistent()
             || w.params().len() != policy.num_params()
@@ -127,7 +196,7 @@ pub fn run_worker(
         }
         let cur = Weights {
             version: w.version(),
-            steps: w.header().steps_per_actor as usize,
+            steps,
             params: w.params().to_vec(),
             norm: RunningNorm::with_stats(
                 &cfg.obs_norm,
@@ -136,10 +205,6 @@ pub fn run_worker(
                 w.obs_m2(),
             ),
         };
-        if cur.steps == 0 {
-            weights = Some(cur);
-            continue;
-        }
         let mut chunk = ports.loan_chunk(cur.steps).map_err(|e| e.to_string())?;
         // each chunk starts from the shipped statistics (the learner replays it so)
         let mut norm = cur.norm.clone();

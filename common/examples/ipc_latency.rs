@@ -13,7 +13,7 @@
 use common::msg::{
     ChunkExpect, ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, WeightsLayout, mlp_param_count,
 };
-use common::transport::{ActorPorts, LearnerPorts};
+use common::transport::{ActorPorts, Capacity, LearnerPorts};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 const OBS: usize = 36;
@@ -105,7 +105,8 @@ fn main() {
         n_policy_params: n_params,
         obs_dim: OBS,
     };
-    let learner = LearnerPorts::open(&run, wl, chunk_layout()).unwrap();
+    let learner =
+        LearnerPorts::open(&run, wl, chunk_layout(), Capacity::for_children(1).unwrap()).unwrap();
     let mut child = std::process::Command::new(std::env::current_exe().unwrap())
         .args(["--actor", &run])
         .spawn()

@@ -57,6 +57,11 @@ pub struct Row {
     pub actors_killed: u64,
     /// Shares of lost actors asked again from the others.
     pub shares_reassigned: u64,
+    /// Chunks that never reached the learner in this iteration (gaps in an actor's chunk
+    /// sequence numbers: a queue overflowed). 0 in a healthy run.
+    pub chunks_lost: u64,
+    /// Heartbeats that never reached the learner in this iteration (same test).
+    pub heartbeats_lost: u64,
 }
 
 fn shortest<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -139,7 +144,8 @@ mod tests {
              mean_forward_velocity,fall_rate,kl,surrogate_improvement,line_search_steps,\
              step_accepted,value_loss,entropy,explained_variance,batch_steps,chunks,\
              stale_chunks_dropped,malformed_chunks_dropped,actor_restarts,actors_lost,\
-             logp_gap,collect_s,update_s,actors_killed,shares_reassigned"
+             logp_gap,collect_s,update_s,actors_killed,shares_reassigned,chunks_lost,\
+             heartbeats_lost"
         );
         let row = Row {
             iteration: 3,
@@ -168,12 +174,14 @@ mod tests {
             update_s: 0.02,
             actors_killed: 0,
             shares_reassigned: 4,
+            chunks_lost: 5,
+            heartbeats_lost: 6,
         };
         assert_eq!(
             row.cells().join(","),
             "3,2400,11.235,224.0,2,121.36640791927339,,1,0.0035764644089754986,\
              0.000000000000001,1,1,10,-2.5,NaN,800,1,0,0,0,0,\
-             0.00000000000001709743457922741,1.2346,0.0200,0,4"
+             0.00000000000001709743457922741,1.2346,0.0200,0,4,5,6"
         );
     }
 

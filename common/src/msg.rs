@@ -26,9 +26,10 @@ pub const WEIGHTS_FLAG_STOP: u32 = 1;
 
 /// User header of a weights sample. Body: `params[n_policy_params]`, `mean[obs_dim]`,
 /// `m2[obs_dim]` (see [`WeightsLayout`]): with `obs_count`, the learner's normalizer
-/// statistics exactly (`normalizer::RunningNorm::with_stats`).
+/// statistics exactly (`normalizer::RunningNorm::with_stats`); then the share table,
+/// `n_shares` pairs `(pid, steps)`: the steps each listed actor process is asked for.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::WeightsHeader.v2")]
+#[type_name("go1trpo::WeightsHeader.v3")]
 #[repr(C)]
 pub struct WeightsHeader {
     /// Policy version; chunks collected with these weights carry it back.
@@ -43,10 +44,15 @@ pub struct WeightsHeader {
     pub obs_dim: u32,
     /// Action dimension of the policy.
     pub act_dim: u32,
-    /// Steps each actor should collect for this version (the batch split over live actors).
+    /// Steps each actor should collect for this version when there is no share table
+    /// (`n_shares` 0); with a table, an actor it does not list collects nothing.
     pub steps_per_actor: u32,
     /// Bit set of `WEIGHTS_FLAG_*`.
     pub flags: u32,
+    /// Entries of the share table after `m2`.
+    pub n_shares: u32,
+    /// Process id of the learner (0: unknown), so that an actor can tell that it is alive.
+    pub learner_pid: u32,
     /// Reserved, zero.
     pub reserved: u32,
 }

@@ -52,8 +52,11 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 /// The iceoryx2 service flavour used everywhere: inter-process, single-threaded ports.
 pub type Ipc = ipc::Service;
 
-/// Most actors one run supports at once (sizes the services).
-pub const MAX_ACTORS: usize = 32;
+/// Most actors a learner may start for one run (`learner train --actors`); a run's services are
+/// sized at run time for the actors it asks for (see [`Capacity`]).
+pub const MAX_ACTORS_LIMIT: usize = 256;
+/// Room for actors started by hand (`actor run`) next to a learner's children.
+pub const BY_HAND_SPARE: usize = 16;
 /// Event id: an actor published a chunk.
 pub const EVENT_CHUNK: EventId = EventId::new(1);
 /// Event id: an actor opened its ports and wants the latest weights.
@@ -61,11 +64,51 @@ pub const EVENT_JOIN: EventId = EventId::new(2);
 /// Event id: the learner published weights.
 pub const EVENT_WEIGHTS: EventId = EventId::new(1);
 
+/// Chunks queued per actor at the learner. iceoryx2 gives every publisher-subscriber
+/// connection its own queue, so this bounds one actor's backlog, whatever the number of actors:
+/// an actor sends one chunk per weights version it is asked for, a few per batch at most.
 const CHUNK_BUFFER: usize = 8;
 const CHUNK_BORROWED: usize = MAX_HELD_CHUNKS;
 /// How many [`ReceivedChunk`]s the learner may hold at once.
 pub const MAX_HELD_CHUNKS: usize = 4;
 const CHUNK_SUBSCRIBERS: usize = 2;
+/// Heartbeats queued per actor at the learner (per connection, as chunks): an actor beats at
+/// most twice a second while idle and once per chunk, so 16 cover a learner that does not read
+/// them for several seconds (an update, a checkpoint). Older ones are overwritten, which the
+/// learner sees as a gap in the sequence numbers and counts.
+const HEARTBEAT_BUFFER: usize = 16;
+
+/// The size of a run's services, fixed by the learner that creates them. Actors open the
+/// existing services as they are ([`ActorPorts::open`] makes no capacity demands), so an actor
+/// started by hand gets the capacity of the run it joins.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capacity {
+    /// Actor processes that may be connected at once: the learner's children and the actors
+    /// started by hand.
+    pub actors: usize,
+}
+
+impl Capacity {
+    /// Room for `children` actors started by the learner plus [`BY_HAND_SPARE`] started by hand.
+    /// Refuses more than [`MAX_ACTORS_LIMIT`] children.
+    pub fn for_children(children: usize) -> Result<Self, String> {
+        if children > MAX_ACTORS_LIMIT {
+            return Err(format!(
+                "--actors {children} is more than the limit of {MAX_ACTORS_LIMIT} actors per run (MAX_ACTORS_LIMIT)"
+            ));
+        }
+        Ok(Self {
+            actors: children + BY_HAND_SPARE,
+        })
+    }
+
+    /// Nodes and ports of each kind a service admits: every actor, once more for replacements
+    /// started while the node of the actor they replace is not yet cleaned up (a hung child is
+    /// killed after its replacement started), the learner, and spares (a foreign test process).
+    pub fn ports(&self) -> usize {
+        2 * self.actors + 8
+    }
+}
 
 /// A failure of the message layer, with the operation that failed.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -75,6 +118,59 @@ pub struct IpcError {
     pub op: String,
     /// The iceoryx2 error.
     pub detail: String,
+}
+
+impl IpcError {
+    /// True when a service of the run does not exist (yet): no learner has created it.
+    pub fn is_missing_service(&self) -> bool {
+        self.op.starts_with("open ") && self.detail == "DoesNotExist"
+    }
+}
+
+/// Which messages a [`Loss`] is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LossKind {
+    Chunk,
+    Heartbeat,
+}
+
+/// Messages of one actor process that never reached the learner, seen as a gap in the
+/// per-process sequence numbers (a queue that overflowed: iceoryx2 then overwrites the oldest).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Loss {
+    pub kind: LossKind,
+    pub pid: u32,
+    pub actor_id: u32,
+    /// First missing sequence number.
+    pub first_seq: u64,
+    /// How many are missing.
+    pub count: u64,
+}
+
+/// The last sequence number seen from each process, for one kind of message. Gaps after the
+/// first message seen from a process are losses; what a process sent before the learner first
+/// heard from it (e.g. to an earlier learner of the run) is not counted.
+#[derive(Debug, Default)]
+pub struct SeqGaps {
+    last: std::collections::HashMap<u32, u64>,
+}
+
+impl SeqGaps {
+    /// Message `seq` from `pid`: returns `(first missing, count)` when messages were lost
+    /// since the previous one.
+    pub fn observe(&mut self, pid: u32, seq: u64) -> Option<(u64, u64)> {
+        match self.last.insert(pid, seq) {
+            Some(prev) if seq > prev + 1 => Some((prev + 1, seq - prev - 1)),
+            // the first message of a process, the next one, or a new process that reused the
+            // pid and started again from 0
+            _ => None,
+        }
+    }
+
+    /// Forget a process (it exited).
+    pub fn forget(&mut self, pid: u32) {
+        self.last.remove(&pid);
+    }
 }
 
 fn ipc_err<E: core::fmt::Debug>(op: impl Into<String>) -> impl FnOnce(E) -> IpcError {
@@ -165,9 +261,20 @@ struct Services {
 }
 
 impl Services {
-    /// Opens or creates every service of the run with the same quality of service on both sides.
-    fn open(node: &Node<Ipc>, names: &RunNames) -> Result<Self, IpcError> {
-        let nodes = MAX_ACTORS + 8;
+    /// The learner's side: opens or creates every service of the run sized for `cap`. An
+    /// existing service (held open by a process of an earlier learner of this run) is used if it
+    /// admits at least as many ports, and refused otherwise.
+    fn create(node: &Node<Ipc>, names: &RunNames, cap: Capacity) -> Result<Self, IpcError> {
+        let n = cap.ports();
+        let too_small = |what: &'static str| {
+            move |e: &dyn core::fmt::Debug| IpcError {
+                op: format!("open {what}"),
+                detail: format!(
+                    "{e:?}: the run's services exist already with a smaller capacity than {} actors (held open by a process of an earlier learner of this run, e.g. an actor started by hand: stop it, or ask for fewer --actors)",
+                    cap.actors
+                ),
+            }
+        };
         let weights = node
             .service_builder(&names.service("weights")?)
             .publish_subscribe::<[f64]>()
@@ -177,10 +284,10 @@ impl Services {
             .subscriber_max_borrowed_samples(2)
             .enable_safe_overflow(true)
             .max_publishers(2)
-            .max_subscribers(MAX_ACTORS + 2)
-            .max_nodes(nodes)
+            .max_subscribers(n)
+            .max_nodes(n)
             .open_or_create()
-            .map_err(ipc_err("open weights service"))?;
+            .map_err(|e| too_small("weights service")(&e))?;
         let chunks = node
             .service_builder(&names.service("chunks")?)
             .publish_subscribe::<[f64]>()
@@ -189,38 +296,78 @@ impl Services {
             .subscriber_max_buffer_size(CHUNK_BUFFER)
             .subscriber_max_borrowed_samples(CHUNK_BORROWED)
             .enable_safe_overflow(true)
-            .max_publishers(MAX_ACTORS + 4)
+            .max_publishers(n)
             .max_subscribers(CHUNK_SUBSCRIBERS)
-            .max_nodes(nodes)
+            .max_nodes(n)
             .open_or_create()
-            .map_err(ipc_err("open chunks service"))?;
+            .map_err(|e| too_small("chunks service")(&e))?;
         let heartbeats = node
             .service_builder(&names.service("heartbeats")?)
             .publish_subscribe::<Heartbeat>()
             .history_size(0)
-            .subscriber_max_buffer_size(4)
+            .subscriber_max_buffer_size(HEARTBEAT_BUFFER)
             .subscriber_max_borrowed_samples(1)
             .enable_safe_overflow(true)
-            .max_publishers(MAX_ACTORS + 4)
+            .max_publishers(n)
             .max_subscribers(CHUNK_SUBSCRIBERS)
-            .max_nodes(nodes)
+            .max_nodes(n)
             .open_or_create()
-            .map_err(ipc_err("open heartbeats service"))?;
+            .map_err(|e| too_small("heartbeats service")(&e))?;
         let to_learner = node
             .service_builder(&names.service("to_learner")?)
             .event()
-            .max_notifiers(MAX_ACTORS + 4)
+            .max_notifiers(n)
             .max_listeners(CHUNK_SUBSCRIBERS)
-            .max_nodes(nodes)
+            .max_nodes(n)
             .open_or_create()
-            .map_err(ipc_err("open to_learner event"))?;
+            .map_err(|e| too_small("to_learner event")(&e))?;
         let to_actors = node
             .service_builder(&names.service("to_actors")?)
             .event()
             .max_notifiers(2)
-            .max_listeners(MAX_ACTORS + 2)
-            .max_nodes(nodes)
+            .max_listeners(n)
+            .max_nodes(n)
             .open_or_create()
+            .map_err(|e| too_small("to_actors event")(&e))?;
+        Ok(Self {
+            weights,
+            chunks,
+            heartbeats,
+            to_learner,
+            to_actors,
+        })
+    }
+
+    /// An actor's side: opens the services the learner created, as they are: only the types
+    /// are checked, no capacity is asked for, so the learner's sizes hold for every actor.
+    /// Fails with [`IpcError::is_missing_service`] while the learner has not created them.
+    fn open_existing(node: &Node<Ipc>, names: &RunNames) -> Result<Self, IpcError> {
+        let weights = node
+            .service_builder(&names.service("weights")?)
+            .publish_subscribe::<[f64]>()
+            .user_header::<WeightsHeader>()
+            .open()
+            .map_err(ipc_err("open weights service"))?;
+        let chunks = node
+            .service_builder(&names.service("chunks")?)
+            .publish_subscribe::<[f64]>()
+            .user_header::<ChunkHeader>()
+            .open()
+            .map_err(ipc_err("open chunks service"))?;
+        let heartbeats = node
+            .service_builder(&names.service("heartbeats")?)
+            .publish_subscribe::<Heartbeat>()
+            .open()
+            .map_err(ipc_err("open heartbeats service"))?;
+        let to_learner = node
+            .service_builder(&names.service("to_learner")?)
+            .event()
+            .open()
+            .map_err(ipc_err("open to_learner event"))?;
+        let to_actors = node
+            .service_builder(&names.service("to_actors")?)
+            .event()
+            .open()
             .map_err(ipc_err("open to_actors event"))?;
         Ok(Self {
             weights,
@@ -229,6 +376,14 @@ impl Services {
             to_learner,
             to_actors,
         })
+    }
+
+    /// The capacity the services were created with (as actors see it).
+    fn capacity(&self) -> Capacity {
+        let ports = self.chunks.static_config().max_publishers();
+        Capacity {
+            actors: ports.saturating_sub(8) / 2,
+        }
     }
 }
 
@@ -364,25 +519,32 @@ pub struct LearnerPorts {
     heartbeat_sub: Subscriber<Ipc, Heartbeat, ()>,
     listener: Listener<Ipc>,
     notifier: Notifier<Ipc>,
+    capacity: Capacity,
+    chunk_seqs: core::cell::RefCell<SeqGaps>,
+    heartbeat_seqs: core::cell::RefCell<SeqGaps>,
+    losses: core::cell::RefCell<Vec<Loss>>,
     _services: Services,
     node: Node<Ipc>,
 }
 
 impl LearnerPorts {
-    /// Opens the learner's ports of run `run`. `weights` sizes the weights samples (initial max
-    /// slice length; the allocation may grow), `max_chunk` gives the chunk dims it will accept.
+    /// Opens the learner's ports of run `run`, creating the run's services sized for `cap`.
+    /// `weights` sizes the weights samples (initial max slice length; the allocation may grow),
+    /// `max_chunk` gives the chunk dims it will accept.
     pub fn open(
         run: &str,
         weights: WeightsLayout,
         max_chunk: ChunkLayout,
+        cap: Capacity,
     ) -> Result<Self, IpcError> {
         let names = RunNames::new(run)?;
         let node = names.node("learner")?;
-        let services = Services::open(&node, &names)?;
+        let services = Services::create(&node, &names, cap)?;
+        // room for a share table listing every actor, so that the segment never grows
         let weights_pub = services
             .weights
             .publisher_builder()
-            .initial_max_slice_len(weights.len().max(1))
+            .initial_max_slice_len(weights.len() + 2 * cap.ports())
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_loaned_samples(1)
             .create()
@@ -418,9 +580,46 @@ impl LearnerPorts {
             heartbeat_sub,
             listener,
             notifier,
+            capacity: services.capacity(),
+            chunk_seqs: Default::default(),
+            heartbeat_seqs: Default::default(),
+            losses: Default::default(),
             _services: services,
             node,
         })
+    }
+
+    /// The capacity of the run's services.
+    pub fn capacity(&self) -> Capacity {
+        self.capacity
+    }
+
+    fn note_seq(&self, kind: LossKind, pid: u32, actor_id: u32, seq: u64) {
+        let seqs = match kind {
+            LossKind::Chunk => &self.chunk_seqs,
+            LossKind::Heartbeat => &self.heartbeat_seqs,
+        };
+        if let Some((first_seq, count)) = seqs.borrow_mut().observe(pid, seq) {
+            self.losses.borrow_mut().push(Loss {
+                kind,
+                pid,
+                actor_id,
+                first_seq,
+                count,
+            });
+        }
+    }
+
+    /// Chunks and heartbeats found missing (gaps in an actor's sequence numbers) since the last
+    /// call.
+    pub fn take_losses(&self) -> Vec<Loss> {
+        std::mem::take(&mut *self.losses.borrow_mut())
+    }
+
+    /// Process `pid` exited: forget its sequence numbers.
+    pub fn forget_process(&self, pid: u32) {
+        self.chunk_seqs.borrow_mut().forget(pid);
+        self.heartbeat_seqs.borrow_mut().forget(pid);
     }
 
     /// The run's names.
@@ -457,6 +656,20 @@ impl LearnerPorts {
         mean: &[f64],
         m2: &[f64],
     ) -> Result<(), IpcError> {
+        self.publish_weights_shared(header, params, mean, m2, &[])
+    }
+
+    /// As [`LearnerPorts::publish_weights_with`], with a share table: `(pid, steps)` for
+    /// each actor process asked for steps (an actor not listed collects nothing for this
+    /// version); an empty table leaves every actor to `header.steps_per_actor`.
+    pub fn publish_weights_shared(
+        &self,
+        header: WeightsHeader,
+        params: &[f64],
+        mean: &[f64],
+        m2: &[f64],
+        shares: &[(u32, usize)],
+    ) -> Result<(), IpcError> {
         let l = self.weights_layout;
         if params.len() != l.n_policy_params || mean.len() != l.obs_dim || m2.len() != l.obs_dim {
             return Err(IpcError {
@@ -471,15 +684,22 @@ impl LearnerPorts {
         }
         let sample = self
             .weights_pub
-            .loan_slice_uninit(l.len())
+            .loan_slice_uninit(l.len() + 2 * shares.len())
             .map_err(ipc_err("loan weights sample"))?;
         let mut sample = sample.write_from_fn(|i| {
             if i < l.n_policy_params {
                 params[i]
             } else if i < l.n_policy_params + l.obs_dim {
                 mean[i - l.n_policy_params]
-            } else {
+            } else if i < l.len() {
                 m2[i - l.n_policy_params - l.obs_dim]
+            } else {
+                let (pid, steps) = shares[(i - l.len()) / 2];
+                if (i - l.len()) % 2 == 0 {
+                    pid as f64
+                } else {
+                    steps as f64
+                }
             }
         });
         *sample.user_header_mut() = WeightsHeader {
@@ -487,6 +707,8 @@ impl LearnerPorts {
             obs_dim: l.obs_dim as u32,
             act_dim: self.act_dim as u32,
             sent_at_ns: now_ns(),
+            n_shares: shares.len() as u32,
+            learner_pid: std::process::id(),
             ..header
         };
         sample.send().map_err(ipc_err("send weights"))?;
@@ -513,6 +735,8 @@ impl LearnerPorts {
         let deadline = Instant::now() + timeout;
         loop {
             if let Some(sample) = self.chunk_sub.receive().map_err(ipc_err("receive chunk"))? {
+                let h = sample.user_header();
+                self.note_seq(LossKind::Chunk, h.actor_pid, h.actor_id, h.seq);
                 return Ok(Some(ReceivedChunk { sample }));
             }
             let left = deadline.saturating_duration_since(Instant::now());
@@ -548,7 +772,9 @@ impl LearnerPorts {
             .receive()
             .map_err(ipc_err("receive heartbeat"))?
         {
-            f(s.payload());
+            let hb = s.payload();
+            self.note_seq(LossKind::Heartbeat, hb.pid, hb.actor_id, hb.seq);
+            f(hb);
         }
         Ok(())
     }
@@ -605,7 +831,23 @@ impl ReceivedWeights {
 
     /// True when the body length matches the header.
     pub fn is_consistent(&self) -> bool {
-        self.sample.payload().len() == WeightsLayout::of(self.header()).len()
+        self.sample.payload().len()
+            == WeightsLayout::of(self.header()).len() + 2 * self.header().n_shares as usize
+    }
+
+    /// The steps process `pid` is asked for: its entry of the share table, 0 when the table
+    /// does not list it, `steps_per_actor` when there is no table.
+    pub fn share_of(&self, pid: u32) -> usize {
+        let h = self.header();
+        if h.n_shares == 0 {
+            return h.steps_per_actor as usize;
+        }
+        let start = WeightsLayout::of(h).len();
+        let table = self.part(start..start + 2 * h.n_shares as usize);
+        table
+            .chunks_exact(2)
+            .find(|e| e[0] == pid as f64)
+            .map_or(0, |e| e[1] as usize)
     }
 }
 
@@ -657,12 +899,14 @@ pub struct ActorPorts {
 
 impl ActorPorts {
     /// Opens actor `actor_id`'s ports of run `run` and announces the actor to the learner.
+    /// The run's services must exist (a learner created them; see
+    /// [`IpcError::is_missing_service`]) and are taken with the capacity the learner gave them.
     /// `max_chunk` gives the dims and the expected largest chunk (initial max slice length; a
     /// larger loan grows the allocation).
     pub fn open(run: &str, actor_id: u32, max_chunk: ChunkLayout) -> Result<Self, IpcError> {
         let names = RunNames::new(run)?;
         let node = names.node(&format!("actor/{actor_id}"))?;
-        let services = Services::open(&node, &names)?;
+        let services = Services::open_existing(&node, &names)?;
         let weights_sub = services
             .weights
             .subscriber_builder()
@@ -713,6 +957,11 @@ impl ActorPorts {
             _services: services,
             _node: node,
         })
+    }
+
+    /// The capacity of the run's services, as the learner created them.
+    pub fn capacity(&self) -> Capacity {
+        self._services.capacity()
     }
 
     /// This actor's id.
@@ -788,6 +1037,37 @@ impl ActorPorts {
         Ok(ChunkLoan { sample, layout })
     }
 
+    /// Loans a chunk of `steps` steps whose body is a copy of `body` (its length must be the
+    /// body length of `steps` steps), with the header pre-filled as [`ActorPorts::loan_chunk`]
+    /// does: for senders of ready-made chunks.
+    pub fn loan_chunk_from(&self, steps: usize, body: &[f64]) -> Result<ChunkLoan, IpcError> {
+        let layout = ChunkLayout { steps, ..self.dims };
+        if body.len() != layout.len() {
+            return Err(IpcError {
+                op: "loan chunk".into(),
+                detail: format!(
+                    "a body of {} values for {steps} steps, which take {}",
+                    body.len(),
+                    layout.len()
+                ),
+            });
+        }
+        let sample = self
+            .chunk_pub
+            .loan_slice_uninit(layout.len())
+            .map_err(ipc_err("loan chunk"))?;
+        let mut sample = sample.write_from_slice(body);
+        *sample.user_header_mut() = ChunkHeader {
+            actor_id: self.actor_id,
+            actor_pid: std::process::id(),
+            steps: steps as u32,
+            obs_dim: layout.obs_dim as u32,
+            act_dim: layout.act_dim as u32,
+            ..Default::default()
+        };
+        Ok(ChunkLoan { sample, layout })
+    }
+
     /// Sends a chunk (stamping its sequence number and send time) and wakes the learner.
     pub fn send_chunk(&mut self, mut chunk: ChunkLoan) -> Result<(), IpcError> {
         let h = chunk.header_mut();
@@ -820,5 +1100,47 @@ impl ActorPorts {
         Ok(run_nodes(&self.names)?
             .iter()
             .any(|(name, _, alive)| *alive && *name == learner))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_in_sequence_numbers_are_losses_counted_after_the_first_message() {
+        let mut g = SeqGaps::default();
+        // whatever came before the first message seen is not counted
+        assert_eq!(g.observe(7, 5), None);
+        assert_eq!(g.observe(7, 6), None);
+        assert_eq!(g.observe(7, 9), Some((7, 2)));
+        assert_eq!(g.observe(8, 0), None);
+        assert_eq!(g.observe(8, 1), None);
+        // a new process that got the pid again starts from 0
+        g.forget(7);
+        assert_eq!(g.observe(7, 0), None);
+        assert_eq!(g.observe(7, 0), None);
+        assert_eq!(g.observe(7, 1), None);
+        assert_eq!(g.observe(7, 3), Some((2, 1)));
+    }
+
+    #[test]
+    fn capacity_follows_the_actor_count_and_refuses_more_than_the_limit() {
+        let c = Capacity::for_children(256).unwrap();
+        assert_eq!(c.actors, 256 + BY_HAND_SPARE);
+        assert_eq!(c.ports(), 2 * (256 + BY_HAND_SPARE) + 8);
+        assert_eq!(Capacity::for_children(0).unwrap().actors, BY_HAND_SPARE);
+        let e = Capacity::for_children(MAX_ACTORS_LIMIT + 1).unwrap_err();
+        assert!(e.contains("257") && e.contains("limit of 256"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_service_is_told_apart() {
+        use iceoryx2::service::builder::event::EventOpenError;
+        use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
+        assert!(ipc_err("open chunks service")(E::DoesNotExist).is_missing_service());
+        assert!(ipc_err("open to_actors event")(EventOpenError::DoesNotExist).is_missing_service());
+        assert!(!ipc_err("open chunks service")(E::IncompatibleTypes).is_missing_service());
+        assert!(!ipc_err("create node")(E::DoesNotExist).is_missing_service());
     }
 }

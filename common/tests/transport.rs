@@ -8,7 +8,7 @@
 use common::msg::{
     ChunkError, ChunkExpect, ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, WeightsLayout,
 };
-use common::transport::{ActorPorts, LearnerPorts, cleanup_dead_nodes};
+use common::transport::{ActorPorts, Capacity, LearnerPorts, cleanup_dead_nodes};
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -28,6 +28,10 @@ fn weights_layout() -> WeightsLayout {
         n_policy_params: NP,
         obs_dim: OBS,
     }
+}
+
+fn cap() -> Capacity {
+    Capacity::for_children(2).unwrap()
 }
 
 fn max_chunk() -> ChunkLayout {
@@ -142,7 +146,7 @@ fn wait_valid_chunk(learner: &LearnerPorts, version: u64) -> common::transport::
 #[test]
 fn late_actor_process_gets_latest_weights_and_chunks_come_back() {
     let run = run_name("xproc");
-    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk(), cap()).unwrap();
     let (mean, std) = (vec![0.5; OBS], vec![2.0; OBS]);
     // Two versions before the actor exists: it must see only the latest.
     learner.publish_weights(2, &params(2), &mean, &std).unwrap();
@@ -183,10 +187,10 @@ fn late_actor_process_gets_latest_weights_and_chunks_come_back() {
 #[test]
 fn killed_actor_is_seen_dead_and_its_resources_are_cleaned() {
     let run = run_name("kill");
-    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk(), cap()).unwrap();
     // a second run whose dead actor must survive the first run's cleanup
     let other_run = run_name("kill-other");
-    let other = LearnerPorts::open(&other_run, weights_layout(), max_chunk()).unwrap();
+    let other = LearnerPorts::open(&other_run, weights_layout(), max_chunk(), cap()).unwrap();
     let wait_ready = |child: &mut std::process::Child| {
         let mut out = BufReader::new(child.stdout.take().unwrap());
         let mut line = String::new();
@@ -236,7 +240,7 @@ fn killed_actor_is_seen_dead_and_its_resources_are_cleaned() {
 #[test]
 fn malformed_and_stale_chunks_are_refused_with_reasons() {
     let run = run_name("bad");
-    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk(), cap()).unwrap();
     let mut actor = ActorPorts::open(&run, 1, max_chunk()).unwrap();
 
     let mut c = actor.loan_chunk(3).unwrap();
@@ -276,7 +280,7 @@ fn malformed_and_stale_chunks_are_refused_with_reasons() {
 #[test]
 fn weights_published_before_join_reach_an_in_process_actor() {
     let run = run_name("late");
-    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk(), cap()).unwrap();
     let (mean, std) = (vec![0.0; OBS], vec![1.0; OBS]);
     for v in 1..=3 {
         learner.publish_weights(v, &params(v), &mean, &std).unwrap();
@@ -327,7 +331,7 @@ fn shm_files() -> std::collections::HashMap<String, (u32, u64)> {
 fn shared_memory_segments_are_owner_only() {
     let before = shm_files();
     let run = run_name("perm");
-    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk()).unwrap();
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk(), cap()).unwrap();
     let mut actor = ActorPorts::open(&run, 3, max_chunk()).unwrap();
     learner
         .publish_weights(1, &params(1), &[0.0; OBS], &[1.0; OBS])

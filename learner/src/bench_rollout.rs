@@ -63,6 +63,7 @@ fn single_process(actor: &Path, cfg_path: &Path, seconds: f64) -> Result<f64, St
 }
 
 pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
+    let cap = common::transport::Capacity::for_children(args.actors)?;
     let cfg = Config::load(&args.config).map_err(|e| e.to_string())?;
     let learner = Learner::new(&cfg);
     let actor = actor_binary()?;
@@ -76,7 +77,7 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
     let run = format!("bench-rollout-{}", std::process::id());
     cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
-    let ports = crate::runner::open_ports(&run, &cfg, learner.policy.num_params())?;
+    let ports = crate::runner::open_ports(&run, &cfg, learner.policy.num_params(), cap)?;
     let mut sup = Supervisor::new(actor, &run, &cfg_path, &dir.join("logs"), args.actors, 100);
     sup.start_missing()?;
     let norm = &learner.state.obs_norm;

@@ -45,7 +45,10 @@ pub fn expected_version(current: RangeInclusive<u64>, got: u64) -> u64 {
 
 /// Gather one batch of `cfg.trpo.batch_steps` steps of the parameters in `state` into
 /// `buffer` (cleared first). Every publication, the first and each top-up, takes a new
-/// policy version from `progress`.
+/// policy version from `progress` and carries a share table: the steps asked of each
+/// actor, in shares of at least `min_share` steps (see `deadline::split_shares`), so that
+/// the batch is asked for exactly, however many actors there are.
+#[allow(clippy::too_many_arguments)]
 pub fn collect(
     ports: &LearnerPorts,
     crew: &mut Crew,
@@ -54,30 +57,34 @@ pub fn collect(
     progress: &mut Progress,
     buffer: &mut RolloutBuffer,
     term: &AtomicBool,
+    min_share: usize,
 ) -> Result<Collected, String> {
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
     let batch_steps = cfg.trpo.batch_steps;
     let norm = &state.obs_norm;
-    // the statistics exactly (count, mean, M2), so an actor holds the learner's bits
-    let publish = |version: u64, need: usize, live: usize| {
+    // the statistics exactly (count, mean, M2), so an actor holds the learner's bits; with
+    // no actor known yet (only actors started by hand, none joined), whoever comes takes
+    // the whole need
+    let publish = |version: u64, need: usize, crew: &mut Crew| {
+        let plan = crew.plan(version, need, min_share);
         ports
-            .publish_weights_with(
+            .publish_weights_shared(
                 WeightsHeader {
                     version,
-                    steps_per_actor: steps_per_actor(need, live) as u32,
+                    steps_per_actor: steps_per_actor(need, 1) as u32,
                     obs_count: norm.count(),
                     ..Default::default()
                 },
                 &state.policy_params,
                 norm.mean(),
                 norm.m2(),
+                &plan,
             )
             .map_err(|e| e.to_string())
     };
     progress.policy_version += 1;
     let first_version = progress.policy_version;
-    publish(first_version, batch_steps, crew.live())?;
-    crew.assign(first_version, steps_per_actor(batch_steps, crew.live()));
+    publish(first_version, batch_steps, crew)?;
     let mut last_progress = Instant::now();
     buffer.clear();
     while buffer.len() < batch_steps {
@@ -90,9 +97,15 @@ pub fn collect(
         }
         // children reaped and replaced, heartbeats read, every actor judged
         let lost_actor = crew.tend(ports, progress)?;
-        // A lost actor's share, or a batch that stopped growing, is asked for again.
-        if lost_actor || last_progress.elapsed() >= STALL_TOP_UP {
-            let need = batch_steps - buffer.len();
+        // A lost actor's share (what the actors still counted on were not asked for), or
+        // all that is missing of a batch that stopped growing, is asked for again.
+        let stalled = last_progress.elapsed() >= STALL_TOP_UP;
+        let need = if stalled {
+            batch_steps - buffer.len()
+        } else {
+            (batch_steps - buffer.len()).saturating_sub(crew.outstanding(first_version))
+        };
+        if (lost_actor || stalled) && need > 0 {
             progress.policy_version += 1;
             if lost_actor {
                 progress.shares_reassigned += 1;
@@ -101,8 +114,7 @@ pub fn collect(
                 "learner: asking the actors for the missing {need} steps (version {})",
                 progress.policy_version
             );
-            publish(progress.policy_version, need, crew.live())?;
-            crew.assign(progress.policy_version, steps_per_actor(need, crew.live()));
+            publish(progress.policy_version, need, crew)?;
             last_progress = Instant::now();
         }
         let Some(chunk) = ports
@@ -146,6 +158,7 @@ pub fn collect(
             }
         }
     }
+    crew.note_losses(ports);
     Ok(Collected::Batch)
 }
 

@@ -8,13 +8,22 @@
 use crate::deadline::{Beat, Origin, ProgressJudge, Timing};
 use crate::supervisor::{ActorEvent, Supervisor};
 use crate::train_state::Progress;
-use common::transport::{LearnerPorts, cleanup_dead_nodes};
+use common::transport::{LearnerPorts, LossKind, cleanup_dead_nodes};
 use std::time::{Duration, Instant};
 
 pub struct Crew {
     sup: Supervisor,
     judge: ProgressJudge,
     run: String,
+    /// Chunks and heartbeats lost in transit since [`Crew::take_losses`] was last called.
+    losses: MessageLosses,
+}
+
+/// Messages that never reached the learner (see `transport::SeqGaps`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MessageLosses {
+    pub chunks: u64,
+    pub heartbeats: u64,
 }
 
 impl Crew {
@@ -23,7 +32,37 @@ impl Crew {
             sup,
             judge: ProgressJudge::new(timing),
             run: run.to_string(),
+            losses: MessageLosses::default(),
         }
+    }
+
+    /// Logs and counts the chunks and heartbeats the ports found missing.
+    pub fn note_losses(&mut self, ports: &LearnerPorts) {
+        for l in ports.take_losses() {
+            let what = match l.kind {
+                LossKind::Chunk => {
+                    self.losses.chunks += l.count;
+                    "chunk"
+                }
+                LossKind::Heartbeat => {
+                    self.losses.heartbeats += l.count;
+                    "heartbeat"
+                }
+            };
+            eprintln!(
+                "learner: {} {what}(s) of actor {} (pid {}) never arrived (sequence numbers {}..{}): a queue overflowed",
+                l.count,
+                l.actor_id,
+                l.pid,
+                l.first_seq,
+                l.first_seq + l.count - 1
+            );
+        }
+    }
+
+    /// The losses counted since the last call.
+    pub fn take_losses(&mut self) -> MessageLosses {
+        std::mem::take(&mut self.losses)
     }
 
     /// Starts every child that is not running.
@@ -47,9 +86,16 @@ impl Crew {
         self.judge.live()
     }
 
-    /// Weights `version` asking each actor for `steps` steps were published.
-    pub fn assign(&mut self, version: u64, steps: usize) {
-        self.judge.assign(version, steps, Instant::now());
+    /// Who collects `need` steps of `version`, in shares of at least `min_share` (see
+    /// [`ProgressJudge::plan_shares`]): the `(pid, steps)` table to publish, already assigned.
+    pub fn plan(&mut self, version: u64, need: usize, min_share: usize) -> Vec<(u32, usize)> {
+        self.judge
+            .plan_shares(version, need, min_share, Instant::now())
+    }
+
+    /// Steps asked of the actors counted on, of versions `from` and later, not yet delivered.
+    pub fn outstanding(&self, from: u64) -> usize {
+        self.judge.outstanding(from)
     }
 
     /// True when a chunk of `version` from process `pid` must be dropped as stale: that
@@ -72,17 +118,22 @@ impl Crew {
             match &e {
                 ActorEvent::Died { pid, .. } => {
                     self.judge.child_exited(*pid);
+                    ports.forget_process(*pid);
                     progress.actor_restarts += 1;
                     exited = true;
                 }
-                ActorEvent::Reaped { .. } => exited = true,
+                ActorEvent::Reaped { pid, .. } => {
+                    ports.forget_process(*pid);
+                    exited = true
+                }
                 _ => {}
             }
             self.note(&e, now);
         }
-        let judge = &mut self.judge;
+        let (judge, sup) = (&mut self.judge, &mut self.sup);
         ports
             .drain_heartbeats(|hb| match judge.heartbeat(hb.pid, hb.actor_id, now) {
+                Beat::Known => sup.mark_up(hb.pid),
                 Beat::Joined => eprintln!(
                     "learner: actor {} (pid {}, started by hand) joined",
                     hb.actor_id, hb.pid
@@ -91,9 +142,10 @@ impl Crew {
                     "learner: actor {} (pid {}, started by hand) is back; its chunks of the versions before its loss stay void",
                     hb.actor_id, hb.pid
                 ),
-                Beat::Known | Beat::Ignored => {}
+                Beat::Ignored => {}
             })
             .map_err(|e| e.to_string())?;
+        self.note_losses(ports);
         let lost = self.judge.check(now, progress.policy_version);
         for l in &lost {
             progress.actors_lost += 1;
@@ -165,5 +217,14 @@ fn log_event(e: &ActorEvent) {
         ActorEvent::Reaped { id, pid, status } => {
             eprintln!("learner: hung actor {id} (pid {pid}) is gone ({status})")
         }
+        ActorEvent::StartFailed {
+            id,
+            cause,
+            failures,
+            retry_in,
+        } => eprintln!(
+            "learner: starting actor {id} failed ({failures} in a row): {cause}; next start in {:.1} s",
+            retry_in.as_secs_f64()
+        ),
     }
 }

@@ -143,6 +143,21 @@ struct Tracked {
     /// Steps per second, smoothed over the shares it delivered.
     speed: Option<f64>,
     share: Option<Share>,
+    /// When it was last given a share by [`ProgressJudge::plan_shares`] (ordinal), so the
+    /// shares go round.
+    last_turn: u64,
+}
+
+/// `need` steps split into shares of at least `min_share` steps (one share when `need` is
+/// smaller) over at most `actors` actors, as evenly as whole steps allow: the first
+/// `need % k` of the `k` shares get one step more.
+pub fn split_shares(need: usize, actors: usize, min_share: usize) -> Vec<usize> {
+    if need == 0 || actors == 0 {
+        return Vec::new();
+    }
+    let k = (need / min_share.max(1)).clamp(1, actors);
+    let (base, extra) = (need / k, need % k);
+    (0..k).map(|i| base + usize::from(i < extra)).collect()
 }
 
 /// Every actor of the run and the judgement of its progress.
@@ -153,6 +168,7 @@ pub struct ProgressJudge {
     /// pid → (origin, newest void version) of every actor judged lost.
     lost: HashMap<u32, (Origin, u64)>,
     last_check: Option<Instant>,
+    turns: u64,
 }
 
 /// Weight of a new speed sample in the running estimate.
@@ -165,6 +181,7 @@ impl ProgressJudge {
             actors: HashMap::new(),
             lost: HashMap::new(),
             last_check: None,
+            turns: 0,
         }
     }
 
@@ -188,6 +205,7 @@ impl ProgressJudge {
                 beats: 0,
                 speed: None,
                 share: None,
+                last_turn: 0,
             },
         );
     }
@@ -199,9 +217,17 @@ impl ProgressJudge {
 
     /// A heartbeat of actor `id`, process `pid`.
     pub fn heartbeat(&mut self, pid: u32, id: u32, now: Instant) -> Beat {
+        let unmeasured = self.timing.unmeasured_allowance;
         if let Some(a) = self.actors.get_mut(&pid) {
             a.last_beat = now;
             a.beats += 1;
+            if a.beats == 1
+                && let Some(sh) = a.share.as_mut()
+            {
+                // a share asked of a child that was still starting: its clock starts now
+                sh.since = now;
+                sh.deadline = now + unmeasured;
+            }
             return Beat::Known;
         }
         let back = match self.lost.get(&pid) {
@@ -218,6 +244,7 @@ impl ProgressJudge {
                 beats: 1,
                 speed: None,
                 share: None,
+                last_turn: 0,
             },
         );
         if back { Beat::Back } else { Beat::Joined }
@@ -235,11 +262,54 @@ impl ProgressJudge {
     /// Weights of `version` were published asking every actor for `steps` steps. An
     /// actor still working on an earlier share gets this one's allowance on top.
     pub fn assign(&mut self, version: u64, steps: usize, now: Instant) {
-        let pids: Vec<u32> = self.actors.keys().copied().collect();
-        for pid in pids {
-            let speed = self.actors[&pid].speed;
+        let mut plan: Vec<(u32, usize)> = self.actors.keys().map(|&pid| (pid, steps)).collect();
+        plan.sort_unstable();
+        self.assign_shares(version, &plan, now);
+    }
+
+    /// Chooses who collects `need` steps of `version`: [`split_shares`] into shares of at
+    /// least `min_share`, given to the actors that have waited longest for a turn among those
+    /// that have reported (sent a heartbeat; those still starting only when none has); then
+    /// asks them as [`ProgressJudge::assign_shares`] does. Returns the `(pid, steps)` table to publish.
+    pub fn plan_shares(
+        &mut self,
+        version: u64,
+        need: usize,
+        min_share: usize,
+        now: Instant,
+    ) -> Vec<(u32, usize)> {
+        // actors still starting only when none has reported: a share waits for its actor
+        let any_reported = self.actors.values().any(|a| a.beats > 0);
+        let mut order: Vec<(u64, u32)> = self
+            .actors
+            .iter()
+            .filter(|(_, a)| a.beats > 0 || !any_reported)
+            .map(|(&pid, a)| (a.last_turn, pid))
+            .collect();
+        order.sort_unstable();
+        let shares = split_shares(need, order.len(), min_share);
+        let plan: Vec<(u32, usize)> = order
+            .iter()
+            .zip(&shares)
+            .map(|(&(_, pid), &steps)| (pid, steps))
+            .collect();
+        self.assign_shares(version, &plan, now);
+        plan
+    }
+
+    /// Weights of `version` were published asking each listed actor for its steps (the
+    /// others are asked for nothing). An actor still working on an earlier share gets this
+    /// one's allowance on top.
+    pub fn assign_shares(&mut self, version: u64, plan: &[(u32, usize)], now: Instant) {
+        for &(pid, steps) in plan {
+            let Some(speed) = self.actors.get(&pid).map(|a| a.speed) else {
+                continue;
+            };
             let allow = self.allowance(speed, steps);
+            self.turns += 1;
+            let turn = self.turns;
             let a = self.actors.get_mut(&pid).expect("tracked");
+            a.last_turn = turn;
             a.share = Some(match a.share.take() {
                 Some(old) => Share {
                     version,
@@ -257,6 +327,21 @@ impl ProgressJudge {
                 },
             });
         }
+    }
+
+    /// Steps asked of the actors counted on, of versions `from` and later, not yet delivered.
+    pub fn outstanding(&self, from: u64) -> usize {
+        self.actors
+            .values()
+            .filter_map(|a| a.share.as_ref())
+            .filter(|sh| sh.version >= from)
+            .map(|sh| sh.steps)
+            .sum()
+    }
+
+    /// True once the actor `pid` has sent a heartbeat.
+    pub fn has_reported(&self, pid: u32) -> bool {
+        self.actors.get(&pid).is_some_and(|a| a.beats > 0)
     }
 
     /// A valid chunk of `version` and `steps` steps arrived from `pid`. A chunk of the
@@ -378,6 +463,84 @@ mod tests {
             lost.extend(j.check(t, 1));
         }
         lost
+    }
+
+    #[test]
+    fn shares_are_split_evenly_with_a_minimum_size() {
+        assert_eq!(split_shares(800, 2, 32), vec![400, 400]);
+        assert_eq!(split_shares(800, 3, 32), vec![267, 267, 266]);
+        // many actors: no share below the minimum, the batch exactly
+        let s = split_shares(800, 256, 32);
+        assert_eq!((s.len(), s.iter().sum::<usize>()), (25, 800));
+        assert!(s.iter().all(|&x| x == 32));
+        let s = split_shares(800, 64, 50);
+        assert_eq!((s.len(), s.iter().sum::<usize>()), (16, 800));
+        // less than a minimum share: one actor takes it all
+        assert_eq!(split_shares(20, 64, 32), vec![20]);
+        assert_eq!(split_shares(801, 256, 32), {
+            let mut v = vec![33];
+            v.extend(vec![32; 24]);
+            v
+        });
+        assert!(split_shares(0, 4, 32).is_empty() && split_shares(5, 0, 32).is_empty());
+    }
+
+    #[test]
+    fn planned_shares_go_round_reported_actors_first_and_a_late_start_is_not_charged() {
+        let (mut j, t0) = judge();
+        for pid in 10..16 {
+            j.child_started(pid, pid - 10, t0);
+        }
+        for pid in [12, 13, 14, 15] {
+            j.heartbeat(pid, pid - 10, t0);
+        }
+        // 6 shares of 100 for 6 actors, 2 still starting: only the four that reported
+        let mut other = ProgressJudge::new(j.timing);
+        for pid in 10..16 {
+            other.child_started(pid, pid - 10, t0);
+        }
+        assert_eq!(
+            other.plan_shares(1, 600, 100, t0).len(),
+            6,
+            "none reported: all"
+        );
+        for pid in [12, 13, 14, 15] {
+            other.heartbeat(pid, pid - 10, t0);
+        }
+        assert_eq!(
+            other.plan_shares(2, 600, 100, t0),
+            vec![(12, 150), (13, 150), (14, 150), (15, 150)]
+        );
+        let p1 = j.plan_shares(1, 400, 100, t0);
+        assert_eq!(p1, vec![(12, 100), (13, 100), (14, 100), (15, 100)]);
+        assert_eq!(j.outstanding(1), 400);
+        for (pid, steps) in &p1 {
+            j.chunk(*pid, 1, *steps, t0 + ms(100));
+        }
+        assert_eq!(j.outstanding(1), 0);
+        // once the two that were starting report, they have waited longest: they are next
+        j.heartbeat(10, 0, t0 + ms(200));
+        j.heartbeat(11, 1, t0 + ms(200));
+        let p2 = j.plan_shares(2, 200, 100, t0 + ms(200));
+        assert_eq!(p2, vec![(10, 100), (11, 100)]);
+        let p3 = j.plan_shares(3, 200, 100, t0 + ms(200));
+        assert_eq!(p3, vec![(12, 100), (13, 100)]);
+        assert_eq!(j.outstanding(2), 400);
+        assert_eq!(j.outstanding(3), 200);
+
+        // a share given to a child that has not reported yet: its clock starts at its
+        // first heartbeat, so a slow start does not make it miss the deadline
+        let (mut j, t0) = judge();
+        j.child_started(20, 0, t0);
+        assert_eq!(j.plan_shares(1, 100, 32, t0), vec![(20, 100)]);
+        assert!(!j.has_reported(20));
+        let t1 = t0 + ms(15_000);
+        j.heartbeat(20, 0, t1);
+        assert!(j.has_reported(20));
+        let lost = beat_along(&mut j, &[20], t1, 29_000);
+        assert!(lost.is_empty(), "{lost:?}");
+        let lost = beat_along(&mut j, &[20], t1 + ms(29_000), 2_000);
+        assert_eq!(lost.len(), 1, "lost 30 s after its first heartbeat");
     }
 
     #[test]

@@ -66,6 +66,9 @@ pub fn metrics_row(
         logp_gap: stats.behaviour_logp_gap,
         collect_s: t.collect_s,
         update_s: t.update_s,
+        // filled in by the loop from the crew's count
+        chunks_lost: 0,
+        heartbeats_lost: 0,
     }
 }
 

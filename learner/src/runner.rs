@@ -17,7 +17,7 @@ use crate::supervisor::{Supervisor, actor_binary};
 use crate::train_state::{save, start};
 use common::config::{Config, run_config_path};
 use common::msg::{ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, WeightsLayout};
-use common::transport::{LearnerPorts, cleanup_dead_nodes};
+use common::transport::{Capacity, LearnerPorts, cleanup_dead_nodes};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -37,7 +37,8 @@ pub struct TrainArgs {
     #[arg(long, required_unless_present = "resume")]
     pub config: Option<PathBuf>,
     /// Actor processes to start and supervise (default: the number of cores; 0: only
-    /// actors started by hand with `actor run`).
+    /// actors started by hand with `actor run`; at most 256). The run's shared-memory services
+    /// are sized for them and 16 more started by hand.
     #[arg(long)]
     pub actors: Option<usize>,
     /// Total iterations of the run (default: the config's trpo.iterations).
@@ -59,7 +60,17 @@ pub struct TrainArgs {
     /// deadline for its share of a batch (see `deadline`).
     #[arg(long, default_value_t = HEARTBEAT_TIMEOUT.as_secs_f64())]
     pub actor_timeout: f64,
+    /// Smallest share of a batch asked of one actor: with more actors than
+    /// batch_steps / min_share, each batch goes to that many of them, in turns.
+    #[arg(long, default_value_t = MIN_SHARE)]
+    pub min_share: usize,
+    /// The actor executable (default: $GO1TRPO_ACTOR_BIN, or `actor` next to this one).
+    #[arg(long)]
+    pub actor_bin: Option<PathBuf>,
 }
+
+/// Default of `--min-share`.
+pub const MIN_SHARE: usize = 32;
 
 /// The run's JSON summary (last line printed).
 #[derive(Debug, Serialize)]
@@ -108,9 +119,14 @@ pub fn run_name(run_dir: &Path) -> String {
     format!("{base}-{:08x}", h as u32)
 }
 
-/// The learner's iceoryx2 ports of run `run`, sized for `cfg` and a policy of
-/// `n_params` parameters.
-pub fn open_ports(run: &str, cfg: &Config, n_params: usize) -> Result<LearnerPorts, String> {
+/// The learner's iceoryx2 ports of run `run`, sized for `cfg`, a policy of `n_params`
+/// parameters and the actors of `cap`.
+pub fn open_ports(
+    run: &str,
+    cfg: &Config,
+    n_params: usize,
+    cap: Capacity,
+) -> Result<LearnerPorts, String> {
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
     LearnerPorts::open(
         run,
@@ -123,6 +139,7 @@ pub fn open_ports(run: &str, cfg: &Config, n_params: usize) -> Result<LearnerPor
             obs_dim,
             act_dim,
         },
+        cap,
     )
     .map_err(|e| e.to_string())
 }
@@ -177,7 +194,12 @@ impl Session {
         if cleaned > 0 {
             eprintln!("learner: removed stale shared-memory resources of {cleaned} dead node(s)");
         }
-        let ports = open_ports(&run, cfg, learner.policy.num_params())?;
+        let ports = open_ports(
+            &run,
+            cfg,
+            learner.policy.num_params(),
+            Capacity::for_children(actors)?,
+        )?;
         let mut metrics = MetricsWriter::open(
             &run_dir.join("metrics.csv"),
             args.resume.then_some(progress.iteration),
@@ -188,8 +210,12 @@ impl Session {
         )?;
 
         // ---- actors ----
+        let bin = match &args.actor_bin {
+            Some(b) => b.clone(),
+            None => actor_binary()?,
+        };
         let sup = Supervisor::new(
-            actor_binary()?,
+            bin,
             &run,
             &run_cfg,
             &run_dir.join("logs"),
@@ -231,23 +257,28 @@ impl Session {
 
 /// Run a training. `term` is set by SIGINT/SIGTERM.
 pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String> {
-    let ckpt_path = args.run_dir.join("checkpoint.ckpt");
-    // config and state: fresh or resumed; refuse before touching anything
-    let (cfg, mut learner, mut progress) =
-        start(&ckpt_path, args.resume, args.config.as_deref(), args.seed)?;
-    let total_iterations = args.iterations.unwrap_or(cfg.trpo.iterations) as u64;
-    if !(args.actor_timeout.is_finite() && args.actor_timeout > 0.0) {
-        return Err(format!(
-            "--actor-timeout must be a positive number of seconds, got {}",
-            args.actor_timeout
-        ));
-    }
     // 0 actors: the learner waits for actors started by hand
     let actors = args.actors.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1)
     });
+    // too many actors: refused before anything is read, locked or started
+    Capacity::for_children(actors)?;
+    let ckpt_path = args.run_dir.join("checkpoint.ckpt");
+    // config and state: fresh or resumed; refuse before touching anything
+    let (cfg, mut learner, mut progress) =
+        start(&ckpt_path, args.resume, args.config.as_deref(), args.seed)?;
+    let total_iterations = args.iterations.unwrap_or(cfg.trpo.iterations) as u64;
+    if args.min_share == 0 {
+        return Err("--min-share must be at least 1".into());
+    }
+    if !(args.actor_timeout.is_finite() && args.actor_timeout > 0.0) {
+        return Err(format!(
+            "--actor-timeout must be a positive number of seconds, got {}",
+            args.actor_timeout
+        ));
+    }
     let mut session = Session::open(args, &cfg, &learner, &progress, actors)?;
     let run = session.run.clone();
     eprintln!(
@@ -281,6 +312,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             &mut progress,
             &mut buffer,
             &term,
+            args.min_share,
         )?;
         if got == Collected::Interrupted {
             interrupted = true;
@@ -302,7 +334,10 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             update_s,
             steps_per_sec: buffer.len() as f64 / iter_start.elapsed().as_secs_f64(),
         };
-        let row = metrics_row(&progress, &buffer, &stats, &timings);
+        let mut row = metrics_row(&progress, &buffer, &stats, &timings);
+        let losses = crew.take_losses();
+        row.chunks_lost = losses.chunks;
+        row.heartbeats_lost = losses.heartbeats;
         if first_return.is_none() {
             first_return = row.mean_return;
         }

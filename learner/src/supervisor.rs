@@ -1,6 +1,11 @@
 //! Starts and supervises the actor processes of a run: a child that exits for any
 //! reason (kill -9, panic, diverging simulation) is noticed at the next poll and
-//! replaced by a fresh actor with the same id and a new seed. A child the learner judged
+//! replaced by a fresh actor with the same id and a new seed. Children are started a few at
+//! a time ([`Supervisor::new`]'s `max_starting`: a child counts as starting until its first
+//! heartbeat), so that hundreds of actors on few cores do not all load the simulator at once.
+//! A start that fails (the binary cannot be run, or the child exits before its first
+//! heartbeat) is retried after a back-off ([`StartBackoff`]); [`MAX_START_FAILURES`]
+//! consecutive failures end the run with the cause instead of a restart loop. A child the learner judged
 //! hung ([`Supervisor::kill_hung`]) is replaced at once and killed: SIGTERM, then SIGKILL
 //! after [`KILL_GRACE`] (a stopped process only dies of the latter). Children get SIGTERM
 //! when the learner dies (`PR_SET_PDEATHSIG`), so a killed learner leaves no orphans that
@@ -10,7 +15,7 @@ use nix::sys::prctl::set_pdeathsig;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::{Pid, getppid};
 use std::fs::OpenOptions;
-use std::os::unix::process::CommandExt;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -39,6 +44,88 @@ pub enum ActorEvent {
         pid: u32,
         status: String,
     },
+    /// A start failed; the next is tried after `retry_in`.
+    StartFailed {
+        id: u32,
+        cause: String,
+        failures: u32,
+        retry_in: Duration,
+    },
+}
+
+/// Consecutive failed starts after which the run ends.
+pub const MAX_START_FAILURES: u32 = 5;
+
+/// The back-off between failed actor starts: `first` after the first failure, doubling
+/// up to `cap`; `max_failures` consecutive failures are an error naming the last cause.
+/// A child that reports (its first heartbeat) ends the run of failures.
+#[derive(Debug, Clone)]
+pub struct StartBackoff {
+    first: Duration,
+    cap: Duration,
+    max_failures: u32,
+    failures: u32,
+    not_before: Option<Instant>,
+}
+
+impl Default for StartBackoff {
+    /// 0.1 s, doubling, capped at 2 s, [`MAX_START_FAILURES`] failures.
+    fn default() -> Self {
+        Self::new(
+            Duration::from_millis(100),
+            Duration::from_secs(2),
+            MAX_START_FAILURES,
+        )
+    }
+}
+
+impl StartBackoff {
+    pub fn new(first: Duration, cap: Duration, max_failures: u32) -> Self {
+        Self {
+            first,
+            cap,
+            max_failures,
+            failures: 0,
+            not_before: None,
+        }
+    }
+
+    /// The wait after the `n`-th consecutive failure (n ≥ 1).
+    pub fn delay(&self, n: u32) -> Duration {
+        let doublings = n.saturating_sub(1).min(31);
+        self.first.saturating_mul(1 << doublings).min(self.cap)
+    }
+
+    /// Consecutive failures so far.
+    pub fn failures(&self) -> u32 {
+        self.failures
+    }
+
+    /// True when a start may be tried at `now`.
+    pub fn ready(&self, now: Instant) -> bool {
+        self.not_before.is_none_or(|t| now >= t)
+    }
+
+    /// A start failed at `now` because of `cause`: the wait before the next try, or, at the
+    /// `max_failures`-th consecutive failure, the error that ends the run.
+    pub fn failed(&mut self, now: Instant, cause: &str) -> Result<Duration, String> {
+        self.failures += 1;
+        if self.failures >= self.max_failures {
+            return Err(format!(
+                "cannot start actors: {} consecutive starts failed; the last: {cause}",
+                self.failures
+            ));
+        }
+        let d = self.delay(self.failures);
+        self.not_before = Some(now + d);
+        Ok(d)
+    }
+
+    /// A started actor reported: failures are no longer consecutive.
+    pub fn succeeded(&mut self) {
+        self.failures = 0;
+        self.not_before = None;
+    }
 }
 
 /// Time between SIGTERM and SIGKILL for a hung child.
@@ -56,6 +143,8 @@ struct Slot {
     id: u32,
     child: Option<Child>,
     seed: u64,
+    /// The child has sent its first heartbeat.
+    up: bool,
 }
 
 /// The actor children of one learner.
@@ -68,6 +157,9 @@ pub struct Supervisor {
     dying: Vec<Dying>,
     next_seed: u64,
     restarts: u64,
+    backoff: StartBackoff,
+    max_starting: usize,
+    subcommand: &'static str,
 }
 
 /// The `actor` binary: `GO1TRPO_ACTOR_BIN`, or next to the running executable.
@@ -90,7 +182,8 @@ pub fn actor_binary() -> Result<PathBuf, String> {
 
 impl Supervisor {
     /// `seed_base` seeds the first actors; every start takes the next seed, so a
-    /// replacement never repeats the trajectory of the actor it replaces.
+    /// replacement never repeats the trajectory of the actor it replaces. At most
+    /// [`Supervisor::max_starting`] children start at once (default: 2 per core, at least 4).
     pub fn new(
         actor_bin: PathBuf,
         run: &str,
@@ -109,12 +202,50 @@ impl Supervisor {
                     id,
                     child: None,
                     seed: 0,
+                    up: false,
                 })
                 .collect(),
             dying: Vec::new(),
             next_seed: seed_base,
             restarts: 0,
+            backoff: StartBackoff::default(),
+            max_starting: std::thread::available_parallelism()
+                .map_or(4, |n| 2 * n.get())
+                .max(4),
+            subcommand: "run",
         }
+    }
+
+    /// The `actor` subcommand the children run (default `run`; `synth` for the synthetic
+    /// sender of `learner bench-ingest`).
+    pub fn subcommand(mut self, sub: &'static str) -> Self {
+        self.subcommand = sub;
+        self
+    }
+
+    /// Children that may be starting (not yet reported) at once.
+    pub fn max_starting(mut self, n: usize) -> Self {
+        self.max_starting = n.max(1);
+        self
+    }
+
+    /// The child `pid` sent a heartbeat: it is up (ends a run of failed starts).
+    pub fn mark_up(&mut self, pid: u32) {
+        if let Some(s) = self
+            .slots
+            .iter_mut()
+            .find(|s| !s.up && s.child.as_ref().is_some_and(|c| c.id() == pid))
+        {
+            s.up = true;
+            self.backoff.succeeded();
+        }
+    }
+
+    fn starting(&self) -> usize {
+        self.slots
+            .iter()
+            .filter(|s| s.child.is_some() && !s.up)
+            .count()
     }
 
     /// Replacement starts so far (not counting the first start of each slot).
@@ -167,7 +298,7 @@ impl Supervisor {
             });
         }
         let child = cmd
-            .arg("run")
+            .arg(self.subcommand)
             .args(["--run", &self.run])
             .args(["--id", &id.to_string()])
             .args(["--seed", &seed.to_string()])
@@ -181,18 +312,56 @@ impl Supervisor {
         let pid = child.id();
         self.slots[idx].child = Some(child);
         self.slots[idx].seed = seed;
+        self.slots[idx].up = false;
         Ok(ActorEvent::Started { id, pid, seed })
     }
 
-    /// Start every slot that has no running child.
+    /// Start slots that have no running child, as many as [`Supervisor::max_starting`] and
+    /// the back-off allow. A failed start is an [`ActorEvent::StartFailed`]; the
+    /// [`MAX_START_FAILURES`]-th in a row is the error.
     pub fn start_missing(&mut self) -> Result<Vec<ActorEvent>, String> {
         let mut ev = Vec::new();
+        let now = Instant::now();
+        let mut room = self.max_starting.saturating_sub(self.starting());
         for i in 0..self.slots.len() {
-            if self.slots[i].child.is_none() {
-                ev.push(self.spawn(i)?);
+            if room == 0 || !self.backoff.ready(now) {
+                break;
+            }
+            if self.slots[i].child.is_some() {
+                continue;
+            }
+            match self.spawn(i) {
+                Ok(e) => {
+                    ev.push(e);
+                    room -= 1;
+                }
+                Err(cause) => ev.push(self.start_failed(i, now, cause)?),
             }
         }
         Ok(ev)
+    }
+
+    fn start_failed(
+        &mut self,
+        i: usize,
+        now: Instant,
+        cause: String,
+    ) -> Result<ActorEvent, String> {
+        let retry_in = self.backoff.failed(now, &cause)?;
+        Ok(ActorEvent::StartFailed {
+            id: self.slots[i].id,
+            cause,
+            failures: self.backoff.failures(),
+            retry_in,
+        })
+    }
+
+    /// The last line of actor `id`'s log file (its stderr), if any.
+    fn last_log_line(&self, id: u32) -> Option<String> {
+        let path = self.log_dir.join(format!("actor-{id}.log"));
+        let text = std::fs::read_to_string(&path).ok()?;
+        let line = text.lines().rev().find(|l| !l.trim().is_empty())?;
+        Some(format!("{}: {line}", path.display()))
     }
 
     /// Replace the hung child `pid` at once and start killing it: SIGTERM now, SIGKILL
@@ -217,7 +386,9 @@ impl Supervisor {
             sigkilled: false,
         });
         self.restarts += 1;
-        Ok(vec![ActorEvent::Killing { id, pid }, self.spawn(i)?])
+        let mut ev = vec![ActorEvent::Killing { id, pid }];
+        ev.extend(self.start_missing()?);
+        Ok(ev)
     }
 
     /// Children being killed that have not exited yet.
@@ -225,8 +396,8 @@ impl Supervisor {
         self.dying.len()
     }
 
-    /// Reap children that exited and start their replacements; SIGKILL hung children
-    /// whose grace has passed. Never blocks.
+    /// Reap children that exited and start their replacements (and children not yet
+    /// started); SIGKILL hung children whose grace has passed. Never blocks.
     pub fn poll(&mut self) -> Result<Vec<ActorEvent>, String> {
         let mut ev = Vec::new();
         let mut k = 0;
@@ -259,18 +430,31 @@ impl Supervisor {
                 Ok(None) => {}
                 Ok(Some(status)) => {
                     let pid = child.id();
+                    let id = self.slots[i].id;
                     self.slots[i].child = None;
                     ev.push(ActorEvent::Died {
-                        id: self.slots[i].id,
+                        id,
                         pid,
                         status: status.to_string(),
                     });
                     self.restarts += 1;
-                    ev.push(self.spawn(i)?);
+                    // killed from outside (an operator, a test) is no failure to start
+                    let killed = matches!(status.signal(), Some(9 | 15));
+                    if !self.slots[i].up && !killed {
+                        let log = self
+                            .last_log_line(id)
+                            .map_or_else(String::new, |l| format!("; {l}"));
+                        let cause = format!(
+                            "{} (actor {id}, pid {pid}) exited before its first heartbeat ({status}){log}",
+                            self.actor_bin.display()
+                        );
+                        ev.push(self.start_failed(i, Instant::now(), cause)?);
+                    }
                 }
                 Err(e) => return Err(format!("cannot query actor {}: {e}", self.slots[i].id)),
             }
         }
+        ev.extend(self.start_missing()?);
         Ok(ev)
     }
 
@@ -320,5 +504,106 @@ impl Supervisor {
 impl Drop for Supervisor {
     fn drop(&mut self) {
         let _ = self.stop_all(Duration::from_secs(2));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_back_off_doubles_is_capped_and_gives_up_after_the_fifth_failure() {
+        let mut b = StartBackoff::default();
+        let ms = |n| Duration::from_millis(n);
+        assert_eq!(
+            (1..=7).map(|n| b.delay(n)).collect::<Vec<_>>(),
+            [
+                ms(100),
+                ms(200),
+                ms(400),
+                ms(800),
+                ms(1600),
+                ms(2000),
+                ms(2000)
+            ]
+        );
+        let t0 = Instant::now();
+        assert!(b.ready(t0));
+        assert_eq!(b.failed(t0, "x"), Ok(ms(100)));
+        assert!(!b.ready(t0 + ms(99)) && b.ready(t0 + ms(100)));
+        assert_eq!(b.failed(t0, "x"), Ok(ms(200)));
+        assert!(!b.ready(t0 + ms(199)));
+        // a child that reports ends the run of failures
+        b.succeeded();
+        assert!(b.ready(t0) && b.failures() == 0);
+        for k in 1..MAX_START_FAILURES {
+            assert!(b.failed(t0, "x").is_ok(), "failure {k}");
+        }
+        let e = b
+            .failed(t0, "/x/actor: No such file or directory (os error 2)")
+            .unwrap_err();
+        assert!(
+            e.contains("5 consecutive starts failed") && e.contains("/x/actor: No such file"),
+            "{e}"
+        );
+    }
+
+    fn sup(bin: &str, n: usize, dir: &Path) -> Supervisor {
+        Supervisor::new(bin.into(), "unit", dir, dir, n, 0).max_starting(2)
+    }
+
+    #[test]
+    fn a_binary_that_cannot_start_is_retried_with_back_off_then_an_error() {
+        let dir = std::env::temp_dir().join(format!("go1trpo-sup-{}", std::process::id()));
+        let mut s = sup("/nonexistent/actor", 3, &dir);
+        let t0 = Instant::now();
+        let mut failures = Vec::new();
+        let err = loop {
+            match s.poll() {
+                Ok(ev) => failures.extend(ev.into_iter().filter_map(|e| match e {
+                    ActorEvent::StartFailed { retry_in, .. } => Some(retry_in),
+                    _ => None,
+                })),
+                Err(e) => break e,
+            }
+            assert!(t0.elapsed() < Duration::from_secs(10));
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        // one try per back-off, not one per slot and poll
+        let ms = |n| Duration::from_millis(n);
+        assert_eq!(failures, [ms(100), ms(200), ms(400), ms(800)]);
+        assert!(t0.elapsed() >= ms(1500), "{:?}", t0.elapsed());
+        assert!(
+            err.contains("/nonexistent/actor") && err.contains("No such file or directory"),
+            "{err}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn children_start_a_few_at_a_time_and_an_early_exit_counts_as_a_failed_start() {
+        let dir = std::env::temp_dir().join(format!("go1trpo-sup2-{}", std::process::id()));
+        let mut s = sup("/bin/false", 5, &dir);
+        let ev = s.start_missing().unwrap();
+        let started = ev
+            .iter()
+            .filter(|e| matches!(e, ActorEvent::Started { .. }))
+            .count();
+        assert_eq!(started, 2, "two at a time: {ev:?}");
+        // /bin/false exits at once, before any heartbeat: failed starts, then the error
+        let t0 = Instant::now();
+        let err = loop {
+            match s.poll() {
+                Ok(_) => {}
+                Err(e) => break e,
+            }
+            assert!(t0.elapsed() < Duration::from_secs(10));
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        assert!(
+            err.contains("/bin/false") && err.contains("exited before its first heartbeat"),
+            "{err}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
