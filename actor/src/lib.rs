@@ -1,5 +1,6 @@
 //! The MuJoCo Go1 environment and everything that steps it: the rollout worker, evaluation
-//! and gait metrics, rendering, and the env benchmark.
+//! and gait metrics, rendering, the env benchmark, and the synthetic sender of
+//! `learner bench-ingest`.
 pub mod action;
 pub mod bench;
 pub mod env;
@@ -11,4 +12,5 @@ pub mod observation;
 pub mod pd;
 pub mod render;
 pub mod reward;
+pub mod synthetic;
 pub mod worker;

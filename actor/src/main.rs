@@ -1,7 +1,7 @@
 //! `actor`: the Go1 environment's command line — the rollout worker (`run`), the prior
 //! baseline, evaluation, rendering and the speed benchmark.
 
-use actor::{bench, episodes, eval, render, worker};
+use actor::{bench, episodes, eval, render, synthetic, worker};
 use clap::{Parser, Subcommand};
 use common::config::{ActionMode, Config};
 use std::path::PathBuf;
@@ -50,6 +50,22 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Experiment config; default: the one the learner of this run published.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// A rollout worker that simulates nothing: it answers each weights version with a
+    /// valid ready-made chunk of the steps asked of it (`learner bench-ingest` starts these).
+    Synth {
+        /// Run name.
+        #[arg(long)]
+        run: String,
+        /// Actor id, unique within the run.
+        #[arg(long)]
+        id: u32,
+        /// Ignored (the chunks are the same for every seed); accepted as `run` takes it.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Experiment config (its dimensions and batch size); default: the run's.
         #[arg(long)]
         config: Option<PathBuf>,
     },
@@ -186,6 +202,21 @@ fn run(cli: Cli) -> Result<(), String> {
                 .and_then(|v| v.parse().ok());
             let exit = worker::run_worker(&cfg, &run, id, seed, stop, fail_after)?;
             eprintln!("actor {id}: exiting ({exit:?})");
+        }
+        Cmd::Synth {
+            run,
+            id,
+            seed: _,
+            config,
+        } => {
+            let path = config.unwrap_or_else(|| common::config::run_config_path(&run));
+            let cfg = Config::load(&path).map_err(|e| e.to_string())?;
+            let stop = Arc::new(AtomicBool::new(false));
+            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register(sig, stop.clone()).map_err(|e| e.to_string())?;
+            }
+            let exit = synthetic::run_synthetic(&cfg, &run, id, stop)?;
+            eprintln!("actor {id} (synthetic): exiting ({exit:?})");
         }
         Cmd::Eval {
             checkpoint,

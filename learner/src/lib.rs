@@ -4,6 +4,7 @@
 pub mod adam;
 pub mod algorithm;
 pub mod bench;
+pub mod bench_ingest;
 pub mod bench_rollout;
 pub mod cg;
 pub mod checkpoint_check;

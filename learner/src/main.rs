@@ -21,6 +21,9 @@ enum Command {
     Export(learner::export::ExportArgs),
     /// Rollout throughput of N actor processes against one process without IPC.
     BenchRollout(learner::bench_rollout::BenchRolloutArgs),
+    /// Ingest capacity: env steps/s of validated chunks from N `actor synth` processes,
+    /// which send ready-made chunks without simulating; prints one JSON line.
+    BenchIngest(learner::bench_ingest::BenchIngestArgs),
     /// Draw learning curves (episode return against env steps, mean and min–max over the
     /// seeds of each configuration) from run directories' metrics.csv, as in Fig. 2.
     Plot {
@@ -40,6 +43,7 @@ fn main() {
         Command::Train(args) => train(&args),
         Command::Export(args) => learner::export::run(&args),
         Command::BenchRollout(args) => learner::bench_rollout::run(&args),
+        Command::BenchIngest(args) => learner::bench_ingest::run(&args),
         Command::Plot { runs, out } => {
             common::plot::learning_curves(&out, &common::curves::label_runs(&runs))
                 .map_err(|e| e.to_string())
