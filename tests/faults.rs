@@ -163,8 +163,13 @@ fn a_stopped_actor_started_by_hand_wakes_up_to_find_its_late_chunk_dropped() {
     // it comes back and collects again with fresh weights
     let back = format!("(pid {pid}, started by hand) is back");
     p.until(T, || err().contains(&back));
+    // the iteration that dropped it ends (the row before may show 2 chunks already: the
+    // child's and the lost share asked of it), then one with both actors
+    p.until(T, || last(&run, "stale_chunks_dropped") >= 1);
+    let k = metrics_rows(&run).len();
     p.until(T, || {
-        metrics_rows(&run).last().is_some_and(|r| r[chunks] == "2")
+        let rows = metrics_rows(&run);
+        rows.len() > k && rows.last().is_some_and(|r| r[chunks] == "2")
     });
     let stale = last(&run, "stale_chunks_dropped");
     signal(p.child.id(), Signal::SIGTERM);
@@ -341,5 +346,53 @@ fn crafted_checkpoints_with_a_bad_config_or_wrong_lengths_are_refused() {
             );
             assert!(!e.contains("panicked"), "{tag}: {e}");
         }
+    }
+}
+
+#[test]
+fn an_actor_binary_that_cannot_start_ends_the_run_with_the_cause() {
+    // one that does not exist, and one that exits at once (before its first heartbeat)
+    for (k, (bin, cause)) in [
+        ("/nonexistent/actor", "No such file or directory"),
+        (
+            "/bin/false",
+            "exited before its first heartbeat (exit status: 1)",
+        ),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let (_dir, cfg, run) = fresh_run(&format!("bad-actor-bin-{k}"), 400);
+        let t0 = Instant::now();
+        let mut p = Proc::learner(&[
+            "train",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--actors",
+            "2",
+            "--iterations",
+            "5",
+            "--run-dir",
+            run.to_str().unwrap(),
+            "--actor-bin",
+            bin,
+        ]);
+        let code = p.wait(Duration::from_secs(60));
+        let took = t0.elapsed();
+        let e = p.stderr_text();
+        assert_ne!(code, 0, "{e}");
+        let last = e.lines().last().unwrap_or_default();
+        assert!(
+            last.contains("cannot start actors: 5 consecutive starts failed")
+                && last.contains(bin)
+                && last.contains(cause),
+            "{e}"
+        );
+        // retried after 0.1, 0.2, 0.4 and 0.8 s, not in a loop
+        assert_eq!(e.matches("; next start in").count(), 4, "{e}");
+        assert!(took >= Duration::from_millis(1500), "{took:?}");
+        assert!(took < Duration::from_secs(30), "{took:?}");
+        assert!(metrics_rows(&run).is_empty());
+        assert!(!e.contains("panicked"), "{e}");
     }
 }

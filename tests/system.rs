@@ -375,3 +375,20 @@ fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     assert_on_policy(&run);
 }
+
+#[test]
+fn the_learner_links_no_mujoco() {
+    let out = std::process::Command::new("ldd")
+        .arg(bin("learner"))
+        .output()
+        .expect("ldd");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("libc"), "{text}");
+    assert!(!text.to_lowercase().contains("mujoco"), "{text}");
+    // while the actor does
+    let out = std::process::Command::new("ldd")
+        .arg(bin("actor"))
+        .output()
+        .expect("ldd");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("libmujoco"));
+}
