@@ -695,7 +695,7 @@ impl LearnerPorts {
                 m2[i - l.n_policy_params - l.obs_dim]
             } else {
                 let (pid, steps) = shares[(i - l.len()) / 2];
-                if (i - l.len()) % 2 == 0 {
+                if (i - l.len()).is_multiple_of(2) {
                     pid as f64
                 } else {
                     steps as f64
