@@ -29,6 +29,19 @@ struct Weights {
     norm: RunningNorm,
 }
 
+impl Weights {
+    /// A version this actor was asked nothing of (or cannot use): it only marks the version
+    /// as seen.
+    fn idle(version: u64, cfg: &Config) -> Self {
+        Self {
+            version,
+            steps: 0,
+            params: Vec::new(),
+            norm: RunningNorm::from_config(cfg.obs_dim(), &cfg.obs_norm),
+        }
+    }
+}
+
 /// An episode in progress (it may span several chunks).
 #[derive(Default)]
 struct Episode {
@@ -170,12 +183,7 @@ pub fn run_worker(
         let steps = w.share_of(std::process::id());
         if steps == 0 {
             // not asked for steps of this version: no need to copy the weights
-            weights = Some(Weights {
-                version: w.version(),
-                steps: 0,
-                params: Vec::new(),
-                norm: RunningNorm::from_config(obs_dim, &cfg.obs_norm),
-            });
+            weights = Some(Weights::idle(w.version(), cfg));
             continue;
         }
         if !w.is_consistent()
@@ -186,12 +194,7 @@ pub fn run_worker(
                 "actor {id}: ignoring weights version {} with a layout that does not fit this config",
                 w.version()
             );
-            weights = Some(Weights {
-                version: w.version(),
-                steps: 0,
-                params: Vec::new(),
-                norm: RunningNorm::from_config(obs_dim, &cfg.obs_norm),
-            });
+            weights = Some(Weights::idle(w.version(), cfg));
             continue;
         }
         let cur = Weights {
