@@ -11,7 +11,7 @@ use crate::rollout_buffer::RolloutBuffer;
 use crate::supervisor::{Supervisor, actor_binary};
 use common::config::{Config, workspace_root};
 use common::msg::{ChunkExpect, WEIGHTS_FLAG_STOP, WeightsHeader};
-use common::transport::{Capacity, cleanup_dead_nodes};
+use common::transport::Capacity;
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -70,14 +70,8 @@ pub fn run(args: &BenchIngestArgs) -> Result<(), String> {
         .unwrap_or_else(|| workspace_root().join("configs/residual_trpo.toml"));
     let cfg = Config::load(&cfg_path).map_err(|e| e.to_string())?;
     let learner = crate::algorithm::Learner::new(&cfg);
-    let dir = std::env::temp_dir().join(format!("go1trpo-bench-ingest-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let run_cfg = dir.join("config.toml");
-    std::fs::write(&run_cfg, toml::to_string(&cfg).map_err(|e| e.to_string())?)
-        .map_err(|e| format!("{}: {e}", run_cfg.display()))?;
-    let run = format!("bench-ingest-{}", std::process::id());
-    cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
-    let ports = crate::runner::open_ports(&run, &cfg, learner.policy.num_params(), cap)?;
+    let (dir, run_cfg, run, ports) =
+        crate::runner::scratch_run("bench-ingest", &cfg, learner.policy.num_params(), cap)?;
     let mut sup = Supervisor::new(
         actor_binary()?,
         &run,

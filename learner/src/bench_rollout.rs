@@ -8,7 +8,6 @@ use crate::algorithm::Learner;
 use crate::supervisor::{Supervisor, actor_binary};
 use common::config::Config;
 use common::msg::{ChunkExpect, WEIGHTS_FLAG_STOP, WeightsHeader};
-use common::transport::cleanup_dead_nodes;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -69,15 +68,9 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
     let actor = actor_binary()?;
     let single = single_process(&actor, &args.config, args.seconds)?;
 
-    let dir = std::env::temp_dir().join(format!("go1trpo-bench-rollout-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let cfg_path = dir.join("config.toml");
-    std::fs::write(&cfg_path, toml::to_string(&cfg).map_err(|e| e.to_string())?)
-        .map_err(|e| format!("{}: {e}", cfg_path.display()))?;
-    let run = format!("bench-rollout-{}", std::process::id());
-    cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
+    let (dir, cfg_path, run, ports) =
+        crate::runner::scratch_run("bench-rollout", &cfg, learner.policy.num_params(), cap)?;
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
-    let ports = crate::runner::open_ports(&run, &cfg, learner.policy.num_params(), cap)?;
     let mut sup = Supervisor::new(actor, &run, &cfg_path, &dir.join("logs"), args.actors, 100);
     sup.start_missing()?;
     let norm = &learner.state.obs_norm;

@@ -121,6 +121,27 @@ pub fn run_name(run_dir: &Path) -> String {
     format!("{base}-{:08x}", h as u32)
 }
 
+/// A throw-away run for the benchmarks: a temporary directory `go1trpo-<tag>-<pid>` holding
+/// `cfg` as config.toml, the run name `<tag>-<pid>` with dead nodes of it cleaned up, and
+/// its learner ports. Returns (directory, config path, run name, ports).
+pub fn scratch_run(
+    tag: &str,
+    cfg: &Config,
+    n_params: usize,
+    cap: Capacity,
+) -> Result<(PathBuf, PathBuf, String, LearnerPorts), String> {
+    let pid = std::process::id();
+    let dir = std::env::temp_dir().join(format!("go1trpo-{tag}-{pid}"));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let cfg_path = dir.join("config.toml");
+    std::fs::write(&cfg_path, toml::to_string(cfg).map_err(|e| e.to_string())?)
+        .map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+    let run = format!("{tag}-{pid}");
+    cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
+    let ports = open_ports(&run, cfg, n_params, cap)?;
+    Ok((dir, cfg_path, run, ports))
+}
+
 /// The learner's iceoryx2 ports of run `run`, sized for `cfg`, a policy of `n_params`
 /// parameters and the actors of `cap`.
 pub fn open_ports(
