@@ -14,8 +14,9 @@
 use crate::adam::Adam;
 use crate::gae::{Transitions, gae, normalize_advantages};
 use crate::rollout_buffer::RolloutBuffer;
+use crate::shards::Pool;
 use crate::surrogate::{PolicyBatch, log_probs};
-use crate::trpo::{TrpoStats, trpo_step};
+use crate::trpo::{TrpoStats, trpo_step_in};
 use crate::value_fit::{ValueFitStats, fit_value_from};
 use common::config::{Config, NetInit, NormUpdate, TrpoConfig, ValueConfig};
 use common::gaussian::GaussianPolicy;
@@ -139,7 +140,20 @@ pub struct Learner {
     pub value_cfg: ValueConfig,
     /// When the actors' normalizer statistics changed during collection (`obs_norm.update`).
     pub norm_update: NormUpdate,
+    /// The TRPO step's threads (`shards`; the value fit has one more of its own). Not part
+    /// of the state: a run is deterministic for a seed and this thread count.
+    pub trpo_pool: Pool,
     pub state: LearnerState,
+}
+
+/// Default TRPO-step pool for `learner train`: every core but the one the value fit takes
+/// (on 2 cores: one thread for each, the split of earlier versions).
+pub fn default_trpo_threads() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .saturating_sub(1)
+        .max(1)
 }
 
 impl Learner {
@@ -172,6 +186,7 @@ impl Learner {
             trpo: cfg.trpo.clone(),
             value_cfg: cfg.value.clone(),
             norm_update: cfg.obs_norm.update,
+            trpo_pool: Pool::single(),
             state,
         }
     }
@@ -307,6 +322,7 @@ impl Learner {
             batch,
             &g.advantages,
             &mut tape,
+            &self.trpo_pool,
         );
         st.iteration += 1;
         let stats = UpdateStats {
@@ -382,6 +398,7 @@ fn policy_step(
     batch: &Batch,
     advantages: &[f64],
     tape: &mut Tape,
+    pool: &Pool,
 ) -> (TrpoStats, f64) {
     let (net, log_std) = policy.split(params);
     let mean = policy.mlp().forward(net, batch.obs.as_ref(), tape);
@@ -398,7 +415,7 @@ fn policy_step(
         old_logp: &old_logp,
         advantages,
     };
-    (trpo_step(policy, params, &pb, cfg), gap)
+    (trpo_step_in(pool, policy, params, &pb, cfg), gap)
 }
 
 /// 1 − Var(y − ŷ) / Var(y) (NaN when y is constant).
@@ -535,6 +552,7 @@ mod tests {
             &batch,
             &g.advantages,
             &mut tape,
+            &Pool::single(),
         );
         st.iteration += 1;
         assert_eq!(stats.value, value);

@@ -3,7 +3,7 @@
 
 use crate::algorithm::{Batch, Learner};
 use crate::fvp::Fisher;
-use crate::trpo::trpo_step;
+use crate::trpo::trpo_step_in;
 use crate::value_fit::fit_value;
 use common::config::Config;
 use faer::Mat;
@@ -23,6 +23,9 @@ pub struct BenchArgs {
     /// Config file for network sizes and hyperparameters (default: the paper's values).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Threads of the TRPO step (default: as `learner train`, the cores but one).
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// A batch of `n` random transitions shaped for `cfg`: observations in ±1 (as normalized),
@@ -62,8 +65,16 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     if args.batch == 0 || args.repeats == 0 {
         return Err("--batch and --repeats must be at least 1".into());
     }
+    let threads = args
+        .threads
+        .unwrap_or_else(crate::algorithm::default_trpo_threads);
+    if threads == 0 {
+        return Err("--threads must be at least 1".into());
+    }
     let batch = synthetic_batch(&cfg, args.batch, 1);
-    let fresh = Learner::new(&cfg);
+    let mut fresh = Learner::new(&cfg);
+    fresh.trpo_pool = crate::shards::Pool::new(threads)?;
+    let pool = fresh.trpo_pool.clone();
     let n_params = fresh.policy.num_params();
 
     // Full update, each repetition from the same fresh state (identical work).
@@ -112,7 +123,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
             old_logp: &old_logp,
             advantages: &adv,
         };
-        let (dt, _) = time(|| trpo_step(&l.policy, &mut s.policy_params, &pb, &cfg.trpo));
+        let (dt, _) = time(|| trpo_step_in(&pool, &l.policy, &mut s.policy_params, &pb, &cfg.trpo));
         t_trpo.push(dt);
     }
 
@@ -136,8 +147,9 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     let sf_full = time_fvp(1);
 
     let su = median(t_update);
+    let (sv, st_trpo) = (median(t_value), median(t_trpo));
     println!(
-        "policy {:?} -> {} params (+{} value params), batch {}",
+        "policy {:?} -> {} params (+{} value params), batch {}, TRPO step on {threads} thread(s)",
         fresh.policy.mlp().sizes(),
         n_params,
         fresh.value.num_params(),
@@ -146,13 +158,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     println!(
         "median over {}: update {:.4} s (value fit {:.4} s, TRPO step {:.4} s), \
          FVP {:.5} s (fisher_subsample {}; whole batch {:.5} s)",
-        args.repeats,
-        su,
-        median(t_value),
-        median(t_trpo),
-        sf,
-        cfg.trpo.fisher_subsample,
-        sf_full
+        args.repeats, su, sv, st_trpo, sf, cfg.trpo.fisher_subsample, sf_full
     );
     println!(
         "last update: accepted {}, kl {:.5}, line-search steps {}, cg iterations {}",
@@ -163,7 +169,10 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         serde_json::json!({
             "batch": args.batch,
             "params": n_params,
+            "threads": threads,
             "seconds_per_update": su,
+            "seconds_per_value_fit": sv,
+            "seconds_per_trpo_step": st_trpo,
             "seconds_per_fvp": sf,
         })
     );

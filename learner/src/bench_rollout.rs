@@ -38,7 +38,7 @@ pub struct BenchRolloutResult {
 
 /// Env + normalization + policy forward in one process, as an actor does it: the actor
 /// binary's `bench --with-policy`, whose last line is JSON with `env_steps_per_sec`.
-fn single_process(actor: &Path, cfg_path: &Path, seconds: f64) -> Result<f64, String> {
+pub(crate) fn single_process(actor: &Path, cfg_path: &Path, seconds: f64) -> Result<f64, String> {
     let out = std::process::Command::new(actor)
         .arg("bench")
         .arg("--with-policy")

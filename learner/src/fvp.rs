@@ -76,10 +76,33 @@ impl<'a> Fisher<'a> {
         tape: Tape,
         damping: f64,
     ) -> Self {
+        let n = policy.mlp().output(&tape).nrows();
+        Self::with_mean_over(policy, params, tape, n, damping)
+    }
+
+    /// The share of one block of rows (forward pass on `tape`) of the Fisher of a batch of
+    /// `n_total` rows: the network part of [`Fisher::apply`] is that block's sum divided by
+    /// `n_total` (summing the blocks' products gives the batch's); the log σ part and the
+    /// damping are the whole's.
+    pub fn for_shard(
+        policy: &'a GaussianPolicy,
+        params: &'a [f64],
+        tape: Tape,
+        n_total: usize,
+    ) -> Self {
+        Self::with_mean_over(policy, params, tape, n_total, 0.0)
+    }
+
+    fn with_mean_over(
+        policy: &'a GaussianPolicy,
+        params: &'a [f64],
+        tape: Tape,
+        n: usize,
+        damping: f64,
+    ) -> Self {
         let (_, log_std) = policy.split(params);
-        let out = policy.mlp().output(&tape);
-        let n = out.nrows();
-        assert!(n > 0);
+        let rows = policy.mlp().output(&tape).nrows();
+        assert!(n > 0 && rows > 0);
         let weight = log_std
             .iter()
             .map(|ls| (-2.0 * ls).exp() / n as f64)
@@ -87,7 +110,7 @@ impl<'a> Fisher<'a> {
         Self {
             policy,
             params,
-            u: Mat::zeros(n, policy.act_dim()),
+            u: Mat::zeros(rows, policy.act_dim()),
             tape,
             weight,
             damping,

@@ -24,6 +24,9 @@ enum Command {
     /// Ingest capacity: env steps/s of validated chunks from N `actor synth` processes,
     /// which send ready-made chunks without simulating; prints one JSON line.
     BenchIngest(learner::bench_ingest::BenchIngestArgs),
+    /// End-to-end training speed against the physics limit (cores × single-environment
+    /// steps/s), both measured in one run; prints one JSON line.
+    BenchTrain(learner::bench_train::BenchTrainArgs),
     /// Draw learning curves (episode return against env steps, mean and min–max over the
     /// seeds of each configuration) from run directories' metrics.csv, as in Fig. 2.
     Plot {
@@ -44,6 +47,7 @@ fn main() {
         Command::Export(args) => learner::export::run(&args),
         Command::BenchRollout(args) => learner::bench_rollout::run(&args),
         Command::BenchIngest(args) => learner::bench_ingest::run(&args),
+        Command::BenchTrain(args) => learner::bench_train::run(&args),
         Command::Plot { runs, out } => {
             common::plot::learning_curves(&out, &common::curves::label_runs(&runs))
                 .map_err(|e| e.to_string())

@@ -69,6 +69,10 @@ pub struct TrainArgs {
     /// The actor executable (default: $GO1TRPO_ACTOR_BIN, or `actor` next to this one).
     #[arg(long)]
     pub actor_bin: Option<PathBuf>,
+    /// Threads of the TRPO step (default: the cores but one, which the value fit takes).
+    /// A run is deterministic for its seed and this number.
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// Default of `--min-share`.
@@ -302,6 +306,11 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             args.actor_timeout
         ));
     }
+    learner.trpo_pool = crate::shards::Pool::new(match args.threads {
+        Some(0) => return Err("--threads must be at least 1".into()),
+        Some(t) => t,
+        None => crate::algorithm::default_trpo_threads(),
+    })?;
     let mut session = Session::open(args, &cfg, &learner, &progress, actors)?;
     let run = session.run.clone();
     eprintln!(

@@ -79,13 +79,16 @@ pub fn surrogate(
 /// The mean over the batch of ratio_i Â_i, ratio_i = exp(log π(a_i) − log π_old(a_i)):
 /// L of eq. 2 from the log-probabilities `lp` of the batch's actions.
 pub fn ratio_weighted_mean(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
-    let s: f64 = lp
-        .iter()
+    ratio_sum(lp, batch) / batch.len() as f64
+}
+
+/// Σ_i exp(log π(a_i|s_i) − log π_old(a_i|s_i)) · Â_i, the numerator of eq. 2.
+pub fn ratio_sum(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
+    lp.iter()
         .zip(batch.old_logp)
         .zip(batch.advantages)
         .map(|((l, o), a)| (l - o).exp() * a)
-        .sum();
-    s / batch.len() as f64
+        .sum()
 }
 
 /// L(θ) and ∇_θ L into `grad` (length `policy.num_params()`, log σ part included).
@@ -98,6 +101,20 @@ pub fn surrogate_and_grad(
     tape: &mut Tape,
     grad: &mut [f64],
 ) -> f64 {
+    surrogate_and_grad_part(policy, params, batch, batch.len(), tape, grad) / batch.len() as f64
+}
+
+/// The rows of `batch` as one part of a batch of `n` rows: returns their share of the
+/// numerator of eq. 2 (Σ ratio · Â over these rows) and writes their share of ∇L (each row
+/// weighted 1/n).
+pub fn surrogate_and_grad_part(
+    policy: &GaussianPolicy,
+    params: &[f64],
+    batch: &PolicyBatch<'_>,
+    n_total: usize,
+    tape: &mut Tape,
+    grad: &mut [f64],
+) -> f64 {
     batch.check(policy);
     let n = batch.len();
     let (net, log_std) = policy.split(params);
@@ -105,12 +122,12 @@ pub fn surrogate_and_grad(
     let mean = mlp.forward(net, batch.obs, tape);
     let mut lp = vec![0.0; n];
     log_probs(mean, log_std, batch.actions, &mut lp);
-    let value = ratio_weighted_mean(&lp, batch);
+    let value = ratio_sum(&lp, batch);
     let w: Vec<f64> = lp
         .iter()
         .zip(batch.old_logp)
         .zip(batch.advantages)
-        .map(|((l, o), a)| (l - o).exp() * a / n as f64)
+        .map(|((l, o), a)| (l - o).exp() * a / n_total as f64)
         .collect();
     let act_dim = policy.act_dim();
     let mut d_mean = Mat::<f64>::zeros(n, act_dim);

@@ -17,11 +17,10 @@
 //! candidate costs one forward pass; π_old's means come from the pass that computed g.
 
 use crate::cg::conjugate_gradient;
-use crate::fvp::Fisher;
-use crate::surrogate::{PolicyBatch, log_probs, ratio_weighted_mean, surrogate_and_grad};
+use crate::shards::{Pool, Shards};
+use crate::surrogate::PolicyBatch;
 use common::config::TrpoConfig;
 use common::gaussian::GaussianPolicy;
-use common::mlp::Tape;
 use common::stats::dot;
 use faer::MatRef;
 use serde::{Deserialize, Serialize};
@@ -61,23 +60,51 @@ pub fn mean_kl(
     mean_new: MatRef<'_, f64>,
     log_std_new: &[f64],
 ) -> f64 {
+    let mut sq = vec![0.0; log_std_old.len()];
+    squared_mean_gaps(mean_old, mean_new, &mut sq);
+    mean_kl_from_gaps(mean_old.nrows(), &sq, log_std_old, log_std_new)
+}
+
+/// Σ_i (μ_old,ij − μ_new,ij)² for every action dimension j, into `sq`.
+pub fn squared_mean_gaps(mean_old: MatRef<'_, f64>, mean_new: MatRef<'_, f64>, sq: &mut [f64]) {
     let n = mean_old.nrows();
+    for (j, s) in sq.iter_mut().enumerate() {
+        let (mo, mn) = (mean_old.col(j), mean_new.col(j));
+        let mut acc = 0.0;
+        for i in 0..n {
+            let d = mo[i] - mn[i];
+            acc += d * d;
+        }
+        *s = acc;
+    }
+}
+
+/// The mean KL over `n` samples from their summed squared mean gaps (closed form of the
+/// Gaussian KL, eq. 3's constraint).
+pub fn mean_kl_from_gaps(n: usize, sq: &[f64], log_std_old: &[f64], log_std_new: &[f64]) -> f64 {
     let mut s = 0.0;
     for j in 0..log_std_old.len() {
         let (vo, vn) = ((2.0 * log_std_old[j]).exp(), (2.0 * log_std_new[j]).exp());
-        let (mo, mn) = (mean_old.col(j), mean_new.col(j));
-        let mut sq = 0.0;
-        for i in 0..n {
-            let d = mo[i] - mn[i];
-            sq += d * d;
-        }
-        s += n as f64 * (log_std_new[j] - log_std_old[j] + vo / (2.0 * vn) - 0.5) + sq / (2.0 * vn);
+        s += n as f64 * (log_std_new[j] - log_std_old[j] + vo / (2.0 * vn) - 0.5)
+            + sq[j] / (2.0 * vn);
     }
     s / n as f64
 }
 
-/// One TRPO step on `params` (updated in place: every entry, log σ included).
+/// One TRPO step on `params` (updated in place: every entry, log σ included), on one thread.
 pub fn trpo_step(
+    policy: &GaussianPolicy,
+    params: &mut [f64],
+    batch: &PolicyBatch<'_>,
+    cfg: &TrpoConfig,
+) -> TrpoStats {
+    trpo_step_in(&Pool::single(), policy, params, batch, cfg)
+}
+
+/// [`trpo_step`] with the batch's sums over the threads of `pool` (see `shards`): the same
+/// step for any thread count up to rounding, and bit for bit the same for the same count.
+pub fn trpo_step_in(
+    pool: &Pool,
     policy: &GaussianPolicy,
     params: &mut [f64],
     batch: &PolicyBatch<'_>,
@@ -85,12 +112,13 @@ pub fn trpo_step(
 ) -> TrpoStats {
     let n_params = policy.num_params();
     assert_eq!(params.len(), n_params);
+    assert!(!batch.is_empty(), "empty batch");
     let old = params.to_vec();
-    let mut tape = Tape::default();
+    let mut shards = Shards::new(pool, policy, batch);
     let mut g = vec![0.0; n_params];
-    let surr_before = surrogate_and_grad(policy, &old, batch, &mut tape, &mut g);
+    // Step 1: L(θ_old) of eq. 2 and g = ∇L (π_old's means kept for the KL).
+    let surr_before = shards.surrogate_and_grad(&old, &mut g);
     let (_, old_log_std) = policy.split(&old);
-    let old_mean = policy.mlp().output(&tape).to_owned();
     let grad_norm = dot(&g, &g).sqrt();
     let mut stats = TrpoStats {
         surrogate_before: surr_before,
@@ -118,16 +146,11 @@ pub fn trpo_step(
         1.0
     };
 
-    // Step 2: F x = g by CG from zero, F damped.
+    // Step 2: F x = g by CG from zero, F damped (eq. 4).
     let mut x = vec![0.0; n_params];
     let mut fx = vec![0.0; n_params];
     let x_f_x = {
-        let k = cfg.fisher_subsample;
-        let mut fisher = if k == 1 {
-            Fisher::from_forward(policy, &old, std::mem::take(&mut tape), 0.0)
-        } else {
-            Fisher::subsampled(policy, &old, batch.obs, 0.0, k)
-        };
+        let mut fisher = shards.fisher(&old, cfg.fisher_subsample);
         let mut damped = |v: &[f64], o: &mut [f64]| {
             fisher.apply(v, o);
             for (oi, vi) in o.iter_mut().zip(v) {
@@ -138,9 +161,6 @@ pub fn trpo_step(
         stats.cg_iterations = cg.iterations;
         stats.cg_residual = cg.residual_sq.sqrt();
         damped(&x, &mut fx);
-        if k == 1 {
-            tape = fisher.into_tape();
-        }
         dot(&x, &fx)
     };
     if !(x_f_x.is_finite() && x_f_x > 0.0) {
@@ -150,19 +170,14 @@ pub fn trpo_step(
     let beta = (2.0 * cfg.max_kl / x_f_x).sqrt();
     stats.expected_improvement = beta * dot(&g, &x);
 
-    // Step 4: backtracking line search.
-    let n = batch.len();
-    let mut lp = vec![0.0; n];
+    // Step 4: backtracking line search (eq. 3 measured on the whole batch).
     let mut frac = 1.0;
     for k in 0..cfg.line_search_steps {
         for i in 0..n_params {
             params[i] = old[i] + frac * beta * x[i];
         }
-        let (net, log_std) = policy.split(params);
-        let mean = policy.mlp().forward(net, batch.obs, &mut tape);
-        log_probs(mean, log_std, batch.actions, &mut lp);
-        let surr = ratio_weighted_mean(&lp, batch);
-        let kl = mean_kl(old_mean.as_ref(), old_log_std, mean, log_std) / kl_div;
+        let (surr, kl) = shards.candidate(params, old_log_std);
+        let kl = kl / kl_div;
         if k == 0 {
             stats.full_step_kl = kl;
         }
@@ -185,9 +200,10 @@ pub fn trpo_step(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::surrogate::surrogate;
     use crate::surrogate::tests::fixture;
+    use crate::surrogate::{log_probs, surrogate};
     use common::gaussian::kl;
+    use common::mlp::Tape;
     use faer::Mat;
 
     #[test]
@@ -439,5 +455,47 @@ mod tests {
         let sb = trpo_step(&f.policy, &mut b, &f.batch(), &TrpoConfig::default());
         assert_eq!(a, b);
         assert_eq!(sa, sb);
+    }
+
+    /// The shards' sums agree to 1e-13 (`shards` tests); CG amplifies that rounding on these
+    /// small, ill-conditioned fixtures, so the steps agree to 1e-5.
+    #[test]
+    fn any_thread_count_takes_the_same_step_and_each_count_is_deterministic() {
+        let mut compared = 0;
+        for seed in 0..6 {
+            let mut f = fixture(400 + seed, 37);
+            f.old_logp = on_policy_logp(&f);
+            for fisher_subsample in [1, 3] {
+                let cfg = TrpoConfig {
+                    fisher_subsample,
+                    max_kl: 0.05,
+                    ..TrpoConfig::default()
+                };
+                let mut one = f.params.clone();
+                let s1 = trpo_step(&f.policy, &mut one, &f.batch(), &cfg);
+                for threads in [2, 3, 8, 100] {
+                    let pool = Pool::new(threads).unwrap();
+                    let mut a = f.params.clone();
+                    let mut b = f.params.clone();
+                    let sa = trpo_step_in(&pool, &f.policy, &mut a, &f.batch(), &cfg);
+                    let sb = trpo_step_in(&pool, &f.policy, &mut b, &f.batch(), &cfg);
+                    assert_eq!(a, b, "{threads} threads: not deterministic");
+                    assert_eq!(sa, sb);
+                    assert_eq!(sa.accepted, s1.accepted);
+                    assert_eq!(sa.line_search_steps, s1.line_search_steps);
+                    assert!(
+                        (sa.kl - s1.kl).abs() < 1e-5 * s1.kl,
+                        "{threads} threads, subsample {fisher_subsample}: {} vs {}",
+                        sa.kl,
+                        s1.kl
+                    );
+                    for (x, y) in a.iter().zip(&one) {
+                        assert!((x - y).abs() < 1e-5 * (1.0 + y.abs()), "{x} vs {y}");
+                    }
+                    compared += s1.accepted as usize;
+                }
+            }
+        }
+        assert!(compared > 20, "too few accepted steps compared: {compared}");
     }
 }

@@ -1,0 +1,202 @@
+//! `learner bench-train`: end-to-end training speed against the physics limit of the
+//! machine, both measured in one run. It trains the config in a scratch run directory for
+//! `--seconds` after a warm-up (actor start, first batches), and measures the
+//! single-environment speed (the actor binary's `bench --with-policy`: one MuJoCo Go1,
+//! the observation normalizer and the policy forward, no IPC) once before and once after
+//! the training; the physics limit is cores × the mean of the two. The learner's own CPU
+//! time over the measured window says how much of the machine the update took from the
+//! actors.
+
+use crate::bench_rollout::single_process;
+use crate::runner::{TrainArgs, train};
+use crate::supervisor::actor_binary;
+use common::config::Config;
+use nix::sys::resource::{UsageWho, getrusage};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct BenchTrainArgs {
+    /// Experiment config (TOML) to train.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Seconds of training measured (after the warm-up).
+    #[arg(long, default_value_t = 30.0)]
+    pub seconds: f64,
+    /// Seconds of training before the measured window.
+    #[arg(long, default_value_t = 5.0)]
+    pub warmup: f64,
+    /// Seconds of each single-environment measurement (one before, one after training).
+    #[arg(long, default_value_t = 5.0)]
+    pub single_seconds: f64,
+    /// Actor processes (default: the number of cores, as `learner train`).
+    #[arg(long)]
+    pub actors: Option<usize>,
+    /// Threads of the TRPO step (default: as `learner train`).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct BenchTrainResult {
+    pub config: String,
+    pub cores: usize,
+    pub actors: usize,
+    pub batch_steps: usize,
+    /// Env steps per second of training over the measured window (metrics.csv rows).
+    pub train_env_steps_per_sec: f64,
+    /// Single-environment env steps/s (mean of the measurements before and after).
+    pub single_env_steps_per_sec: f64,
+    pub single_env_steps_per_sec_before: f64,
+    pub single_env_steps_per_sec_after: f64,
+    /// cores × single_env_steps_per_sec.
+    pub physics_limit_env_steps_per_sec: f64,
+    /// train_env_steps_per_sec / physics_limit_env_steps_per_sec.
+    pub ratio: f64,
+    /// Iterations in the measured window.
+    pub iterations: usize,
+    pub seconds: f64,
+    /// Mean seconds per iteration: collecting (actors stepping, the value fit of the
+    /// previous iteration beside them) and the update between two batches (TRPO step).
+    pub collect_s: f64,
+    pub update_s: f64,
+    /// The learner's CPU seconds per iteration (all its threads) over the window, and as a
+    /// share of the machine (cores × wall time).
+    pub learner_cpu_s_per_iteration: f64,
+    pub learner_cpu_share: f64,
+}
+
+fn cpu_seconds() -> f64 {
+    getrusage(UsageWho::RUSAGE_SELF)
+        .map(|u| {
+            let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
+            t(u.user_time()) + t(u.system_time())
+        })
+        .unwrap_or(f64::NAN)
+}
+
+/// (env_steps, wall_time_s, collect_s, update_s) of every row of a metrics.csv.
+fn read_rows(path: &Path) -> Result<Vec<[f64; 4]>, String> {
+    let mut r = csv::Reader::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let head = r.headers().map_err(|e| e.to_string())?.clone();
+    let col = |name: &str| {
+        head.iter()
+            .position(|h| h == name)
+            .ok_or_else(|| format!("{}: no column {name}", path.display()))
+    };
+    let idx = [
+        col("env_steps")?,
+        col("wall_time_s")?,
+        col("collect_s")?,
+        col("update_s")?,
+    ];
+    let mut rows = Vec::new();
+    for rec in r.records() {
+        let rec = rec.map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut v = [0.0; 4];
+        for (k, &i) in idx.iter().enumerate() {
+            v[k] = rec[i]
+                .parse()
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+        rows.push(v);
+    }
+    Ok(rows)
+}
+
+pub fn run(args: &BenchTrainArgs) -> Result<(), String> {
+    if !(args.seconds > 0.0 && args.warmup >= 0.0 && args.single_seconds > 0.0) {
+        return Err("--seconds and --single-seconds must be positive, --warmup ≥ 0".into());
+    }
+    let cfg = Config::load(&args.config).map_err(|e| e.to_string())?;
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let actors = args.actors.unwrap_or(cores);
+    let actor = actor_binary()?;
+
+    let before = single_process(&actor, &args.config, args.single_seconds)?;
+
+    let dir = std::env::temp_dir().join(format!("go1trpo-bench-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let train_args = TrainArgs {
+        config: Some(args.config.clone()),
+        actors: Some(actors),
+        iterations: Some(usize::MAX / 2),
+        run_dir: dir.clone(),
+        resume: false,
+        seed: None,
+        progress_every: 5.0,
+        actor_timeout: crate::runner::HEARTBEAT_TIMEOUT.as_secs_f64(),
+        min_share: crate::runner::MIN_SHARE,
+        actor_bin: Some(actor.clone()),
+        threads: args.threads,
+    };
+    // The timer ends the training like SIGTERM does, after the warm-up and the window,
+    // and reads the learner's CPU time at both ends of the window.
+    let term = Arc::new(AtomicBool::new(false));
+    let (warm, window) = (args.warmup, args.seconds);
+    let timer = {
+        let term = term.clone();
+        std::thread::spawn(move || {
+            let t0 = Instant::now();
+            std::thread::sleep(Duration::from_secs_f64(warm));
+            let (c0, w0) = (cpu_seconds(), t0.elapsed().as_secs_f64());
+            std::thread::sleep(Duration::from_secs_f64(window));
+            let (c1, w1) = (cpu_seconds(), t0.elapsed().as_secs_f64());
+            term.store(true, Ordering::SeqCst);
+            (c1 - c0, w1 - w0)
+        })
+    };
+    let trained = train(&train_args, term.clone());
+    term.store(true, Ordering::SeqCst);
+    let (cpu_s, cpu_wall_s) = timer.join().map_err(|_| "timer thread panicked")?;
+    trained?;
+    let rows = read_rows(&dir.join("metrics.csv"));
+    let _ = std::fs::remove_dir_all(&dir);
+    let rows = rows?;
+
+    let after = single_process(&actor, &args.config, args.single_seconds)?;
+
+    // The window: from the last row before the warm-up ended to the last row.
+    let first = rows
+        .iter()
+        .rposition(|r| r[1] <= args.warmup)
+        .ok_or("no iteration finished during the warm-up: lengthen --warmup")?;
+    let window_rows = &rows[first + 1..];
+    let (Some(a), Some(b)) = (rows.get(first), rows.last()) else {
+        return Err("no rows".into());
+    };
+    if window_rows.is_empty() || b[1] <= a[1] {
+        return Err("no iteration finished in the window: lengthen --seconds".into());
+    }
+    let iterations = window_rows.len();
+    let seconds = b[1] - a[1];
+    let mean = |k: usize| window_rows.iter().map(|r| r[k]).sum::<f64>() / iterations as f64;
+    let single = 0.5 * (before + after);
+    let train_sps = (b[0] - a[0]) / seconds;
+    let limit = cores as f64 * single;
+    let r = BenchTrainResult {
+        config: args.config.display().to_string(),
+        cores,
+        actors,
+        batch_steps: cfg.trpo.batch_steps,
+        train_env_steps_per_sec: train_sps,
+        single_env_steps_per_sec: single,
+        single_env_steps_per_sec_before: before,
+        single_env_steps_per_sec_after: after,
+        physics_limit_env_steps_per_sec: limit,
+        ratio: train_sps / limit,
+        iterations,
+        seconds,
+        collect_s: mean(2),
+        update_s: mean(3),
+        learner_cpu_s_per_iteration: cpu_s * seconds / cpu_wall_s / iterations as f64,
+        learner_cpu_share: cpu_s / (cpu_wall_s * cores as f64),
+    };
+    println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+    Ok(())
+}

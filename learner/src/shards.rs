@@ -1,0 +1,300 @@
+//! The TRPO step's thread pool: the batch split into T contiguous row blocks ("shards"),
+//! one thread each. Everything the step needs is a sum over samples: the surrogate of eq. 2
+//! and its gradient, the Fisher-vector product of eq. 4 and the mean KL of eq. 3. Each shard
+//! computes its partial sum on its rows (normalized by the whole batch's size), and the
+//! partial sums are added in shard order, so the result is deterministic for a batch and a
+//! thread count. With T = 1 every number is computed exactly as on one thread, bit for bit.
+//!
+//! The threads are a [`Pool`] started once with the learner; every operation (a gradient,
+//! one F v, one line-search candidate) hands each of them one shard.
+
+use crate::fvp::{Fisher, every_kth_row};
+use crate::surrogate::{PolicyBatch, log_probs, ratio_sum};
+use common::gaussian::GaussianPolicy;
+use common::mlp::Tape;
+use faer::{Mat, MatRef};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// The TRPO step's worker threads, started once and kept (a rayon pool: new threads for
+/// every operation would each warm up their matrix-product buffers again). One thread:
+/// everything runs on the caller.
+#[derive(Debug, Clone)]
+pub struct Pool {
+    threads: usize,
+    pool: Option<Arc<rayon::ThreadPool>>,
+}
+
+impl Pool {
+    /// A pool of `threads` threads (at least 1).
+    pub fn new(threads: usize) -> Result<Self, String> {
+        let threads = threads.max(1);
+        let pool = if threads == 1 {
+            None
+        } else {
+            Some(Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .thread_name(|i| format!("trpo-{i}"))
+                    .build()
+                    .map_err(|e| format!("cannot start {threads} TRPO threads: {e}"))?,
+            ))
+        };
+        Ok(Self { threads, pool })
+    }
+
+    /// No extra thread.
+    pub fn single() -> Self {
+        Self {
+            threads: 1,
+            pool: None,
+        }
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Runs `f` on every element of `parts`, each as one task of the pool.
+    pub fn run_parts<P: Send, F: Fn(&mut P) + Sync>(&self, parts: &mut [P], f: F) {
+        match (&self.pool, parts.len()) {
+            (_, 0) => {}
+            (None, _) | (_, 1) => parts.iter_mut().for_each(f),
+            (Some(pool), _) => pool.install(|| {
+                parts.par_iter_mut().with_max_len(1).for_each(&f);
+            }),
+        }
+    }
+}
+
+/// Row ranges of `n` rows in `t` contiguous blocks (t clamped to 1..=n).
+pub fn row_blocks(n: usize, t: usize) -> Vec<std::ops::Range<usize>> {
+    let t = t.clamp(1, n.max(1));
+    (0..t).map(|s| s * n / t..(s + 1) * n / t).collect()
+}
+
+/// One shard: its rows of the batch and its scratch.
+struct Part<'a> {
+    batch: PolicyBatch<'a>,
+    tape: Tape,
+    lp: Vec<f64>,
+    /// Its share of the surrogate's numerator Σ ratio · Â.
+    ratio_sum: f64,
+    /// Its share of the gradient (already divided by the whole batch's size).
+    grad: Vec<f64>,
+    /// π_old's means on its rows (from the gradient pass).
+    old_mean: Mat<f64>,
+    /// Σ over its rows of (μ_old − μ_new)², per action dimension (last candidate).
+    sq: Vec<f64>,
+}
+
+/// The batch of one TRPO step, split over `threads` shards.
+pub struct Shards<'a> {
+    pool: &'a Pool,
+    policy: &'a GaussianPolicy,
+    n: usize,
+    obs: MatRef<'a, f64>,
+    parts: Vec<Part<'a>>,
+}
+
+impl<'a> Shards<'a> {
+    pub fn new(pool: &'a Pool, policy: &'a GaussianPolicy, batch: &PolicyBatch<'a>) -> Self {
+        let n = batch.len();
+        let parts = row_blocks(n, pool.threads())
+            .into_iter()
+            .map(|r| Part {
+                batch: PolicyBatch {
+                    obs: batch.obs.subrows(r.start, r.len()),
+                    actions: batch.actions.subrows(r.start, r.len()),
+                    old_logp: &batch.old_logp[r.clone()],
+                    advantages: &batch.advantages[r.clone()],
+                },
+                tape: Tape::default(),
+                lp: vec![0.0; r.len()],
+                ratio_sum: 0.0,
+                grad: vec![0.0; policy.num_params()],
+                old_mean: Mat::new(),
+                sq: vec![0.0; policy.act_dim()],
+            })
+            .collect();
+        Self {
+            pool,
+            policy,
+            n,
+            obs: batch.obs,
+            parts,
+        }
+    }
+
+    /// L(θ_old) of eq. 2 and its gradient into `grad`, at θ_old = `old`; keeps π_old's means
+    /// for [`Shards::candidate`].
+    pub fn surrogate_and_grad(&mut self, old: &[f64], grad: &mut [f64]) -> f64 {
+        let (policy, n) = (self.policy, self.n);
+        self.pool.run_parts(&mut self.parts, |p| {
+            p.ratio_sum = crate::surrogate::surrogate_and_grad_part(
+                policy,
+                old,
+                &p.batch,
+                n,
+                &mut p.tape,
+                &mut p.grad,
+            );
+            p.old_mean = policy.mlp().output(&p.tape).to_owned();
+        });
+        grad.copy_from_slice(&self.parts[0].grad);
+        for p in &self.parts[1..] {
+            grad.iter_mut().zip(&p.grad).for_each(|(g, x)| *g += x);
+        }
+        self.sum_ratio() / n as f64
+    }
+
+    fn sum_ratio(&self) -> f64 {
+        let mut s = self.parts[0].ratio_sum;
+        for p in &self.parts[1..] {
+            s += p.ratio_sum;
+        }
+        s
+    }
+
+    /// The undamped Fisher of the mean KL at `old` (eq. 4), on every `k`-th state of the
+    /// batch (k = 1: on the tapes of the last [`Shards::surrogate_and_grad`], which must
+    /// have been at `old`).
+    pub fn fisher<'b>(&mut self, old: &'b [f64], k: usize) -> ShardedFisher<'b>
+    where
+        'a: 'b,
+    {
+        let policy: &'b GaussianPolicy = self.policy;
+        let parts = if k == 1 {
+            self.parts
+                .iter_mut()
+                .map(|p| Fisher::for_shard(policy, old, std::mem::take(&mut p.tape), self.n))
+                .collect()
+        } else {
+            let sub = every_kth_row(self.obs, k);
+            let blocks = row_blocks(sub.nrows(), self.parts.len());
+            let total = sub.nrows();
+            let mut fishers: Vec<Option<Fisher<'b>>> = blocks.iter().map(|_| None).collect();
+            let mut jobs: Vec<_> = blocks.into_iter().zip(fishers.iter_mut()).collect();
+            self.pool.run_parts(&mut jobs, |(r, slot)| {
+                let mut tape = Tape::default();
+                let x = sub.as_ref().subrows(r.start, r.len());
+                policy.mlp().forward(policy.split(old).0, x, &mut tape);
+                **slot = Some(Fisher::for_shard(policy, old, tape, total));
+            });
+            fishers.into_iter().map(|f| f.expect("filled")).collect()
+        };
+        ShardedFisher {
+            pool: self.pool,
+            parts,
+            net: policy.mlp().num_params(),
+            out: Vec::new(),
+        }
+    }
+
+    /// Surrogate L(θ) and mean KL(π_old ‖ π_θ) of eq. 3 at `params`.
+    pub fn candidate(&mut self, params: &[f64], old_log_std: &[f64]) -> (f64, f64) {
+        let (policy, n) = (self.policy, self.n);
+        self.pool.run_parts(&mut self.parts, |p| {
+            let (net, log_std) = policy.split(params);
+            let mean = policy.mlp().forward(net, p.batch.obs, &mut p.tape);
+            log_probs(mean, log_std, p.batch.actions, &mut p.lp);
+            p.ratio_sum = ratio_sum(&p.lp, &p.batch);
+            crate::trpo::squared_mean_gaps(p.old_mean.as_ref(), mean, &mut p.sq);
+        });
+        let mut sq = self.parts[0].sq.clone();
+        for p in &self.parts[1..] {
+            sq.iter_mut().zip(&p.sq).for_each(|(a, b)| *a += b);
+        }
+        let (_, log_std) = policy.split(params);
+        let kl = crate::trpo::mean_kl_from_gaps(n, &sq, old_log_std, log_std);
+        (self.sum_ratio() / n as f64, kl)
+    }
+}
+
+/// F v summed over shards (network part) plus the log σ block, undamped.
+pub struct ShardedFisher<'a> {
+    pool: &'a Pool,
+    parts: Vec<Fisher<'a>>,
+    net: usize,
+    out: Vec<Vec<f64>>,
+}
+
+impl ShardedFisher<'_> {
+    /// F v into `out` (no damping).
+    pub fn apply(&mut self, v: &[f64], out: &mut [f64]) {
+        let k = self.net;
+        if self.parts.len() == 1 {
+            self.parts[0].apply(v, out);
+            return;
+        }
+        self.out
+            .resize_with(self.parts.len(), || vec![0.0; v.len()]);
+        let mut jobs: Vec<_> = self.parts.iter_mut().zip(self.out.iter_mut()).collect();
+        self.pool.run_parts(&mut jobs, |(f, o)| f.apply(v, o));
+        out.copy_from_slice(&self.out[0]);
+        for o in &self.out[1..] {
+            out[..k].iter_mut().zip(&o[..k]).for_each(|(a, b)| *a += b);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::surrogate::tests::fixture;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn row_blocks_cover_the_rows_in_order() {
+        assert_eq!(row_blocks(10, 3), vec![0..3, 3..6, 6..10]);
+        assert_eq!(row_blocks(2, 5), vec![0..1, 1..2]);
+        assert_eq!(row_blocks(7, 0), vec![0..7]);
+    }
+
+    /// Gradient, F v (every subsample) and candidate surrogate and KL on T shards agree
+    /// with one shard to rounding.
+    #[test]
+    fn every_sum_matches_one_shard() {
+        let f = fixture(11, 41);
+        let pol = &f.policy;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let v: Vec<f64> = (0..pol.num_params())
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let cand: Vec<f64> = f
+            .params
+            .iter()
+            .map(|p| p + 0.01 * rng.random_range(-1.0..1.0))
+            .collect();
+        let close = |a: &[f64], b: &[f64]| {
+            for (x, y) in a.iter().zip(b) {
+                assert!((x - y).abs() < 1e-13 * (1.0 + y.abs()), "{x} vs {y}");
+            }
+        };
+        let eval = |threads: usize, k: usize| {
+            let batch = f.batch();
+            let pool = Pool::new(threads).unwrap();
+            let mut s = Shards::new(&pool, pol, &batch);
+            let mut g = vec![0.0; pol.num_params()];
+            let l = s.surrogate_and_grad(&f.params, &mut g);
+            let (_, ls) = pol.split(&f.params);
+            let mut fv = vec![0.0; v.len()];
+            {
+                let mut fisher = s.fisher(&f.params, k);
+                fisher.apply(&v, &mut fv);
+            }
+            let (c, kl) = s.candidate(&cand, ls);
+            (l, g, fv, c, kl)
+        };
+        for k in [1, 3] {
+            let (l1, g1, fv1, c1, kl1) = eval(1, k);
+            for t in [2, 4, 41, 60] {
+                let (l, g, fv, c, kl) = eval(t, k);
+                close(&[l, c, kl], &[l1, c1, kl1]);
+                close(&g, &g1);
+                close(&fv, &fv1);
+            }
+        }
+    }
+}
