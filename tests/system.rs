@@ -392,3 +392,42 @@ fn the_learner_links_no_mujoco() {
         .expect("ldd");
     assert!(String::from_utf8_lossy(&out.stdout).contains("libmujoco"));
 }
+
+#[test]
+fn bench_train_reports_training_speed_against_the_physics_limit() {
+    let (_dir, cfg, _run) = fresh_run("bench-train");
+    let mut p = Proc::learner(&[
+        "bench-train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--seconds",
+        "3",
+        "--warmup",
+        "2",
+        "--single-seconds",
+        "1",
+        "--threads",
+        "2",
+    ]);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let s = p.summary();
+    let f = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("no {k} in {s}"));
+    assert!(s["iterations"].as_u64().unwrap() >= 1, "{s}");
+    assert!(f("train_env_steps_per_sec") > 0.0, "{s}");
+    let cores = f("cores");
+    let limit = f("physics_limit_env_steps_per_sec");
+    assert!((limit - cores * f("single_env_steps_per_sec")).abs() < 1e-6 * limit);
+    assert!((f("ratio") - f("train_env_steps_per_sec") / limit).abs() < 1e-9);
+    // the scratch run directory is gone
+    let tmp = std::env::temp_dir();
+    let left = std::fs::read_dir(&tmp)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with(&format!("go1trpo-bench-train-{}", p.child.id()))
+        })
+        .count();
+    assert_eq!(left, 0);
+}

@@ -43,13 +43,46 @@ pub fn expected_version(current: RangeInclusive<u64>, got: u64) -> u64 {
     }
 }
 
+/// Publish the parameters in `state` as a new policy version asking for `need` steps,
+/// with a share table: the steps asked of each actor, in shares of at least `min_share`
+/// steps (see `deadline::split_shares`), so that the batch is asked for exactly, however
+/// many actors there are. The statistics go out exactly (count, mean, M2), so an actor
+/// holds the learner's bits; with no actor known yet (only actors started by hand, none
+/// joined), whoever comes takes the whole need. Returns the version.
+pub fn publish(
+    ports: &LearnerPorts,
+    crew: &mut Crew,
+    state: &LearnerState,
+    progress: &mut Progress,
+    need: usize,
+    min_share: usize,
+) -> Result<u64, String> {
+    progress.policy_version += 1;
+    let version = progress.policy_version;
+    let norm = &state.obs_norm;
+    let plan = crew.plan(version, need, min_share);
+    ports
+        .publish_weights_shared(
+            WeightsHeader {
+                version,
+                steps_per_actor: steps_per_actor(need, 1) as u32,
+                obs_count: norm.count(),
+                ..Default::default()
+            },
+            &state.policy_params,
+            norm.mean(),
+            norm.m2(),
+            &plan,
+        )
+        .map_err(|e| e.to_string())?;
+    Ok(version)
+}
+
 /// Gather one batch of `cfg.trpo.batch_steps` steps of the parameters in `state` into
-/// `buffer` (cleared first). Every publication, the first and each top-up, takes a new
-/// policy version from `progress` and carries a share table: the steps asked of each
-/// actor, in shares of at least `min_share` steps (see `deadline::split_shares`), so that
-/// the batch is asked for exactly, however many actors there are.
+/// `buffer` (cleared first), asked for by the [`publish`] of version `first_version`. Every
+/// top-up publication takes a new version of the same parameters.
 #[allow(clippy::too_many_arguments)]
-pub fn collect(
+pub fn gather(
     ports: &LearnerPorts,
     crew: &mut Crew,
     cfg: &Config,
@@ -58,33 +91,10 @@ pub fn collect(
     buffer: &mut RolloutBuffer,
     term: &AtomicBool,
     min_share: usize,
+    first_version: u64,
 ) -> Result<Collected, String> {
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
     let batch_steps = cfg.trpo.batch_steps;
-    let norm = &state.obs_norm;
-    // the statistics exactly (count, mean, M2), so an actor holds the learner's bits; with
-    // no actor known yet (only actors started by hand, none joined), whoever comes takes
-    // the whole need
-    let publish = |version: u64, need: usize, crew: &mut Crew| {
-        let plan = crew.plan(version, need, min_share);
-        ports
-            .publish_weights_shared(
-                WeightsHeader {
-                    version,
-                    steps_per_actor: steps_per_actor(need, 1) as u32,
-                    obs_count: norm.count(),
-                    ..Default::default()
-                },
-                &state.policy_params,
-                norm.mean(),
-                norm.m2(),
-                &plan,
-            )
-            .map_err(|e| e.to_string())
-    };
-    progress.policy_version += 1;
-    let first_version = progress.policy_version;
-    publish(first_version, batch_steps, crew)?;
     let mut last_progress = Instant::now();
     buffer.clear();
     while buffer.len() < batch_steps {
@@ -106,15 +116,14 @@ pub fn collect(
             (batch_steps - buffer.len()).saturating_sub(crew.outstanding(first_version))
         };
         if (lost_actor || stalled) && need > 0 {
-            progress.policy_version += 1;
             if lost_actor {
                 progress.shares_reassigned += 1;
             }
             eprintln!(
                 "learner: asking the actors for the missing {need} steps (version {})",
-                progress.policy_version
+                progress.policy_version + 1
             );
-            publish(progress.policy_version, need, crew)?;
+            publish(ports, crew, state, progress, need, min_share)?;
             last_progress = Instant::now();
         }
         let Some(chunk) = ports

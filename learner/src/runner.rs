@@ -6,7 +6,7 @@
 //! the metrics files and the supervised actors ([`Session`]).
 
 use crate::algorithm::{Learner, ValueFitInFlight};
-use crate::collect::{Collected, collect};
+use crate::collect::{Collected, gather, publish};
 use crate::crew::Crew;
 use crate::deadline::Timing;
 use crate::iteration_log::{ProgressPrinter, Timings, metrics_row, window_stats};
@@ -340,11 +340,31 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         Ok::<(), String>(())
     };
 
+    // A checkpoint due at the end of iteration k is written once batch k + 1 has been asked
+    // for (the actors collect meanwhile), from the progress of iteration k.
+    let mut checkpoint_due: Option<Progress> = None;
+
     while progress.iteration < total_iterations {
         // ---- collect (line 4) ----
         let iter_start = Instant::now();
         let Session { ports, crew, .. } = &mut session;
-        let got = collect(
+        let first_version = publish(
+            ports,
+            crew,
+            &learner.state,
+            &mut progress,
+            cfg.trpo.batch_steps,
+            args.min_share,
+        )?;
+        if let Some(at) = checkpoint_due.take() {
+            if let Some((fit, row)) = in_flight.take() {
+                let value = learner.finish_value_fit(fit);
+                emit(row, value, &mut session)?;
+            }
+            save(&ckpt_path, &cfg, &learner, &at)?;
+        }
+        let Session { ports, crew, .. } = &mut session;
+        let got = gather(
             ports,
             crew,
             &cfg,
@@ -353,6 +373,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
             &mut buffer,
             &term,
             args.min_share,
+            first_version,
         )?;
         if got == Collected::Interrupted {
             interrupted = true;
@@ -382,14 +403,11 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
         let losses = session.crew.take_losses();
         row.chunks_lost = losses.chunks;
         row.heartbeats_lost = losses.heartbeats;
+        in_flight = Some((fit, row));
 
-        // ---- save ----
+        // ---- save (after the next batch is asked for; at once after the last iteration) ----
         if progress.iteration % checkpoint_every == 0 {
-            let value = learner.finish_value_fit(fit);
-            emit(row, value, &mut session)?;
-            save(&ckpt_path, &cfg, &learner, &progress)?;
-        } else {
-            in_flight = Some((fit, row));
+            checkpoint_due = Some(progress.clone());
         }
     }
     if let Some((fit, row)) = in_flight.take() {
