@@ -19,6 +19,65 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
 
+/// The float types the batched passes run in: f64 everywhere, f32 for the value fit when
+/// `value.precision = "f32"`.
+pub trait Real:
+    faer::traits::RealField
+    + Copy
+    + PartialOrd
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+    + std::iter::Sum
+    + Send
+    + Sync
+    + 'static
+{
+    const ZERO: Self;
+    const ONE: Self;
+    fn relu(self) -> Self;
+    fn sqrt(self) -> Self;
+    fn from_f64(x: f64) -> Self;
+    fn to_f64(self) -> f64;
+}
+
+impl Real for f64 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    fn relu(self) -> Self {
+        self.max(0.0)
+    }
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+    fn to_f64(self) -> f64 {
+        self
+    }
+}
+
+impl Real for f32 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    fn relu(self) -> Self {
+        self.max(0.0)
+    }
+    fn sqrt(self) -> Self {
+        f32::sqrt(self)
+    }
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+}
+
 /// Architecture of an MLP (layer sizes only; parameters live in a separate `&[f64]`).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Mlp {
@@ -34,27 +93,37 @@ pub struct Workspace {
 
 /// Activations of a batched forward pass plus scratch for the backward and
 /// forward-mode passes. Reused between calls; reallocates only when the batch size changes.
-#[derive(Debug, Clone, Default)]
-pub struct Tape {
+#[derive(Debug, Clone)]
+pub struct Tape<T = f64> {
     /// `acts[0]` is the input, `acts[l + 1]` the output of layer `l` (post-ReLU if hidden).
-    acts: Vec<Mat<f64>>,
+    acts: Vec<Mat<T>>,
     /// Backward scratch: cotangents of the hidden activations.
-    delta: Vec<Mat<f64>>,
+    delta: Vec<Mat<T>>,
     /// Forward-mode scratch: tangents of `acts[1..]`.
-    tan: Vec<Mat<f64>>,
+    tan: Vec<Mat<T>>,
 }
 
-fn ensure_shape(m: &mut Mat<f64>, rows: usize, cols: usize) {
+impl<T> Default for Tape<T> {
+    fn default() -> Self {
+        Self {
+            acts: Vec::new(),
+            delta: Vec::new(),
+            tan: Vec::new(),
+        }
+    }
+}
+
+fn ensure_shape<T: Real>(m: &mut Mat<T>, rows: usize, cols: usize) {
     if m.nrows() != rows || m.ncols() != cols {
         *m = Mat::zeros(rows, cols);
     }
 }
 
-fn add_bias(m: &mut Mat<f64>, bias: &[f64], relu: bool) {
+fn add_bias<T: Real>(m: &mut Mat<T>, bias: &[T], relu: bool) {
     for (j, &bj) in bias.iter().enumerate() {
         let col = m.col_as_slice_mut(j);
         if relu {
-            col.iter_mut().for_each(|v| *v = (*v + bj).max(0.0));
+            col.iter_mut().for_each(|v| *v = (*v + bj).relu());
         } else {
             col.iter_mut().for_each(|v| *v += bj);
         }
@@ -64,27 +133,27 @@ fn add_bias(m: &mut Mat<f64>, bias: &[f64], relu: bool) {
 /// Zero the entries of `m` where the ReLU output `act` is not positive (ReLU′(0) = 0).
 /// Branch-free so that it vectorizes (a data-dependent branch here cost as much as the
 /// matrix products at the paper's sizes).
-fn relu_mask(m: &mut Mat<f64>, act: &Mat<f64>) {
+fn relu_mask<T: Real>(m: &mut Mat<T>, act: &Mat<T>) {
     for j in 0..m.ncols() {
         let a = act.col_as_slice(j);
         m.col_as_slice_mut(j)
             .iter_mut()
             .zip(a)
-            .for_each(|(d, &y)| *d = if y > 0.0 { *d } else { 0.0 });
+            .for_each(|(d, &y)| *d = if y > T::ZERO { *d } else { T::ZERO });
     }
 }
 
 /// Σ x with 8 independent partial sums (vectorizable; a fixed order, so deterministic).
-fn sum(x: &[f64]) -> f64 {
-    let mut acc = [0.0; 8];
+fn sum<T: Real>(x: &[T]) -> T {
+    let mut acc = [T::ZERO; 8];
     let chunks = x.chunks_exact(8);
-    let rest: f64 = chunks.remainder().iter().sum();
+    let rest: T = chunks.remainder().iter().copied().sum();
     for c in chunks {
-        for (a, v) in acc.iter_mut().zip(c) {
+        for (a, &v) in acc.iter_mut().zip(c) {
             *a += v;
         }
     }
-    acc.iter().sum::<f64>() + rest
+    acc.iter().copied().sum::<T>() + rest
 }
 
 /// `cols` orthonormal columns of length `rows` (column-major), from a standard Gaussian
@@ -155,7 +224,7 @@ impl Mlp {
         (off..off + fi * fo, off + fi * fo..off + fi * fo + fo)
     }
 
-    fn weights<'a>(&self, params: &'a [f64], l: usize) -> MatRef<'a, f64> {
+    fn weights<'a, T: Real>(&self, params: &'a [T], l: usize) -> MatRef<'a, T> {
         let (w, _) = self.layer_ranges(l);
         MatRef::from_column_major_slice(&params[w], self.sizes[l], self.sizes[l + 1])
     }
@@ -258,12 +327,12 @@ impl Mlp {
 
     /// Batched forward pass over `x` (rows = samples), recording activations in `tape`.
     /// Returns the output (N × output_dim).
-    pub fn forward<'t>(
+    pub fn forward<'t, T: Real>(
         &self,
-        params: &[f64],
-        x: MatRef<'_, f64>,
-        tape: &'t mut Tape,
-    ) -> MatRef<'t, f64> {
+        params: &[T],
+        x: MatRef<'_, T>,
+        tape: &'t mut Tape<T>,
+    ) -> MatRef<'t, T> {
         assert_eq!(params.len(), self.num_params());
         assert_eq!(x.ncols(), self.input_dim());
         let n = x.nrows();
@@ -281,7 +350,7 @@ impl Mlp {
                 Accum::Replace,
                 head[l].as_ref(),
                 self.weights(params, l),
-                1.0,
+                T::ONE,
                 Par::Seq,
             );
             let (_, br) = self.layer_ranges(l);
@@ -291,19 +360,19 @@ impl Mlp {
     }
 
     /// Output of the last [`Mlp::forward`] recorded in `tape`.
-    pub fn output<'t>(&self, tape: &'t Tape) -> MatRef<'t, f64> {
+    pub fn output<'t, T: Real>(&self, tape: &'t Tape<T>) -> MatRef<'t, T> {
         tape.acts[self.num_layers()].as_ref()
     }
 
     /// Reverse mode (vector-Jacobian product): given the cotangent `d_out` (N × output_dim)
     /// of the output of the last [`Mlp::forward`] on `tape` (same `params`), writes
     /// `grad = Σ_samples (∂out/∂params)ᵀ d_out` (overwritten, length `num_params`).
-    pub fn backward(
+    pub fn backward<T: Real>(
         &self,
-        params: &[f64],
-        tape: &mut Tape,
-        d_out: MatRef<'_, f64>,
-        grad: &mut [f64],
+        params: &[T],
+        tape: &mut Tape<T>,
+        d_out: MatRef<'_, T>,
+        grad: &mut [T],
     ) {
         let nl = self.num_layers();
         assert_eq!(grad.len(), self.num_params());
@@ -323,7 +392,7 @@ impl Mlp {
             let (wr, br) = self.layer_ranges(l);
             // dz: cotangent of layer l's pre-activation output.
             let (lower, upper) = tape.delta.split_at_mut(l);
-            let dz: MatRef<'_, f64> = if l + 1 == nl {
+            let dz: MatRef<'_, T> = if l + 1 == nl {
                 d_out
             } else {
                 upper[0].as_ref()
@@ -334,14 +403,14 @@ impl Mlp {
                 Accum::Replace,
                 tape.acts[l].as_ref().transpose(),
                 dz,
-                1.0,
+                T::ONE,
                 Par::Seq,
             );
             for (j, g) in grad[br].iter_mut().enumerate() {
                 let col = dz.col(j);
                 *g = match col.try_as_col_major() {
                     Some(c) => sum(c.as_slice()),
-                    None => col.iter().sum(),
+                    None => col.iter().copied().sum(),
                 };
             }
             if l > 0 {
@@ -351,7 +420,7 @@ impl Mlp {
                     Accum::Replace,
                     dz,
                     self.weights(params, l).transpose(),
-                    1.0,
+                    T::ONE,
                     Par::Seq,
                 );
                 relu_mask(dprev, &tape.acts[l]);

@@ -1,5 +1,6 @@
 //! Adam (Kingma & Ba) with bias correction; state serializable for checkpoints.
 
+use common::mlp::Real;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,43 +62,108 @@ impl Adam {
 
     /// θ ← θ − lr · m̂ / (sqrt(v̂) + ε), minimizing.
     pub fn step(&mut self, params: &mut [f64], grad: &[f64]) {
-        assert_eq!(params.len(), self.m.len());
-        assert_eq!(grad.len(), self.m.len());
         self.t += 1;
-        let c1 = 1.0 - self.beta1.powf(self.t as f64);
-        let c2 = 1.0 - self.beta2.powf(self.t as f64);
-        let k = Coefficients {
-            step: self.lr / c1,
-            inv_c2: 1.0 / c2,
-            b1: self.beta1,
-            b2: self.beta2,
+        let k = Coefficients::at(self.lr, self.beta1, self.beta2, self.eps, self.t);
+        update_dispatch(&k, params, grad, &mut self.m, &mut self.v);
+    }
+
+    /// The same optimizer with its moments in f32, for a value fit in f32.
+    pub fn to_f32(&self) -> Adam32 {
+        Adam32 {
+            lr: self.lr,
+            beta1: self.beta1,
+            beta2: self.beta2,
             eps: self.eps,
-        };
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx") {
-            // SAFETY: the CPU supports AVX (checked just above).
-            unsafe { update_avx(&k, params, grad, &mut self.m, &mut self.v) };
-            return;
+            t: self.t,
+            m: self.m.iter().map(|&x| x as f32).collect(),
+            v: self.v.iter().map(|&x| x as f32).collect(),
         }
-        update(&k, params, grad, &mut self.m, &mut self.v);
+    }
+
+    /// Takes the state of `a` (f32 moments are exact in f64).
+    pub fn set_from_f32(&mut self, a: &Adam32) {
+        self.t = a.t;
+        self.m = a.m.iter().map(|&x| x as f64).collect();
+        self.v = a.v.iter().map(|&x| x as f64).collect();
     }
 }
 
-struct Coefficients {
-    step: f64,
-    inv_c2: f64,
-    b1: f64,
-    b2: f64,
+/// [`Adam`] with f32 moments; see [`Adam::to_f32`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Adam32 {
+    lr: f64,
+    beta1: f64,
+    beta2: f64,
     eps: f64,
+    t: u64,
+    m: Vec<f32>,
+    v: Vec<f32>,
+}
+
+impl Adam32 {
+    /// [`Adam::step`] in f32 (the coefficients computed in f64, then rounded).
+    pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
+        self.t += 1;
+        let k = Coefficients::at(self.lr, self.beta1, self.beta2, self.eps, self.t);
+        update_dispatch(&k, params, grad, &mut self.m, &mut self.v);
+    }
+}
+
+fn update_dispatch<T: Real>(
+    k: &Coefficients<f64>,
+    params: &mut [T],
+    grad: &[T],
+    m: &mut [T],
+    v: &mut [T],
+) {
+    assert_eq!(params.len(), m.len());
+    assert_eq!(grad.len(), m.len());
+    let k = Coefficients {
+        step: T::from_f64(k.step),
+        inv_c2: T::from_f64(k.inv_c2),
+        b1: T::from_f64(k.b1),
+        b2: T::from_f64(k.b2),
+        eps: T::from_f64(k.eps),
+    };
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above).
+        unsafe { update_avx(&k, params, grad, m, v) };
+        return;
+    }
+    update(&k, params, grad, m, v);
+}
+
+struct Coefficients<T> {
+    step: T,
+    inv_c2: T,
+    b1: T,
+    b2: T,
+    eps: T,
+}
+
+impl Coefficients<f64> {
+    /// Step t's coefficients, bias corrections folded in.
+    fn at(lr: f64, beta1: f64, beta2: f64, eps: f64, t: u64) -> Self {
+        let c1 = 1.0 - beta1.powf(t as f64);
+        let c2 = 1.0 - beta2.powf(t as f64);
+        Self {
+            step: lr / c1,
+            inv_c2: 1.0 / c2,
+            b1: beta1,
+            b2: beta2,
+            eps,
+        }
+    }
 }
 
 /// The element-wise Adam update. Only correctly rounded IEEE operations (no fused
 /// multiply-add), so the AVX build of it gives the same bits as the baseline one.
 #[inline(always)]
-fn update(k: &Coefficients, params: &mut [f64], grad: &[f64], m: &mut [f64], v: &mut [f64]) {
+fn update<T: Real>(k: &Coefficients<T>, params: &mut [T], grad: &[T], m: &mut [T], v: &mut [T]) {
     for (((p, &g), m), v) in params.iter_mut().zip(grad).zip(m).zip(v) {
-        *m = k.b1 * *m + (1.0 - k.b1) * g;
-        *v = k.b2 * *v + (1.0 - k.b2) * g * g;
+        *m = k.b1 * *m + (T::ONE - k.b1) * g;
+        *v = k.b2 * *v + (T::ONE - k.b2) * g * g;
         *p -= k.step * *m / ((*v * k.inv_c2).sqrt() + k.eps);
     }
 }
@@ -106,7 +172,13 @@ fn update(k: &Coefficients, params: &mut [f64], grad: &[f64], m: &mut [f64], v: 
 /// the value fit's cost outside the matrix products).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-fn update_avx(k: &Coefficients, params: &mut [f64], grad: &[f64], m: &mut [f64], v: &mut [f64]) {
+fn update_avx<T: Real>(
+    k: &Coefficients<T>,
+    params: &mut [T],
+    grad: &[T],
+    m: &mut [T],
+    v: &mut [T],
+) {
     update(k, params, grad, m, v)
 }
 

@@ -17,7 +17,7 @@ use crate::rollout_buffer::RolloutBuffer;
 use crate::shards::Pool;
 use crate::surrogate::{PolicyBatch, log_probs};
 use crate::trpo::{TrpoStats, trpo_step_in};
-use crate::value_fit::{ValueFitStats, fit_value_from};
+use crate::value_fit::{Precision, Schedule, ValueFitStats, fit_value_from};
 use common::config::{Config, NetInit, NormUpdate, TrpoConfig, ValueConfig};
 use common::gaussian::GaussianPolicy;
 use common::mlp::{Mlp, Tape};
@@ -143,6 +143,8 @@ pub struct Learner {
     /// The TRPO step's threads (`shards`; the value fit has one more of its own). Not part
     /// of the state: a run is deterministic for a seed and this thread count.
     pub trpo_pool: Pool,
+    /// The float type of the value fit's minibatch steps.
+    pub value_precision: Precision,
     pub state: LearnerState,
 }
 
@@ -187,6 +189,7 @@ impl Learner {
             value_cfg: cfg.value.clone(),
             norm_update: cfg.obs_norm.update,
             trpo_pool: Pool::single(),
+            value_precision: Precision::F64,
             state,
         }
     }
@@ -309,8 +312,11 @@ impl Learner {
             obs: batch.obs.clone(),
             returns: std::mem::take(&mut g.returns),
             values,
-            epochs: self.value_cfg.epochs,
-            minibatch: self.value_cfg.minibatch,
+            sched: Schedule {
+                epochs: self.value_cfg.epochs,
+                minibatch: self.value_cfg.minibatch,
+                precision: self.value_precision,
+            },
         };
         let fit = ValueFitInFlight {
             handle: std::thread::spawn(move || job.run()),
@@ -355,8 +361,7 @@ struct ValueFitJob {
     obs: Mat<f64>,
     returns: Vec<f64>,
     values: Vec<f64>,
-    epochs: usize,
-    minibatch: usize,
+    sched: Schedule,
 }
 
 /// What the value fit writes.
@@ -376,8 +381,7 @@ impl ValueFitJob {
             self.obs.as_ref(),
             &self.returns,
             &self.values,
-            self.epochs,
-            self.minibatch,
+            self.sched,
             &mut self.rng,
         );
         FittedValue {
@@ -541,8 +545,11 @@ mod tests {
             &mut st.value_adam,
             batch.obs.as_ref(),
             &g.returns,
-            cfg.value.epochs,
-            cfg.value.minibatch,
+            crate::value_fit::Schedule {
+                epochs: cfg.value.epochs,
+                minibatch: cfg.value.minibatch,
+                precision: Precision::F64,
+            },
             &mut st.rng,
         );
         let (trpo, _) = policy_step(

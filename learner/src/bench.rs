@@ -26,6 +26,9 @@ pub struct BenchArgs {
     /// Threads of the TRPO step (default: as `learner train`, the cores but one).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Float type of the value fit (default: the config's).
+    #[arg(long, value_enum)]
+    pub value_precision: Option<crate::value_fit::Precision>,
 }
 
 /// A batch of `n` random transitions shaped for `cfg`: observations in ±1 (as normalized),
@@ -75,6 +78,14 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     let mut fresh = Learner::new(&cfg);
     fresh.trpo_pool = crate::shards::Pool::new(threads)?;
     let pool = fresh.trpo_pool.clone();
+    if let Some(p) = args.value_precision {
+        fresh.value_precision = p;
+    }
+    let sched = crate::value_fit::Schedule {
+        epochs: cfg.value.epochs,
+        minibatch: cfg.value.minibatch,
+        precision: fresh.value_precision,
+    };
     let n_params = fresh.policy.num_params();
 
     // Full update, each repetition from the same fresh state (identical work).
@@ -111,8 +122,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
                 &mut s.value_adam,
                 batch.obs.as_ref(),
                 &targets,
-                cfg.value.epochs,
-                cfg.value.minibatch,
+                sched,
                 &mut s.rng,
             )
         });
