@@ -354,11 +354,19 @@ def report(a):
     if prior is None:
         missing.append("prior-only evaluation")
     batch = config_info(a.configs.split()[0])["batch_steps"] if a.configs.split() else 800
+    # this reproduction's own figures: not those of other reproductions written into
+    # subdirectories of it (each with its own results.json)
+    def own(rel):
+        top = rel.split(os.sep)[0]
+        return rel == top or not os.path.exists(os.path.join(a.out, top, "results.json"))
+
     plots = sorted(
-        os.path.relpath(os.path.join(root, f), a.out)
+        rel
         for root, _, files in os.walk(a.out)
         for f in files
         if f.endswith(".png")
+        for rel in [os.path.relpath(os.path.join(root, f), a.out)]
+        if own(rel)
     )
     r = {
         "generated": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
