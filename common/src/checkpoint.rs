@@ -26,8 +26,9 @@ pub const MAGIC: [u8; 8] = *b"GO1TRPO\0";
 /// Current format version; bump it whenever the checkpointed types change shape.
 /// Version 2 added supervision counters to the training progress and, in the embedded
 /// config, the KL convention, the line-search shrink and the network initialization;
-/// version 3 the normalizer's update timing (`obs_norm.update`).
-pub const FORMAT_VERSION: u32 = 3;
+/// version 3 the normalizer's update timing (`obs_norm.update`); version 4 the config's
+/// `actor` section (`actor.envs`).
+pub const FORMAT_VERSION: u32 = 4;
 /// Older versions whose leading policy snapshot has the shape of the current one, so
 /// that [`load_prefix`] (`actor eval`) still reads them. None: version 1's and 2's configs
 /// differ (`policy_snapshot::PolicySnapshot::load` reads version 2's snapshot itself).

@@ -320,6 +320,26 @@ impl Default for RunConfig {
     }
 }
 
+/// Most environments one actor process may step.
+pub const MAX_ENVS_PER_ACTOR: usize = 256;
+
+/// The rollout workers (`actor run`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActorConfig {
+    /// Environments each actor process steps in lockstep, with one batched policy forward
+    /// pass per step over all of them; its share of a batch is split over them, and it
+    /// sends one chunk per policy version with one segment per environment. 1: the
+    /// single-environment actor.
+    pub envs: usize,
+}
+
+impl Default for ActorConfig {
+    fn default() -> Self {
+        Self { envs: 1 }
+    }
+}
+
 /// A whole experiment.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -332,6 +352,7 @@ pub struct Config {
     pub value: ValueConfig,
     pub obs_norm: NormConfig,
     pub run: RunConfig,
+    pub actor: ActorConfig,
 }
 
 impl Config {
@@ -528,6 +549,15 @@ impl Config {
         count("value.minibatch", v.minibatch)?;
         pos("obs_norm.clip", self.obs_norm.clip)?;
         count("run.checkpoint_every", self.run.checkpoint_every)?;
+        if !(1..=MAX_ENVS_PER_ACTOR).contains(&self.actor.envs) {
+            return Err(bad(
+                "actor.envs",
+                format!(
+                    "environments per actor process must lie in 1..={MAX_ENVS_PER_ACTOR}, got {}",
+                    self.actor.envs
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -609,6 +639,21 @@ mod tests {
                 .fisher_subsample,
             1
         );
+    }
+
+    #[test]
+    fn envs_per_actor_defaults_to_one_and_is_checked() {
+        assert_eq!(parse("").unwrap().actor.envs, 1);
+        assert_eq!(parse("[actor]\nenvs = 4\n").unwrap().actor.envs, 4);
+        for bad in ["0", "257"] {
+            let e = parse(&format!("[actor]\nenvs = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("actor.envs") && e.contains("test.toml"), "{e}");
+            assert!(e.contains(&format!("got {bad}")), "{e}");
+        }
+        let e = parse("[actor]\nenvs = -1\n").unwrap_err().to_string();
+        assert!(e.contains("envs"), "{e}");
     }
 
     #[test]

@@ -5,8 +5,8 @@
 
 use crate::checkpoint::{CheckpointError, load_prefix, load_prefix_of_version};
 use crate::config::{
-    Config, ConfigError, NormConfig, NormUpdate, PolicyConfig, PriorConfig, RewardConfig,
-    RunConfig, SimConfig, TrpoConfig, ValueConfig,
+    ActorConfig, Config, ConfigError, NormConfig, NormUpdate, PolicyConfig, PriorConfig,
+    RewardConfig, RunConfig, SimConfig, TrpoConfig, ValueConfig,
 };
 use crate::gaussian::GaussianPolicy;
 use crate::msg::mlp_param_count;
@@ -24,6 +24,53 @@ pub struct PolicySnapshot {
     /// Mean-MLP parameters then log σ (see `gaussian`).
     pub policy_params: Vec<f64>,
     pub obs_norm: RunningNorm,
+}
+
+/// Format 3's snapshot: the same but for the config's `actor` section, which it did not
+/// have (one environment per actor). Public so that a format-3 training checkpoint can be
+/// resumed.
+#[derive(Debug, Deserialize)]
+pub struct PolicySnapshotV3 {
+    config: ConfigV3,
+    iteration: u64,
+    env_steps: u64,
+    policy_params: Vec<f64>,
+    obs_norm: RunningNorm,
+}
+
+#[derive(Debug, Deserialize)]
+struct ConfigV3 {
+    sim: SimConfig,
+    prior: PriorConfig,
+    policy: PolicyConfig,
+    reward: RewardConfig,
+    trpo: TrpoConfig,
+    value: ValueConfig,
+    obs_norm: NormConfig,
+    run: RunConfig,
+}
+
+impl From<PolicySnapshotV3> for PolicySnapshot {
+    fn from(s: PolicySnapshotV3) -> Self {
+        let c = s.config;
+        Self {
+            config: Config {
+                sim: c.sim,
+                prior: c.prior,
+                policy: c.policy,
+                reward: c.reward,
+                trpo: c.trpo,
+                value: c.value,
+                obs_norm: c.obs_norm,
+                run: c.run,
+                actor: ActorConfig::default(),
+            },
+            iteration: s.iteration,
+            env_steps: s.env_steps,
+            policy_params: s.policy_params,
+            obs_norm: s.obs_norm,
+        }
+    }
 }
 
 /// Format 2's snapshot: the same but for the config's `obs_norm`, which had no `update`
@@ -72,6 +119,7 @@ impl From<SnapshotV2> for PolicySnapshot {
                     update: NormUpdate::PerBatch,
                 },
                 run: c.run,
+                actor: ActorConfig::default(),
             },
             iteration: s.iteration,
             env_steps: s.env_steps,
@@ -82,11 +130,15 @@ impl From<SnapshotV2> for PolicySnapshot {
 }
 
 impl PolicySnapshot {
-    /// The snapshot at the front of a training checkpoint of the current format, or of
-    /// format 2 (whose config is read with `obs_norm.update = "per_batch"`, what it did).
-    /// Not validated: see [`PolicySnapshot::validate`].
+    /// The snapshot at the front of a training checkpoint of the current format, of format 3
+    /// (whose config is read with `actor.envs = 1`) or of format 2 (read with
+    /// `obs_norm.update = "per_batch"` as well, what it did). Not validated: see
+    /// [`PolicySnapshot::validate`].
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
         match load_prefix::<Self>(path) {
+            Err(CheckpointError::WrongVersion { found: 3, .. }) => {
+                load_prefix_of_version::<PolicySnapshotV3>(path, 3).map(Self::from)
+            }
             Err(CheckpointError::WrongVersion { found: 2, .. }) => {
                 load_prefix_of_version::<SnapshotV2>(path, 2).map(Self::from)
             }
@@ -200,6 +252,58 @@ mod tests {
         value: &'a ValueConfig,
         obs_norm: (bool, f64),
         run: &'a RunConfig,
+    }
+
+    #[test]
+    fn a_format_3_snapshot_loads_with_one_env_per_actor() {
+        #[derive(Serialize)]
+        struct WriteV3<'a> {
+            config: WriteConfigV3<'a>,
+            iteration: u64,
+            env_steps: u64,
+            policy_params: &'a [f64],
+            obs_norm: &'a RunningNorm,
+        }
+        #[derive(Serialize)]
+        struct WriteConfigV3<'a> {
+            sim: &'a SimConfig,
+            prior: &'a PriorConfig,
+            policy: &'a PolicyConfig,
+            reward: &'a RewardConfig,
+            trpo: &'a TrpoConfig,
+            value: &'a ValueConfig,
+            obs_norm: &'a NormConfig,
+            run: &'a RunConfig,
+        }
+        let dir = std::env::temp_dir().join(format!("go1trpo-snap-v3-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut c = Config::default();
+        c.obs_norm.update = NormUpdate::PerStep;
+        let norm = RunningNorm::from_config(c.obs_dim(), &c.obs_norm);
+        let params = vec![0.5; 5];
+        let v3 = WriteV3 {
+            config: WriteConfigV3 {
+                sim: &c.sim,
+                prior: &c.prior,
+                policy: &c.policy,
+                reward: &c.reward,
+                trpo: &c.trpo,
+                value: &c.value,
+                obs_norm: &c.obs_norm,
+                run: &c.run,
+            },
+            iteration: 3,
+            env_steps: 2400,
+            policy_params: &params,
+            obs_norm: &norm,
+        };
+        let path = dir.join("v3.ckpt");
+        save_atomic_with_version(&path, &v3, 3).unwrap();
+        let snap = PolicySnapshot::load(&path).unwrap();
+        assert_eq!(snap.config, c);
+        assert_eq!(snap.config.actor.envs, 1);
+        assert_eq!((snap.iteration, &snap.policy_params), (3, &params));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -8,7 +8,7 @@ use crate::episode_window::EpisodeWindow;
 use crate::rollout_buffer::RolloutBuffer;
 use common::checkpoint;
 use common::config::Config;
-use common::policy_snapshot::PolicySnapshot;
+use common::policy_snapshot::{PolicySnapshot, PolicySnapshotV3};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -89,9 +89,29 @@ pub fn save(
         .map_err(|e| e.to_string())
 }
 
-/// Load a training checkpoint and validate its content (see `checkpoint_check`).
+/// Format 3's training checkpoint: its config had no `actor` section (one environment per
+/// actor); the rest is the current shape.
+#[derive(Deserialize)]
+struct TrainCheckpointV3 {
+    policy: PolicySnapshotV3,
+    learner: LearnerState,
+    progress: Progress,
+}
+
+/// Load a training checkpoint (of the current format, or of format 3, read with
+/// `actor.envs = 1`) and validate its content (see `checkpoint_check`).
 pub fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
-    let ck: TrainCheckpoint = checkpoint::load(path).map_err(|e| e.to_string())?;
+    let ck: TrainCheckpoint = match checkpoint::load(path) {
+        Err(checkpoint::CheckpointError::WrongVersion { found: 3, .. }) => {
+            checkpoint::load_with_version::<TrainCheckpointV3>(path, 3).map(|v| TrainCheckpoint {
+                policy: v.policy.into(),
+                learner: v.learner,
+                progress: v.progress,
+            })
+        }
+        other => other,
+    }
+    .map_err(|e| e.to_string())?;
     crate::checkpoint_check::validate(path, &ck)?;
     Ok(ck)
 }
@@ -161,6 +181,66 @@ mod tests {
 
     fn config_file() -> PathBuf {
         workspace_root().join("configs/residual_trpo.toml")
+    }
+
+    #[test]
+    fn a_format_3_checkpoint_resumes_with_one_env_per_actor() {
+        use common::config::{
+            NormConfig, PolicyConfig, PriorConfig, RewardConfig, RunConfig, SimConfig, TrpoConfig,
+            ValueConfig,
+        };
+        use common::normalizer::RunningNorm;
+        // format 3's layout: the config without its `actor` section
+        #[derive(Serialize)]
+        struct V3<'a> {
+            config: (
+                &'a SimConfig,
+                &'a PriorConfig,
+                &'a PolicyConfig,
+                &'a RewardConfig,
+                &'a TrpoConfig,
+                &'a ValueConfig,
+                &'a NormConfig,
+                &'a RunConfig,
+            ),
+            iteration: u64,
+            env_steps: u64,
+            policy_params: &'a [f64],
+            obs_norm: &'a RunningNorm,
+            learner: &'a LearnerState,
+            progress: &'a Progress,
+        }
+        let dir = scratch("v3");
+        let ck = dir.join("checkpoint.ckpt");
+        let (cfg, learner, mut progress) =
+            start(&ck, false, Some(&config_file()), Some(4)).unwrap();
+        progress.policy_version = 5;
+        let st = &learner.state;
+        let v3 = V3 {
+            config: (
+                &cfg.sim,
+                &cfg.prior,
+                &cfg.policy,
+                &cfg.reward,
+                &cfg.trpo,
+                &cfg.value,
+                &cfg.obs_norm,
+                &cfg.run,
+            ),
+            iteration: 0,
+            env_steps: 0,
+            policy_params: &st.policy_params,
+            obs_norm: &st.obs_norm,
+            learner: st,
+            progress: &progress,
+        };
+        checkpoint::save_atomic_with_version(&ck, &v3, 3).unwrap();
+        let (cfg3, learner3, progress3) = start(&ck, true, None, None).unwrap();
+        assert_eq!(cfg3, cfg);
+        assert_eq!(cfg3.actor.envs, 1);
+        assert_eq!(learner3.state, learner.state);
+        assert_eq!(progress3.policy_version, 1 << 32);
+        std::fs::remove_dir_all(dir).ok();
     }
 
     #[test]
