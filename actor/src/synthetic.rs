@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// A valid chunk body of `layout`: finite observations and actions, log-probabilities and
-/// rewards, no episode ends (so the episode blocks are 0).
+/// rewards, no episode ends (so the episode blocks are 0), one segment.
 pub fn template(layout: ChunkLayout) -> Vec<f64> {
     let mut body = vec![0.0; layout.len()];
     for block in [Block::Obs, Block::NextObs, Block::Actions] {
@@ -22,6 +22,9 @@ pub fn template(layout: ChunkLayout) -> Vec<f64> {
     }
     body[layout.range(Block::Logp)].fill(-5.0);
     body[layout.range(Block::Rewards)].fill(1.0);
+    if let Some(last) = layout.range(Block::SegmentEnd).last() {
+        body[last] = 1.0; // one segment
+    }
     body
 }
 
@@ -107,6 +110,7 @@ mod tests {
             steps: 3,
             obs_dim: 34,
             act_dim: 12,
+            segments: 1,
             ..Default::default()
         };
         let expect = ChunkExpect {

@@ -17,6 +17,12 @@
 //!   velocity and length in steps (≥ 1, an integer; the episode may have started in an earlier
 //!   chunk); at every other step all three are 0. So each finished episode reaches the learner
 //!   whole, and the training curve is a window over real episodes.
+//! * The steps are cut into `segments` ≥ 1 contiguous segments, one for each environment of
+//!   the sending actor that took steps (an actor may step several in lockstep): each holds
+//!   consecutive steps of one environment, and `segment_end[t] = 1` marks a segment's last
+//!   step (so always the chunk's last step), 0 elsewhere. The learner treats a segment end
+//!   as a chunk end: GAE bootstraps there and the per-step normalizer replay restarts from
+//!   the shipped statistics, since the next step belongs to another environment.
 
 use core::ops::Range;
 use iceoryx2::prelude::ZeroCopySend;
@@ -59,7 +65,7 @@ pub struct WeightsHeader {
 
 /// User header of a trajectory chunk. Body: see [`ChunkLayout`].
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::ChunkHeader.v2")]
+#[type_name("go1trpo::ChunkHeader.v3")]
 #[repr(C)]
 pub struct ChunkHeader {
     /// Policy version the actions were sampled with.
@@ -84,6 +90,8 @@ pub struct ChunkHeader {
     pub falls: u32,
     /// Episodes that ended by the time limit.
     pub truncations: u32,
+    /// Contiguous per-environment segments of the body (the ones of `segment_end`).
+    pub segments: u32,
 }
 
 /// Liveness beacon an actor publishes periodically (see `transport`).
@@ -176,11 +184,13 @@ pub enum Block {
     EpisodeVelocity,
     /// `episode_length[T]`: its length in steps, else 0.
     EpisodeLength,
+    /// `segment_end[T]`: 1 at the last step of an environment's segment, else 0.
+    SegmentEnd,
 }
 
 impl Block {
     /// All blocks in body order.
-    pub const ALL: [Block; 10] = [
+    pub const ALL: [Block; 11] = [
         Block::Obs,
         Block::NextObs,
         Block::Actions,
@@ -191,11 +201,12 @@ impl Block {
         Block::EpisodeReturn,
         Block::EpisodeVelocity,
         Block::EpisodeLength,
+        Block::SegmentEnd,
     ];
 }
 
 /// Layout of a chunk body: `obs | next_obs | actions | logp | rewards | terminated | truncated |
-/// episode_return | episode_velocity | episode_length`.
+/// episode_return | episode_velocity | episode_length | segment_end`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ChunkLayout {
     /// Number of steps T.
@@ -209,7 +220,7 @@ pub struct ChunkLayout {
 impl ChunkLayout {
     /// Number of f64 per step.
     pub fn per_step(&self) -> usize {
-        2 * self.obs_dim + self.act_dim + 7
+        2 * self.obs_dim + self.act_dim + 8
     }
 
     /// Total number of f64 in the body.
@@ -272,6 +283,7 @@ impl ChunkLayout {
             episode_return: r(Block::EpisodeReturn),
             episode_velocity: r(Block::EpisodeVelocity),
             episode_length: r(Block::EpisodeLength),
+            segment_end: r(Block::SegmentEnd),
         }
     }
 
@@ -287,7 +299,8 @@ impl ChunkLayout {
         let (terminated, rest) = rest.split_at_mut(self.steps);
         let (truncated, rest) = rest.split_at_mut(self.steps);
         let (episode_return, rest) = rest.split_at_mut(self.steps);
-        let (episode_velocity, episode_length) = rest.split_at_mut(self.steps);
+        let (episode_velocity, rest) = rest.split_at_mut(self.steps);
+        let (episode_length, segment_end) = rest.split_at_mut(self.steps);
         ChunkViewMut {
             layout: *self,
             obs,
@@ -300,6 +313,7 @@ impl ChunkLayout {
             episode_return,
             episode_velocity,
             episode_length,
+            segment_end,
         }
     }
 }
@@ -329,6 +343,8 @@ pub struct ChunkView<'a> {
     pub episode_velocity: &'a [f64],
     /// `episode_length[T]`.
     pub episode_length: &'a [f64],
+    /// `segment_end[T]`.
+    pub segment_end: &'a [f64],
 }
 
 impl<'a> ChunkView<'a> {
@@ -350,7 +366,19 @@ impl<'a> ChunkView<'a> {
         &self.actions[t * d..(t + 1) * d]
     }
 
-    /// The episodes that ended in this chunk, in time order.
+    /// The step ranges of the chunk's segments (one environment each), in body order.
+    pub fn segments(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        let mut start = 0;
+        (0..self.layout.steps)
+            .filter(|&t| self.segment_end[t] == 1.0)
+            .map(move |t| {
+                let r = start..t + 1;
+                start = t + 1;
+                r
+            })
+    }
+
+    /// The episodes that ended in this chunk, in body order (time order within a segment).
     pub fn episodes(&self) -> impl Iterator<Item = EpisodeRecord> + '_ {
         (0..self.layout.steps)
             .filter(|&t| self.terminated[t] == 1.0 || self.truncated[t] == 1.0)
@@ -401,6 +429,8 @@ pub struct ChunkViewMut<'a> {
     pub episode_velocity: &'a mut [f64],
     /// `episode_length[T]`.
     pub episode_length: &'a mut [f64],
+    /// `segment_end[T]`.
+    pub segment_end: &'a mut [f64],
 }
 
 impl ChunkViewMut<'_> {
@@ -504,6 +534,12 @@ pub enum ChunkError {
         /// Step index.
         step: usize,
     },
+    /// The segment ends disagree with the header, or the last step ends no segment.
+    #[error("chunk segments: {problem}")]
+    BadSegments {
+        /// What is wrong.
+        problem: String,
+    },
     /// Episode counts in the header disagree with the flags.
     #[error("chunk header {field} = {header} disagrees with the body ({counted})")]
     BadStats {
@@ -586,7 +622,9 @@ pub fn validate_chunk<'a>(
     }
     let mut falls = 0u64;
     let mut truncations = 0u64;
+    let mut segments = 0u64;
     for step in 0..layout.steps {
+        segments += flag(Block::SegmentEnd, step, view.segment_end[step])? as u64;
         let term = flag(Block::Terminated, step, view.terminated[step])?;
         let trunc = flag(Block::Truncated, step, view.truncated[step])?;
         if term && trunc {
@@ -614,6 +652,19 @@ pub fn validate_chunk<'a>(
             });
         }
     }
+    if view.segment_end[layout.steps - 1] != 1.0 {
+        return Err(ChunkError::BadSegments {
+            problem: format!("the last step ({}) ends no segment", layout.steps - 1),
+        });
+    }
+    if header.segments as u64 != segments {
+        return Err(ChunkError::BadSegments {
+            problem: format!(
+                "header segments = {}, the body marks {segments} segment ends",
+                header.segments
+            ),
+        });
+    }
     let stats = [
         ("falls", header.falls as u64, falls),
         ("truncations", header.truncations as u64, truncations),
@@ -633,6 +684,24 @@ pub fn validate_chunk<'a>(
         }
     }
     Ok(view)
+}
+
+/// Mark the chunk's steps as the given consecutive segment lengths (each ≥ 1, summing to
+/// the chunk's steps) and return the number of segments, for the header's `segments`.
+pub fn mark_segments(segment_end: &mut [f64], lengths: &[usize]) -> u32 {
+    assert_eq!(
+        lengths.iter().sum::<usize>(),
+        segment_end.len(),
+        "segment lengths must cover the chunk"
+    );
+    segment_end.fill(0.0);
+    let mut end = 0;
+    for &len in lengths {
+        assert!(len >= 1, "empty segment");
+        end += len;
+        segment_end[end - 1] = 1.0;
+    }
+    lengths.len() as u32
 }
 
 fn flag(block: Block, index: usize, value: f64) -> Result<bool, ChunkError> {
@@ -682,6 +751,7 @@ mod tests {
         }
         v.terminated[1] = 1.0;
         v.end_episode(1, 3.5, 0.25, 40);
+        let segments = mark_segments(v.segment_end, &[3]);
         let header = ChunkHeader {
             policy_version: 7,
             steps: 3,
@@ -689,6 +759,7 @@ mod tests {
             act_dim: 1,
             episodes_finished: 1,
             falls: 1,
+            segments,
             ..Default::default()
         };
         (header, body)
@@ -696,9 +767,10 @@ mod tests {
 
     #[test]
     fn chunk_offsets_are_contiguous_blocks() {
-        // per step: obs 2 + next_obs 2 + action 1 + logp, reward, term, trunc + 3 episode = 12
-        assert_eq!(L.per_step(), 12);
-        assert_eq!(L.len(), 36);
+        // per step: obs 2 + next_obs 2 + action 1 + logp, reward, term, trunc + 3 episode
+        // + segment end = 13
+        assert_eq!(L.per_step(), 13);
+        assert_eq!(L.len(), 39);
         let expected = [
             (0, 6),
             (6, 12),
@@ -710,6 +782,7 @@ mod tests {
             (27, 30),
             (30, 33),
             (33, 36),
+            (36, 39),
         ];
         for (block, (a, b)) in Block::ALL.iter().zip(expected) {
             assert_eq!(L.range(*block), a..b, "{block:?}");
@@ -835,13 +908,13 @@ mod tests {
         assert_eq!(
             validate_chunk(&h2, &body, &expect()).unwrap_err(),
             ChunkError::LengthMismatch {
-                got: 36,
-                expected: 24
+                got: 39,
+                expected: 26
             }
         );
         assert!(matches!(
-            validate_chunk(&h, &body[..35], &expect()),
-            Err(ChunkError::LengthMismatch { got: 35, .. })
+            validate_chunk(&h, &body[..38], &expect()),
+            Err(ChunkError::LengthMismatch { got: 38, .. })
         ));
     }
 
@@ -882,6 +955,43 @@ mod tests {
         assert_eq!(
             validate_chunk(&h, &body, &expect()).unwrap_err(),
             ChunkError::BothFlags { step: 1 }
+        );
+    }
+
+    #[test]
+    fn segments_are_contiguous_and_must_match_the_header() {
+        // two environments: steps 0–1 of one (it falls at 1), step 2 of the other
+        let (mut h, mut body) = valid();
+        h.segments = mark_segments(L.view_mut(&mut body).segment_end, &[2, 1]);
+        assert_eq!(h.segments, 2);
+        let v = validate_chunk(&h, &body, &expect()).unwrap();
+        assert_eq!(v.segment_end, &[0.0, 1.0, 1.0]);
+        assert_eq!(v.segments().collect::<Vec<_>>(), [0..2, 2..3]);
+        // the header must count the segment ends
+        for wrong in [0, 1, 3] {
+            let mut h2 = h;
+            h2.segments = wrong;
+            assert!(matches!(
+                validate_chunk(&h2, &body, &expect()),
+                Err(ChunkError::BadSegments { .. })
+            ));
+        }
+        // the last step always ends a segment
+        let (h, mut body) = valid();
+        body[L.offset(Block::SegmentEnd) + 2] = 0.0;
+        body[L.offset(Block::SegmentEnd) + 1] = 1.0;
+        let e = validate_chunk(&h, &body, &expect()).unwrap_err();
+        assert!(e.to_string().contains("last step"), "{e}");
+        // a flag, 0 or 1
+        let (h, mut body) = valid();
+        body[L.offset(Block::SegmentEnd)] = 0.5;
+        assert_eq!(
+            validate_chunk(&h, &body, &expect()).unwrap_err(),
+            ChunkError::BadFlag {
+                block: Block::SegmentEnd,
+                index: 0,
+                value: 0.5
+            }
         );
     }
 

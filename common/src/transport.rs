@@ -32,7 +32,7 @@
 //! which iceoryx2 0.10 always creates world read/write; it holds a counter, never payload.
 
 use crate::msg::{
-    ChunkError, ChunkExpect, ChunkHeader, ChunkLayout, ChunkView, ChunkViewMut, Heartbeat,
+    Block, ChunkError, ChunkExpect, ChunkHeader, ChunkLayout, ChunkView, ChunkViewMut, Heartbeat,
     WeightsHeader, WeightsLayout, validate_chunk,
 };
 use core::time::Duration;
@@ -1018,20 +1018,24 @@ impl ActorPorts {
         }
     }
 
-    /// Loans a chunk of `steps` steps in shared memory (zero-filled) with the header pre-filled.
+    /// Loans a chunk of `steps` steps in shared memory (zero-filled) with the header pre-filled,
+    /// as one segment (the last step's `segment_end` set, `segments` 1; a sender of several
+    /// environments marks its own).
     pub fn loan_chunk(&self, steps: usize) -> Result<ChunkLoan, IpcError> {
         let layout = ChunkLayout { steps, ..self.dims };
         let sample = self
             .chunk_pub
             .loan_slice_uninit(layout.len())
             .map_err(ipc_err("loan chunk"))?;
-        let mut sample = sample.write_from_fn(|_| 0.0);
+        let last_end = layout.range(Block::SegmentEnd).end.checked_sub(1);
+        let mut sample = sample.write_from_fn(|i| if Some(i) == last_end { 1.0 } else { 0.0 });
         *sample.user_header_mut() = ChunkHeader {
             actor_id: self.actor_id,
             actor_pid: std::process::id(),
             steps: steps as u32,
             obs_dim: layout.obs_dim as u32,
             act_dim: layout.act_dim as u32,
+            segments: u32::from(steps > 0),
             ..Default::default()
         };
         Ok(ChunkLoan { sample, layout })
@@ -1039,7 +1043,8 @@ impl ActorPorts {
 
     /// Loans a chunk of `steps` steps whose body is a copy of `body` (its length must be the
     /// body length of `steps` steps), with the header pre-filled as [`ActorPorts::loan_chunk`]
-    /// does: for senders of ready-made chunks.
+    /// does (`segments` counted from the body's segment ends): for senders of ready-made
+    /// chunks.
     pub fn loan_chunk_from(&self, steps: usize, body: &[f64]) -> Result<ChunkLoan, IpcError> {
         let layout = ChunkLayout { steps, ..self.dims };
         if body.len() != layout.len() {
@@ -1056,6 +1061,10 @@ impl ActorPorts {
             .chunk_pub
             .loan_slice_uninit(layout.len())
             .map_err(ipc_err("loan chunk"))?;
+        let segments = body[layout.range(Block::SegmentEnd)]
+            .iter()
+            .filter(|&&x| x == 1.0)
+            .count() as u32;
         let mut sample = sample.write_from_slice(body);
         *sample.user_header_mut() = ChunkHeader {
             actor_id: self.actor_id,
@@ -1063,6 +1072,7 @@ impl ActorPorts {
             steps: steps as u32,
             obs_dim: layout.obs_dim as u32,
             act_dim: layout.act_dim as u32,
+            segments,
             ..Default::default()
         };
         Ok(ChunkLoan { sample, layout })

@@ -66,9 +66,10 @@ impl RolloutBuffer {
         self.episodes.clear();
     }
 
-    /// Append a validated chunk. Its last step is a chunk end (GAE bootstraps there).
+    /// Append a validated chunk. The last step of each of its segments (one environment's
+    /// steps; the chunk's last step among them) is a chunk end: GAE bootstraps there and the
+    /// per-step normalizer replay restarts, as for separate chunks.
     pub fn push(&mut self, c: &ChunkView<'_>) {
-        let t = c.layout.steps;
         self.obs.extend_from_slice(c.obs);
         self.next_obs.extend_from_slice(c.next_obs);
         self.actions.extend_from_slice(c.actions);
@@ -77,7 +78,8 @@ impl RolloutBuffer {
         self.terminated
             .extend(c.terminated.iter().map(|&x| x == 1.0));
         self.truncated.extend(c.truncated.iter().map(|&x| x == 1.0));
-        self.chunk_end.extend((0..t).map(|i| i + 1 == t));
+        self.chunk_end
+            .extend(c.segment_end.iter().map(|&x| x == 1.0));
         self.chunks += 1;
         self.episodes.extend(c.episodes());
     }
@@ -153,6 +155,10 @@ pub(crate) fn test_buffer(
         .collect();
     let zeros = vec![0.0; steps];
     let lengths: Vec<f64> = ends.iter().map(|e| e * 25.0).collect();
+    let mut segment_end = vec![0.0; steps];
+    if let Some(last) = segment_end.last_mut() {
+        *last = 1.0;
+    }
     let view = ChunkView {
         layout: ChunkLayout {
             steps,
@@ -169,6 +175,7 @@ pub(crate) fn test_buffer(
         episode_return: &ends,
         episode_velocity: &zeros,
         episode_length: &lengths,
+        segment_end: &segment_end,
     };
     let mut b = RolloutBuffer::new(obs_dim, act_dim);
     b.push(&view);
@@ -188,7 +195,148 @@ mod tests {
             v.obs_row(s).fill(base + s as f64);
             v.next_obs_row(s).fill(base + s as f64 + 1.0);
         }
+        common::msg::mark_segments(v.segment_end, &[layout.steps]);
         body
+    }
+
+    /// A chunk of one environment's `steps` steps, made up from `seed`: episodes end by a
+    /// fall or the time limit at some steps, and their statistics sit there.
+    fn env_chunk(layout: &ChunkLayout, seed: u64) -> Vec<f64> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut body = vec![0.0; layout.len()];
+        for x in body.iter_mut() {
+            *x = rng.random_range(-1.0..1.0);
+        }
+        let mut v = layout.view_mut(&mut body);
+        for t in 0..layout.steps {
+            let (fall, limit) = (t % 7 == 3, t % 11 == 8);
+            v.terminated[t] = f64::from(u8::from(fall));
+            v.truncated[t] = f64::from(u8::from(limit && !fall));
+            if fall || limit {
+                v.end_episode(t, 1.5 * t as f64, 0.5, t as u64 + 1);
+            } else {
+                v.end_episode(t, 0.0, 0.0, 0);
+            }
+        }
+        common::msg::mark_segments(v.segment_end, &[layout.steps]);
+        body
+    }
+
+    /// The GAE and normalized observations of `buf`'s batch, with a made-up value function.
+    fn gae_of(buf: &RolloutBuffer, norm: &RunningNorm) -> (Vec<f64>, Mat<f64>) {
+        let batch = buf.to_batch(norm, NormUpdate::PerStep);
+        let n = batch.rewards.len();
+        let value = |m: &Mat<f64>, i: usize| (0..m.ncols()).map(|j| m[(i, j)]).sum::<f64>() * 0.1;
+        let values: Vec<f64> = (0..n).map(|i| value(&batch.obs, i)).collect();
+        let next_values: Vec<f64> = (0..n).map(|i| value(&batch.next_obs, i)).collect();
+        let g = crate::gae::gae(
+            &crate::gae::Transitions {
+                rewards: &batch.rewards,
+                values: &values,
+                next_values: &next_values,
+                terminated: &batch.terminated,
+                truncated: &batch.truncated,
+                chunk_end: &batch.chunk_end,
+            },
+            0.99,
+            0.95,
+        );
+        (g.advantages, batch.obs)
+    }
+
+    #[test]
+    fn segments_of_one_chunk_give_the_gae_of_separate_chunks() {
+        // three environments of one actor (5, 4 and 4 steps: a share of 13 split over 3)
+        // in one chunk of three segments, against the same steps as three chunks
+        let (d, a) = (3, 2);
+        let lens = [5, 4, 4];
+        let parts: Vec<(ChunkLayout, Vec<f64>)> = lens
+            .iter()
+            .enumerate()
+            .map(|(k, &steps)| {
+                let l = ChunkLayout {
+                    steps,
+                    obs_dim: d,
+                    act_dim: a,
+                };
+                (l, env_chunk(&l, 40 + k as u64))
+            })
+            .collect();
+        let whole = ChunkLayout {
+            steps: lens.iter().sum(),
+            obs_dim: d,
+            act_dim: a,
+        };
+        let mut body = vec![0.0; whole.len()];
+        {
+            let mut w = whole.view_mut(&mut body);
+            let mut at = 0;
+            for (l, b) in &parts {
+                let p = l.view(b);
+                let rows = at..at + l.steps;
+                w.obs[rows.start * d..rows.end * d].copy_from_slice(p.obs);
+                w.next_obs[rows.start * d..rows.end * d].copy_from_slice(p.next_obs);
+                w.actions[rows.start * a..rows.end * a].copy_from_slice(p.actions);
+                for (dst, src) in [
+                    (&mut *w.logp, p.logp),
+                    (&mut *w.rewards, p.rewards),
+                    (&mut *w.terminated, p.terminated),
+                    (&mut *w.truncated, p.truncated),
+                    (&mut *w.episode_return, p.episode_return),
+                    (&mut *w.episode_velocity, p.episode_velocity),
+                    (&mut *w.episode_length, p.episode_length),
+                ] {
+                    dst[rows.clone()].copy_from_slice(src);
+                }
+                at = rows.end;
+            }
+            common::msg::mark_segments(w.segment_end, &lens);
+        }
+        let header = common::msg::ChunkHeader {
+            policy_version: 1,
+            steps: whole.steps as u32,
+            obs_dim: d as u32,
+            act_dim: a as u32,
+            segments: 3,
+            episodes_finished: (0..whole.steps)
+                .filter(|&t| whole.view(&body).episode_length[t] > 0.0)
+                .count() as u32,
+            falls: (0..whole.steps)
+                .filter(|&t| whole.view(&body).terminated[t] == 1.0)
+                .count() as u32,
+            truncations: (0..whole.steps)
+                .filter(|&t| whole.view(&body).truncated[t] == 1.0)
+                .count() as u32,
+            ..Default::default()
+        };
+        let expect = common::msg::ChunkExpect {
+            policy_version: 1,
+            obs_dim: d,
+            act_dim: a,
+            max_steps: 100,
+        };
+        let view = common::msg::validate_chunk(&header, &body, &expect).unwrap();
+        assert_eq!(view.segments().collect::<Vec<_>>(), [0..5, 5..9, 9..13]);
+        let mut one = RolloutBuffer::new(d, a);
+        one.push(&view);
+        let mut three = RolloutBuffer::new(d, a);
+        for (l, b) in &parts {
+            three.push(&l.view(b));
+        }
+        assert_eq!(one.chunk_end, three.chunk_end);
+        assert_eq!(one.episodes, three.episodes);
+        let mut shipped = RunningNorm::new(d, 5.0);
+        shipped.update(&[0.5, -0.2, 0.1, -0.5, 0.4, 0.3]);
+        let (adv1, obs1) = gae_of(&one, &shipped);
+        let (adv3, obs3) = gae_of(&three, &shipped);
+        assert_eq!(adv1, adv3);
+        assert_eq!(obs1, obs3);
+        // and not what one unsegmented run of 13 steps would give
+        let mut joined = RolloutBuffer::new(d, a);
+        joined.push(&view);
+        joined.chunk_end = (0..13).map(|t| t == 12).collect();
+        assert_ne!(gae_of(&joined, &shipped).0, adv1);
     }
 
     #[test]
