@@ -142,19 +142,49 @@ impl GaussianPolicy {
         let (net, log_std) = self.split(params);
         self.mean
             .forward_single(net, obs_normalized, ws, action_out);
-        let mut lp = 0.0;
-        for (a, &ls) in action_out.iter_mut().zip(log_std) {
-            let z: f64 = if stochastic {
-                rng.sample(StandardNormal)
-            } else {
-                0.0
-            };
-            *a += ls.exp() * z;
-            lp += -0.5 * z * z - ls - 0.5 * LN_2PI;
-        }
-        lp
+        sample_around_mean(log_std, rng, stochastic, action_out)
     }
 
+    /// μ_θ(s) of `n` states (`obs_normalized`: n × obs_dim, row-major) into `out`
+    /// (n × act_dim), each row bit for bit what [`GaussianPolicy::mean_into`] gives
+    /// ([`Mlp::forward_rows`]). Then [`sample_around_mean`] on each row gives what
+    /// [`GaussianPolicy::act`] gives.
+    pub fn mean_rows(
+        &self,
+        params: &[f64],
+        obs_normalized: &[f64],
+        n: usize,
+        ws: &mut Workspace,
+        out: &mut [f64],
+    ) {
+        let (net, _) = self.split(params);
+        self.mean.forward_rows(net, obs_normalized, n, ws, out);
+    }
+}
+
+/// Turns the mean μ in `action` into Δa ~ N(μ, diag σ²) (σ = exp `log_std`; μ itself when
+/// `stochastic` is false), drawing one standard normal per dimension from `rng` in order,
+/// and returns the log-probability of Δa.
+pub fn sample_around_mean<R: Rng + ?Sized>(
+    log_std: &[f64],
+    rng: &mut R,
+    stochastic: bool,
+    action: &mut [f64],
+) -> f64 {
+    let mut lp = 0.0;
+    for (a, &ls) in action.iter_mut().zip(log_std) {
+        let z: f64 = if stochastic {
+            rng.sample(StandardNormal)
+        } else {
+            0.0
+        };
+        *a += ls.exp() * z;
+        lp += -0.5 * z * z - ls - 0.5 * LN_2PI;
+    }
+    lp
+}
+
+impl GaussianPolicy {
     /// Entropy of the policy (state-independent).
     pub fn entropy(&self, params: &[f64]) -> f64 {
         entropy(self.split(params).1)

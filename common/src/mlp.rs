@@ -256,6 +256,53 @@ impl Mlp {
         }
     }
 
+    /// `n` states (`input`: n × input_dim, row-major) through the network into `out`
+    /// (n × output_dim, row-major), each output exactly what [`Mlp::forward_single`] gives
+    /// for its row (the same sums in the same order), but with each weight column read once
+    /// for all n rows: the policy pass of an actor stepping several environments. Grows
+    /// `ws` to n rows when needed.
+    pub fn forward_rows(
+        &self,
+        params: &[f64],
+        input: &[f64],
+        n: usize,
+        ws: &mut Workspace,
+        out: &mut [f64],
+    ) {
+        debug_assert_eq!(params.len(), self.num_params());
+        assert_eq!(input.len(), n * self.input_dim());
+        assert_eq!(out.len(), n * self.output_dim());
+        let w_max = *self.sizes.iter().max().expect("sizes is never empty");
+        if ws.a.len() < n * w_max {
+            ws.a.resize(n * w_max, 0.0);
+            ws.b.resize(n * w_max, 0.0);
+        }
+        let n_layers = self.num_layers();
+        let Workspace { a, b } = ws;
+        let mut cur: &mut Vec<f64> = a;
+        let mut next: &mut Vec<f64> = b;
+        cur[..input.len()].copy_from_slice(input);
+        for l in 0..n_layers {
+            let (fi, fo) = (self.sizes[l], self.sizes[l + 1]);
+            let (wr, br) = self.layer_ranges(l);
+            let w = &params[wr];
+            let bias = &params[br];
+            let last = l + 1 == n_layers;
+            let dst: &mut [f64] = if last { out } else { &mut next[..n * fo] };
+            for j in 0..fo {
+                let col = &w[j * fi..(j + 1) * fi];
+                for i in 0..n {
+                    let x = &cur[i * fi..(i + 1) * fi];
+                    let s = bias[j] + col.iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
+                    dst[i * fo + j] = if last { s } else { s.max(0.0) };
+                }
+            }
+            if !last {
+                std::mem::swap(&mut cur, &mut next);
+            }
+        }
+    }
+
     /// Batched forward pass over `x` (rows = samples), recording activations in `tape`.
     /// Returns the output (N × output_dim).
     pub fn forward<'t>(
@@ -405,6 +452,23 @@ impl Mlp {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn forward_rows_is_forward_single_row_by_row_bit_for_bit() {
+        use rand::SeedableRng;
+        let m = Mlp::new(5, &[7, 6], 3);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let p = m.init(&mut rng, 1.0);
+        let x: Vec<f64> = (0..4 * 5).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let mut ws = m.workspace();
+        let mut rows = vec![0.0; 4 * 3];
+        m.forward_rows(&p, &x, 4, &mut ws, &mut rows);
+        let mut one = [0.0; 3];
+        for i in 0..4 {
+            m.forward_single(&p, &x[i * 5..(i + 1) * 5], &mut ws, &mut one);
+            assert_eq!(one, rows[i * 3..(i + 1) * 3], "row {i}");
+        }
+    }
+
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
