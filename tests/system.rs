@@ -84,6 +84,31 @@ fn per_step_normalizer_statistics_are_replayed_exactly_by_the_learner() {
 }
 
 #[test]
+fn two_envs_per_actor_give_segmented_chunks_the_learner_takes_on_policy() {
+    // actor.envs = 2: each actor steps two environments and sends one chunk of two
+    // segments per version; the batch is complete, nothing is dropped, and the learner's
+    // replay of each segment gives the actors' log-probabilities
+    let (_dir, cfg, run) = fresh_run("envs2");
+    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[actor]\nenvs = 2\n";
+    std::fs::write(&cfg, text).unwrap();
+    let mut p = train(&cfg, &run, 2, 4);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let s = p.summary();
+    assert_eq!(s["iterations"], 4);
+    assert_eq!(s["env_steps"].as_u64().unwrap(), 4 * 400);
+    assert_eq!(s["malformed_chunks_dropped"], 0, "{s}");
+    let published = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(published.contains("envs = 2"), "{published}");
+    let gap = column(&run, "logp_gap");
+    let rows = metrics_rows(&run);
+    assert_eq!(rows.len(), 4);
+    for r in rows {
+        let g: f64 = r[gap].parse().unwrap();
+        assert!(g < 1e-12, "iteration {}: log-prob gap {g}", r[0]);
+    }
+}
+
+#[test]
 fn kill_9_of_an_actor_never_stops_the_run() {
     let (_dir, cfg, run) = fresh_run("kill-actor");
     let iterations = 25;
@@ -270,6 +295,11 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
     let mut c = ports.loan_chunk(10).unwrap();
     c.header_mut().policy_version = 0;
     ports.send_chunk(c).unwrap();
+    // two segments in the body, one in the header
+    let mut c = ports.loan_chunk(10).unwrap();
+    c.header_mut().policy_version = newest;
+    c.blocks_mut().segment_end[4] = 1.0;
+    ports.send_chunk(c).unwrap();
     // (the samples live in this publisher's memory: keep it until they are read)
     // the learner counts them in its metrics and keeps training
     let (mal, stale) = (
@@ -282,7 +312,7 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
             r[mal].parse::<u64>().unwrap(),
             r[stale].parse::<u64>().unwrap(),
         );
-        m >= 2 && s >= 1 && m + s >= 4
+        m >= 2 && s >= 1 && m + s >= 5
     };
     p.until(T, || metrics_rows(&run).last().is_some_and(counted));
     let before = metrics_rows(&run).len();
@@ -295,7 +325,7 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
         s["malformed_chunks_dropped"].as_u64().unwrap(),
         s["stale_chunks_dropped"].as_u64().unwrap(),
     );
-    assert!(m >= 2 && st >= 1 && m + st >= 4, "{s}");
+    assert!(m >= 2 && st >= 1 && m + st >= 5, "{s}");
     assert_on_policy(&run);
 }
 

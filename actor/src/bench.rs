@@ -102,3 +102,82 @@ pub fn bench_with_policy(cfg: &Config, seconds: f64) -> Result<PolicyBenchResult
         seconds: secs,
     })
 }
+
+/// One E of [`bench_envs`].
+#[derive(Debug, Serialize)]
+pub struct EnvsBenchRow {
+    pub envs: usize,
+    /// Env steps/s of the whole process (all E environments together).
+    pub env_steps_per_sec: f64,
+    /// env_steps_per_sec / that of the first E listed.
+    pub ratio: f64,
+    pub env_steps: u64,
+    pub seconds: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct EnvsBenchResult {
+    /// Steps of each collected chunk (the share of an actor of a 2-actor batch).
+    pub share_steps: usize,
+    /// Measurement rounds; each round collects a chunk with every E in turn, so that a
+    /// load that changes during the run weighs on every E alike.
+    pub rounds: usize,
+    pub results: Vec<EnvsBenchRow>,
+}
+
+/// What an actor process of `actor.envs = E` does per chunk without IPC, for each E of
+/// `envs` in one run: `rollout::Rollout::collect` of a share of half a batch into a chunk
+/// body (normalization with per-step statistics as configured, E environments in
+/// lockstep with one forward pass over the E states per step), with the initial policy
+/// of a run of seed 7.
+pub fn bench_envs(cfg: &Config, seconds: f64, envs: &[usize]) -> Result<EnvsBenchResult, String> {
+    use common::msg::ChunkLayout;
+    if envs.is_empty() || envs.contains(&0) {
+        return Err("--envs needs one or more environment counts, each at least 1".into());
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
+    let params = policy.init_with(&mut rng, cfg.policy.init_log_std, cfg.policy.init);
+    let norm = RunningNorm::from_config(cfg.obs_dim(), &cfg.obs_norm);
+    let share = cfg.trpo.batch_steps.div_ceil(2).max(1);
+    let layout = ChunkLayout {
+        steps: share,
+        obs_dim: cfg.obs_dim(),
+        act_dim: cfg.act_dim(),
+    };
+    let mut body = vec![0.0; layout.len()];
+    let mut rollouts = envs
+        .iter()
+        .map(|&e| crate::rollout::Rollout::new(cfg, 7, e))
+        .collect::<Result<Vec<_>, String>>()?;
+    let mut time = vec![Duration::ZERO; envs.len()];
+    let mut rounds = 0;
+    let t0 = Instant::now();
+    while rounds == 0 || t0.elapsed().as_secs_f64() < seconds {
+        for (r, t) in rollouts.iter_mut().zip(time.iter_mut()) {
+            let start = Instant::now();
+            let mut b = layout.view_mut(&mut body);
+            r.collect(cfg, &params, &norm, &mut b, &mut |_| Ok(()))?;
+            *t += start.elapsed();
+        }
+        rounds += 1;
+    }
+    let steps = (rounds * share) as u64;
+    let speed = |t: &Duration| steps as f64 / t.as_secs_f64();
+    let first = speed(&time[0]);
+    Ok(EnvsBenchResult {
+        share_steps: share,
+        rounds,
+        results: envs
+            .iter()
+            .zip(&time)
+            .map(|(&e, t)| EnvsBenchRow {
+                envs: e,
+                env_steps_per_sec: speed(t),
+                ratio: speed(t) / first,
+                env_steps: steps,
+                seconds: t.as_secs_f64(),
+            })
+            .collect(),
+    })
+}

@@ -12,5 +12,6 @@ pub mod observation;
 pub mod pd;
 pub mod render;
 pub mod reward;
+pub mod rollout;
 pub mod synthetic;
 pub mod worker;

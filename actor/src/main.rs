@@ -52,6 +52,10 @@ enum Cmd {
         /// Experiment config; default: the one the learner of this run published.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Environments stepped in lockstep by this process (overrides the config's
+        /// `actor.envs`).
+        #[arg(long)]
+        envs: Option<usize>,
     },
     /// A rollout worker that simulates nothing: it answers each weights version with a
     /// valid ready-made chunk of the steps asked of it (`learner bench-ingest` starts these).
@@ -113,6 +117,11 @@ enum Cmd {
         /// baseline of `learner bench-rollout`.
         #[arg(long)]
         with_policy: bool,
+        /// With --with-policy: env steps/s of one process stepping E environments in
+        /// lockstep (batched policy forward), for each E of the comma-separated list,
+        /// measured in turns in one run, e.g. `--envs 1,2,4,8`.
+        #[arg(long, value_delimiter = ',', requires = "with_policy")]
+        envs: Option<Vec<usize>>,
     },
     /// Evaluate a training checkpoint (its mean action unless --stochastic), or the prior
     /// alone with --prior-only: Table I statistics, gait metrics and, with
@@ -190,9 +199,15 @@ fn run(cli: Cli) -> Result<(), String> {
             id,
             seed,
             config,
+            envs,
         } => {
             let path = config.unwrap_or_else(|| common::config::run_config_path(&run));
-            let cfg = Config::load(&path).map_err(|e| e.to_string())?;
+            let mut cfg = Config::load(&path).map_err(|e| e.to_string())?;
+            if let Some(e) = envs {
+                cfg.actor.envs = e;
+                cfg.validate(std::path::Path::new("--envs"))
+                    .map_err(|e| e.to_string())?;
+            }
             let stop = Arc::new(AtomicBool::new(false));
             for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
                 signal_hook::flag::register(sig, stop.clone()).map_err(|e| e.to_string())?;
@@ -281,9 +296,12 @@ fn run(cli: Cli) -> Result<(), String> {
             config,
             seconds,
             with_policy,
+            envs,
         } => {
             let cfg = Config::load(&config).map_err(|e| e.to_string())?;
-            let json = if with_policy {
+            let json = if let Some(envs) = envs {
+                serde_json::to_string(&bench::bench_envs(&cfg, seconds, &envs)?)
+            } else if with_policy {
                 serde_json::to_string(&bench::bench_with_policy(&cfg, seconds)?)
             } else {
                 serde_json::to_string(&bench::bench(&cfg, seconds)?)

@@ -1,15 +1,13 @@
 //! The rollout worker behind `actor run`: waits for weights, collects its share of the
-//! batch with the current policy version straight into a loaned iceoryx2 sample, sends
-//! it, and repeats. Episodes continue across chunks.
+//! batch with the current policy version straight into a loaned iceoryx2 sample (with
+//! `actor.envs` environments in lockstep, one segment each; see `rollout`), sends it, and
+//! repeats. Episodes continue across chunks.
 
-use crate::env::Go1Env;
+use crate::rollout::Rollout;
 use common::config::Config;
-use common::gaussian::GaussianPolicy;
 use common::msg::{ChunkLayout, WEIGHTS_FLAG_STOP};
 use common::normalizer::RunningNorm;
 use common::transport::ActorPorts;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -40,14 +38,6 @@ impl Weights {
             norm: RunningNorm::from_config(cfg.obs_dim(), &cfg.obs_norm),
         }
     }
-}
-
-/// An episode in progress (it may span several chunks).
-#[derive(Default)]
-struct Episode {
-    ret: f64,
-    vel_sum: f64,
-    steps: usize,
 }
 
 /// Why the worker stopped.
@@ -118,7 +108,6 @@ pub fn run_worker(
 ) -> Result<WorkerExit, String> {
     let obs_dim = cfg.obs_dim();
     let act_dim = cfg.act_dim();
-    let policy = GaussianPolicy::from_config(obs_dim, act_dim, &cfg.policy);
     let max_chunk = ChunkLayout {
         steps: cfg.trpo.batch_steps,
         obs_dim,
@@ -127,11 +116,8 @@ pub fn run_worker(
     let Some(mut ports) = open_ports(run, id, max_chunk, &stop)? else {
         return Ok(WorkerExit::Signal);
     };
-    let mut env = Go1Env::new(cfg, seed)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
-    let mut ws = policy.workspace();
-    let mut norm_obs = vec![0.0; obs_dim];
-    let mut episode = Episode::default();
+    let mut rollout = Rollout::new(cfg, seed, cfg.actor.envs)?;
+    let num_params = rollout.policy().num_params();
     let mut weights: Option<Weights> = None;
     let mut env_steps: u64 = 0;
     let mut chunks_sent: u64 = 0;
@@ -140,8 +126,10 @@ pub fn run_worker(
     // report at once: the learner starts its next actors when this one is up
     ports.heartbeat(0, 0).map_err(|e| e.to_string())?;
     eprintln!(
-        "actor {id}: joined run {run} (pid {}, seed {seed}; room for {} actors)",
+        "actor {id}: joined run {run} (pid {}, seed {seed}, {} env{}; room for {} actors)",
         std::process::id(),
+        rollout.envs(),
+        if rollout.envs() == 1 { "" } else { "s" },
         ports.capacity().actors
     );
     loop {
@@ -186,10 +174,7 @@ pub fn run_worker(
             weights = Some(Weights::idle(w.version(), cfg));
             continue;
         }
-        if !w.is_consistent()
-            || w.params().len() != policy.num_params()
-            || w.obs_mean().len() != obs_dim
-        {
+        if !w.is_consistent() || w.params().len() != num_params || w.obs_mean().len() != obs_dim {
             eprintln!(
                 "actor {id}: ignoring weights version {} with a layout that does not fit this config",
                 w.version()
@@ -209,59 +194,28 @@ pub fn run_worker(
             ),
         };
         let mut chunk = ports.loan_chunk(cur.steps).map_err(|e| e.to_string())?;
-        // each chunk starts from the shipped statistics (the learner replays it so)
-        let mut norm = cur.norm.clone();
-        let (mut falls, mut truncations) = (0u32, 0u32);
-        {
+        let counts = {
             let mut b = chunk.blocks_mut();
             let mut last_beat = Instant::now();
-            for t in 0..cur.steps {
-                // long chunks keep the heartbeat going (hand-started actors are judged by it)
-                if t % 128 == 127 && last_beat.elapsed() >= HEARTBEAT_EVERY {
-                    ports
-                        .heartbeat(cur.version, env_steps + t as u64)
-                        .map_err(|e| e.to_string())?;
+            // long chunks keep the heartbeat going (hand-started actors are judged by it)
+            let mut beat = |done: usize| {
+                if last_beat.elapsed() >= HEARTBEAT_EVERY {
                     last_beat = Instant::now();
+                    ports
+                        .heartbeat(cur.version, env_steps + done as u64)
+                        .map_err(|e| e.to_string())?;
                 }
-                let obs = env.obs();
-                norm.observe_and_normalize(cfg.obs_norm.update, obs, &mut norm_obs);
-                b.obs_row(t).copy_from_slice(obs);
-                let logp = policy.act(
-                    &cur.params,
-                    &norm_obs,
-                    &mut ws,
-                    &mut rng,
-                    true,
-                    b.action_row(t),
-                );
-                b.logp[t] = logp;
-                let out = env.step(&b.actions[t * act_dim..(t + 1) * act_dim]);
-                b.next_obs_row(t).copy_from_slice(env.obs());
-                b.rewards[t] = out.reward;
-                b.terminated[t] = if out.terminated { 1.0 } else { 0.0 };
-                b.truncated[t] = if out.truncated { 1.0 } else { 0.0 };
-                episode.ret += out.reward;
-                episode.vel_sum += out.forward_velocity;
-                episode.steps += 1;
-                if out.done() {
-                    let velocity = episode.vel_sum / episode.steps as f64;
-                    b.end_episode(t, episode.ret, velocity, episode.steps as u64);
-                    if out.terminated {
-                        falls += 1;
-                    } else {
-                        truncations += 1;
-                    }
-                    episode = Episode::default();
-                    env.reset();
-                }
-            }
-        }
+                Ok(())
+            };
+            rollout.collect(cfg, &cur.params, &cur.norm, &mut b, &mut beat)?
+        };
         env_steps += cur.steps as u64;
         let h = chunk.header_mut();
         h.policy_version = cur.version;
-        h.episodes_finished = falls + truncations;
-        h.falls = falls;
-        h.truncations = truncations;
+        h.episodes_finished = counts.falls + counts.truncations;
+        h.falls = counts.falls;
+        h.truncations = counts.truncations;
+        h.segments = counts.segments;
         ports.send_chunk(chunk).map_err(|e| e.to_string())?;
         ports
             .heartbeat(cur.version, env_steps)
