@@ -270,7 +270,7 @@ mod tests {
         };
         let mut body = vec![0.0; whole.len()];
         {
-            let mut w = whole.view_mut(&mut body);
+            let w = whole.view_mut(&mut body);
             let mut at = 0;
             for (l, b) in &parts {
                 let p = l.view(b);
