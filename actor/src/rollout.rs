@@ -390,8 +390,7 @@ mod tests {
         // each environment's episode continues across chunks: the first observation of its
         // segment is the state its previous segment ended in (no episode ended there)
         let segs: Vec<Vec<_>> = views.iter().map(|v| v.segments().collect()).collect();
-        for k in 0..3 {
-            let (a, b) = (segs[0][k].clone(), segs[1][k].clone());
+        for (k, (a, b)) in segs[0].iter().zip(&segs[1]).enumerate() {
             let last = a.end - 1;
             if views[0].terminated[last] == 0.0 && views[0].truncated[last] == 0.0 {
                 assert_eq!(
