@@ -149,13 +149,31 @@ for c in $configs; do
     last_line_to "$e" "$actor" eval --checkpoint "$d/checkpoint.ckpt" "${eval_args[@]}"
   done
 done
+# the same episodes with actions sampled from the policy (the paper does not say which)
+for c in $configs; do
+  for (( s = 0; s < seeds; s++ )); do
+    d=$runs_dir/${c}_seed$s
+    e=$d/eval_stochastic.json
+    if [[ -f $e && $e -nt $d/checkpoint.ckpt ]] \
+       && [[ $(json_field "$e" episodes) == "$episodes" && $(json_field "$e" seed) == "$eval_seed" ]]; then
+      continue
+    fi
+    log "$c seed $s: evaluating $episodes episodes with sampled actions"
+    last_line_to "$e" "$actor" eval --checkpoint "$d/checkpoint.ckpt" "${eval_args[@]}" --stochastic
+  done
+done
 
-log "prior only: evaluating $episodes episodes"
-last_line_to "$out/raw/prior_only.json" "$actor" eval --prior-only --config configs/residual_trpo.toml \
+# the prior under the contacts of the configs: the reference model's when the first is a
+# *_ref config (issue 13), ours otherwise
+prior_cfg=configs/residual_trpo.toml
+first=${configs%% *}
+[[ $first == *_ref ]] && prior_cfg=configs/residual_trpo_ref.toml
+log "prior only ($prior_cfg): evaluating $episodes episodes"
+last_line_to "$out/raw/prior_only.json" "$actor" eval --prior-only --config "$prior_cfg" \
   "${eval_args[@]}" --plots "$out/plots/prior_only"
 if [[ $push_newtons != 0 ]]; then
   last_line_to "$out/raw/prior_only_push.json" "$actor" eval --prior-only \
-    --config configs/residual_trpo.toml "${eval_args[@]}" --push-newtons "$push_newtons"
+    --config "$prior_cfg" "${eval_args[@]}" --push-newtons "$push_newtons"
 fi
 
 # ---- best seed per config: checkpoint copy, plots, pushes ----

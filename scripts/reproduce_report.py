@@ -5,7 +5,8 @@ Called by scripts/reproduce.sh:
   reproduce_report.py best   --runs-dir D --config C --seeds K
       prints the run directory of C's best seed (highest mean evaluation return).
   reproduce_report.py report --runs-dir D --out O --configs "a b" --seeds K ...
-      reads every run's train_summary.json and eval.json, O/raw/*.json (prior-only and push
+      reads every run's train_summary.json, eval.json and eval_stochastic.json (sampled
+      actions, where present), O/raw/*.json (prior-only and push
       evaluations), and writes O/results.json and O/results.md: Table I with the paper's
       numbers beside ours, the residual-bound ablation, the prior-only row and gait metrics.
 
@@ -182,7 +183,12 @@ def pct(x, digits=1):
     return f"{100 * x:.{digits}f} %" if finite(x) else "—"
 
 
-def table1(configs):
+# Table I's two columns for each contact model: the pyramidal configs and the "_ref" ones
+# (the reference Go1 model's contacts, issue 13).
+TABLE1_VARIANTS = [("", "our contacts (pyramidal cones)"), ("_ref", "the reference model's contacts (elliptic cones, impratio 100)")]
+
+
+def table1(configs, key="aggregate", suffix=""):
     rows = [
         ("Avg. episode return", "mean_return", "std_return", 1, False),
         ("Forward velocity (m/s)", "mean_forward_velocity", "std_forward_velocity", 2, False),
@@ -196,7 +202,7 @@ def table1(configs):
         cells = [label]
         for name in ["vanilla_trpo", "residual_trpo"]:
             p = PAPER["table1"][name]
-            a = (configs.get(name) or {}).get("aggregate")
+            a = (configs.get(name + suffix) or {}).get(key)
             if is_rate:
                 cells.append(pct(p[mk]))
                 cells.append(pct(a[mk]) if a else "—")
@@ -205,6 +211,25 @@ def table1(configs):
                 cells.append(pm(a[mk], a[sk], digits) if a else "—")
         out.append("| " + " | ".join(cells) + " |")
     return out
+
+
+def table1_sections(configs):
+    """Table I for every contact model with a vanilla or residual config here, with the
+    mean action and, where evaluated, with sampled actions."""
+    out = []
+    for suffix, contacts in TABLE1_VARIANTS:
+        have = [configs.get(n + suffix) for n in ("vanilla_trpo", "residual_trpo")]
+        if not any(have):
+            continue
+        out += [f"Contacts: {contacts}; mean action:", "", *table1(configs, "aggregate", suffix), ""]
+        if any(c and c.get("aggregate_sampled") for c in have):
+            out += [
+                f"Contacts: {contacts}; actions sampled from the policy (same episodes):",
+                "",
+                *table1(configs, "aggregate_sampled", suffix),
+                "",
+            ]
+    return out or ["No vanilla or residual config in this reproduction.", ""]
 
 
 def ablation(configs):
@@ -285,8 +310,7 @@ def markdown(r):
         "",
         "## Table I",
         "",
-        *table1(r["configs"]),
-        "",
+        *table1_sections(r["configs"]),
         "## Residual bound α (Sec. V-D)",
         "",
         *ablation(r["configs"]),
@@ -339,6 +363,7 @@ def report(a):
                     "env_steps": summary.get("env_steps"),
                     "train_wall_time_s": summary.get("wall_time_s"),
                     "eval": ev,
+                    "eval_sampled": load_json(os.path.join(d, "eval_stochastic.json")),
                 }
             )
         best = best_run(a.runs_dir, name, a.seeds)
@@ -346,6 +371,10 @@ def report(a):
             "config": info,
             "runs": runs,
             "aggregate": aggregate([r["eval"] for r in runs]),
+            # only when every run has it, so that both tables pool the same seeds
+            "aggregate_sampled": aggregate([r["eval_sampled"] for r in runs])
+            if runs and all(r["eval_sampled"] for r in runs)
+            else None,
             "best_seed_run_dir": best,
             "best_checkpoint": os.path.join(a.out_rel, "checkpoints", f"{name}.ckpt") if best else None,
             "push_best_seed": load_json(os.path.join(a.out, "raw", f"{name}_push.json")),

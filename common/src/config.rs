@@ -320,6 +320,45 @@ impl Default for RunConfig {
     }
 }
 
+/// The float type of a computation (ours, not the paper's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    #[default]
+    F64,
+    F32,
+}
+
+/// How the learner computes (nothing here changes the algorithm).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    /// Float type of the value fit's minibatch steps (Algorithm 1, line 6): "f64", or
+    /// "f32" (parameters, Adam moments and products in f32 for the fit, about twice as
+    /// fast; the fitted parameters are kept in f64, exactly, and GAE runs in f64).
+    pub value_fit_precision: Precision,
+}
+
+/// Most environments one actor process may step.
+pub const MAX_ENVS_PER_ACTOR: usize = 256;
+
+/// The rollout workers (`actor run`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActorConfig {
+    /// Environments each actor process steps in lockstep, with one batched policy forward
+    /// pass per step over all of them; its share of a batch is split over them, and it
+    /// sends one chunk per policy version with one segment per environment. 1: the
+    /// single-environment actor.
+    pub envs: usize,
+}
+
+impl Default for ActorConfig {
+    fn default() -> Self {
+        Self { envs: 1 }
+    }
+}
+
 /// A whole experiment.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -332,6 +371,8 @@ pub struct Config {
     pub value: ValueConfig,
     pub obs_norm: NormConfig,
     pub run: RunConfig,
+    pub actor: ActorConfig,
+    pub learner: LearnerConfig,
 }
 
 impl Config {
@@ -528,6 +569,15 @@ impl Config {
         count("value.minibatch", v.minibatch)?;
         pos("obs_norm.clip", self.obs_norm.clip)?;
         count("run.checkpoint_every", self.run.checkpoint_every)?;
+        if !(1..=MAX_ENVS_PER_ACTOR).contains(&self.actor.envs) {
+            return Err(bad(
+                "actor.envs",
+                format!(
+                    "environments per actor process must lie in 1..={MAX_ENVS_PER_ACTOR}, got {}",
+                    self.actor.envs
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -609,6 +659,36 @@ mod tests {
                 .fisher_subsample,
             1
         );
+    }
+
+    #[test]
+    fn value_fit_precision_defaults_to_f64_and_takes_f32() {
+        use super::Precision;
+        assert_eq!(
+            parse("").unwrap().learner.value_fit_precision,
+            Precision::F64
+        );
+        let c = parse("[learner]\nvalue_fit_precision = \"f32\"\n").unwrap();
+        assert_eq!(c.learner.value_fit_precision, Precision::F32);
+        let e = parse("[learner]\nvalue_fit_precision = \"f16\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("test.toml") && e.contains("f16"), "{e}");
+    }
+
+    #[test]
+    fn envs_per_actor_defaults_to_one_and_is_checked() {
+        assert_eq!(parse("").unwrap().actor.envs, 1);
+        assert_eq!(parse("[actor]\nenvs = 4\n").unwrap().actor.envs, 4);
+        for bad in ["0", "257"] {
+            let e = parse(&format!("[actor]\nenvs = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("actor.envs") && e.contains("test.toml"), "{e}");
+            assert!(e.contains(&format!("got {bad}")), "{e}");
+        }
+        let e = parse("[actor]\nenvs = -1\n").unwrap_err().to_string();
+        assert!(e.contains("envs"), "{e}");
     }
 
     #[test]

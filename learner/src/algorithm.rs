@@ -189,7 +189,7 @@ impl Learner {
             value_cfg: cfg.value.clone(),
             norm_update: cfg.obs_norm.update,
             trpo_pool: Pool::single(),
-            value_precision: Precision::F64,
+            value_precision: cfg.learner.value_fit_precision,
             state,
         }
     }

@@ -26,9 +26,10 @@ pub struct BenchArgs {
     /// Threads of the TRPO step (default: as `learner train`, the cores but one).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Float type of the value fit (default: the config's).
-    #[arg(long, value_enum)]
-    pub value_precision: Option<crate::value_fit::Precision>,
+    /// Float type of the value fit, f64 or f32 (default: the config's
+    /// learner.value_fit_precision).
+    #[arg(long, value_parser = ["f64", "f32"])]
+    pub value_precision: Option<String>,
 }
 
 /// A batch of `n` random transitions shaped for `cfg`: observations in ±1 (as normalized),
@@ -78,8 +79,10 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     let mut fresh = Learner::new(&cfg);
     fresh.trpo_pool = crate::shards::Pool::new(threads)?;
     let pool = fresh.trpo_pool.clone();
-    if let Some(p) = args.value_precision {
-        fresh.value_precision = p;
+    match args.value_precision.as_deref() {
+        Some("f32") => fresh.value_precision = crate::value_fit::Precision::F32,
+        Some(_) => fresh.value_precision = crate::value_fit::Precision::F64,
+        None => {}
     }
     let sched = crate::value_fit::Schedule {
         epochs: cfg.value.epochs,

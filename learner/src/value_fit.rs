@@ -191,16 +191,10 @@ pub fn fit_value<R: Rng + ?Sized>(
     fit_value_from(mlp, params, adam, obs, targets, &before, sched, rng)
 }
 
-/// The float type of the minibatch steps.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum Precision {
-    /// Everything in f64.
-    #[default]
-    F64,
-    /// Parameters, moments and products in f32 for the fit (about twice the speed); the
-    /// fitted parameters are stored in f64 again (exactly) and the losses computed in f64.
-    F32,
-}
+/// The float type of the minibatch steps (`learner.value_fit_precision`): f64, or f32 for
+/// parameters, moments and products (about twice the speed); the fitted parameters are
+/// stored in f64 again (exactly) and the losses computed in f64.
+pub use common::config::Precision;
 
 /// How the fit steps: `epochs` passes of minibatches of `minibatch` rows, in `precision`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
