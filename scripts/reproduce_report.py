@@ -284,6 +284,17 @@ def all_rows(configs, prior, prior_push):
             else "—"
         )
         out.append(row(name, a, c.get("push_best_seed"), spread))
+        sa = c.get("aggregate_sampled")
+        if sa:
+            out.append(
+                row(
+                    f"{name}, sampled actions",
+                    sa,
+                    None,
+                    f"{fmt(sa['seed_mean_return_min'], 0)}–{fmt(sa['seed_mean_return_max'], 0)}, "
+                    f"{fmt(sa['seed_mean_velocity_min'], 2)}–{fmt(sa['seed_mean_velocity_max'], 2)}",
+                )
+            )
     return out
 
 
@@ -318,7 +329,8 @@ def markdown(r):
         "## Every controller, with gait metrics",
         "",
         "Gait metrics are means over episodes (see the README for their definitions). "
-        "Push survival is measured on the best seed.",
+        "Push survival is measured on the best seed, with the mean action. Rows marked "
+        "'sampled actions' are the same episodes with actions drawn from the policy.",
         "",
         *all_rows(r["configs"], r["prior_only"], r["prior_only_push"]),
         "",
