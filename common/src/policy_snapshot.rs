@@ -103,11 +103,12 @@ struct NormConfigV2 {
     clip: f64,
 }
 
+/// Format 2 read as format 3 (its normalizer changed once per batch), then as today's.
 impl From<SnapshotV2> for PolicySnapshot {
     fn from(s: SnapshotV2) -> Self {
         let c = s.config;
-        Self {
-            config: Config {
+        PolicySnapshotV3 {
+            config: ConfigV3 {
                 sim: c.sim,
                 prior: c.prior,
                 policy: c.policy,
@@ -120,14 +121,13 @@ impl From<SnapshotV2> for PolicySnapshot {
                     update: NormUpdate::PerBatch,
                 },
                 run: c.run,
-                actor: ActorConfig::default(),
-                learner: LearnerConfig::default(),
             },
             iteration: s.iteration,
             env_steps: s.env_steps,
             policy_params: s.policy_params,
             obs_norm: s.obs_norm,
         }
+        .into()
     }
 }
 

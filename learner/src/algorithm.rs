@@ -59,6 +59,18 @@ impl Batch {
         self.obs.nrows()
     }
 
+    /// The batch as GAE reads it (eq. 6), with V(s_t) and V(s'_t) of its rows.
+    pub fn transitions<'a>(&'a self, values: &'a [f64], next_values: &'a [f64]) -> Transitions<'a> {
+        Transitions {
+            rewards: &self.rewards,
+            values,
+            next_values,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+            chunk_end: &self.chunk_end,
+        }
+    }
+
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -281,14 +293,7 @@ impl Learner {
         let values = self.values(batch.obs.as_ref(), &mut tape);
         let next_values = self.values(batch.next_obs.as_ref(), &mut tape);
         let mut g = gae(
-            &Transitions {
-                rewards: &batch.rewards,
-                values: &values,
-                next_values: &next_values,
-                terminated: &batch.terminated,
-                truncated: &batch.truncated,
-                chunk_end: &batch.chunk_end,
-            },
+            &batch.transitions(&values, &next_values),
             self.trpo.gamma,
             self.trpo.lambda,
         );
@@ -526,14 +531,7 @@ mod tests {
         let values = seq.values(batch.obs.as_ref(), &mut tape);
         let next_values = seq.values(batch.next_obs.as_ref(), &mut tape);
         let mut g = gae(
-            &Transitions {
-                rewards: &batch.rewards,
-                values: &values,
-                next_values: &next_values,
-                terminated: &batch.terminated,
-                truncated: &batch.truncated,
-                chunk_end: &batch.chunk_end,
-            },
+            &batch.transitions(&values, &next_values),
             cfg.trpo.gamma,
             cfg.trpo.lambda,
         );

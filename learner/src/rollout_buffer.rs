@@ -230,18 +230,7 @@ mod tests {
         let value = |m: &Mat<f64>, i: usize| (0..m.ncols()).map(|j| m[(i, j)]).sum::<f64>() * 0.1;
         let values: Vec<f64> = (0..n).map(|i| value(&batch.obs, i)).collect();
         let next_values: Vec<f64> = (0..n).map(|i| value(&batch.next_obs, i)).collect();
-        let g = crate::gae::gae(
-            &crate::gae::Transitions {
-                rewards: &batch.rewards,
-                values: &values,
-                next_values: &next_values,
-                terminated: &batch.terminated,
-                truncated: &batch.truncated,
-                chunk_end: &batch.chunk_end,
-            },
-            0.99,
-            0.95,
-        );
+        let g = crate::gae::gae(&batch.transitions(&values, &next_values), 0.99, 0.95);
         (g.advantages, batch.obs)
     }
 
