@@ -195,7 +195,7 @@ fn ablation_configs_differ_from_residual_trpo_only_where_they_say() {
 fn reference_contact_configs_differ_from_their_twins_only_in_the_contacts() {
     use common::config::ContactModel;
     let dir = workspace_root().join("configs");
-    for twin in ["residual_trpo", "vanilla_trpo", "vanilla_tanh_trpo"] {
+    for twin in ["residual_trpo", "vanilla_trpo", "vanilla_home_trpo"] {
         let base = Config::load(&dir.join(format!("{twin}.toml"))).unwrap();
         let cfg = Config::load(&dir.join(format!("{twin}_ref.toml"))).unwrap();
         let mut expected = base.clone();
