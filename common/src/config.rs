@@ -35,11 +35,12 @@ pub enum ConfigError {
 pub enum ActionMode {
     /// target = prior(t) + clip(Δa, −α, α) (eq. 14).
     Residual,
-    /// target = q_home + Δa, clipped to the joint ranges (vanilla TRPO).
+    /// target = q_home + Δa, clipped to the joint ranges: one reading of vanilla TRPO's
+    /// "the policy outputs target joint positions" (`configs/vanilla_home_trpo.toml`).
     Vanilla,
     /// target = mid + half · tanh(Δa): an absolute target squashed into each joint's range
-    /// (mid and half its centre and half-width; another reading of vanilla TRPO's "the
-    /// policy outputs target joint positions").
+    /// (mid and half its centre and half-width), the reading `configs/vanilla_trpo.toml`
+    /// uses (Sec. III-B; README, issue 13).
     VanillaTanh,
     /// target = prior(t), Δa ignored.
     PriorOnly,
