@@ -164,7 +164,7 @@ for c in $configs; do
 done
 
 # the prior under the contacts of the configs: the reference model's when the first is a
-# *_ref config (issue 13), ours otherwise
+# *_ref config, ours otherwise
 prior_cfg=configs/residual_trpo.toml
 first=${configs%% *}
 [[ $first == *_ref ]] && prior_cfg=configs/residual_trpo_ref.toml

@@ -184,7 +184,7 @@ def pct(x, digits=1):
 
 
 # Table I's two columns for each contact model: the pyramidal configs and the "_ref" ones
-# (the reference Go1 model's contacts, issue 13).
+# (the reference Go1 model's contacts).
 TABLE1_VARIANTS = [("", "our contacts (pyramidal cones)"), ("_ref", "the reference model's contacts (elliptic cones, impratio 100)")]
 
 
