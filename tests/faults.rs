@@ -4,45 +4,11 @@
 //! their checksum but carry a bad config or wrong lengths.
 #![forbid(unsafe_code)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 use system_tests::*;
 
 const T: Duration = Duration::from_secs(120);
-
-fn fresh_run(tag: &str, batch: usize) -> (PathBuf, PathBuf, PathBuf) {
-    let dir = temp_dir(tag);
-    let cfg = small_config(&dir, batch);
-    let run = dir.join("run");
-    (dir, cfg, run)
-}
-
-fn train(cfg: &Path, run: &Path, actors: usize, iterations: usize) -> Proc {
-    Proc::learner(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--actors",
-        &actors.to_string(),
-        "--iterations",
-        &iterations.to_string(),
-        "--run-dir",
-        run.to_str().unwrap(),
-    ])
-}
-
-fn resume(run: &Path, actors: usize, iterations: u64) -> Proc {
-    Proc::learner(&[
-        "train",
-        "--resume",
-        "--actors",
-        &actors.to_string(),
-        "--iterations",
-        &iterations.to_string(),
-        "--run-dir",
-        run.to_str().unwrap(),
-    ])
-}
 
 /// A cell of the last metrics.csv row, as a number.
 fn last(run: &Path, col: &str) -> u64 {
@@ -51,22 +17,6 @@ fn last(run: &Path, col: &str) -> u64 {
         .last()
         .map(|r| r[c].parse().unwrap())
         .unwrap_or(0)
-}
-
-fn assert_on_policy(run: &Path) {
-    let gap = column(run, "logp_gap");
-    for r in metrics_rows(run) {
-        let g: f64 = r[gap].parse().unwrap();
-        assert!(g < 1e-6, "iteration {}: log-prob gap {g}", r[0]);
-    }
-}
-
-fn assert_each_iteration_once(run: &Path, n: u64) {
-    let its: Vec<u64> = metrics_rows(run)
-        .iter()
-        .map(|r| r[0].parse().unwrap())
-        .collect();
-    assert_eq!(its, (1..=n).collect::<Vec<_>>());
 }
 
 /// A live view of a process's stderr, usable inside `Proc::until`.
@@ -131,10 +81,7 @@ fn a_stopped_actor_started_by_hand_wakes_up_to_find_its_late_chunk_dropped() {
     let mut p = train(&cfg, &run, 1, 1000);
     p.until(T, || !metrics_rows(&run).is_empty());
     let name = learner::runner::run_name(&run);
-    let mut a = Proc::spawn(
-        &bin("actor"),
-        &["run", "--run", &name, "--id", "9", "--seed", "99"],
-    );
+    let mut a = Proc::actor(&["run", "--run", &name, "--id", "9", "--seed", "99"]);
     let pid = a.child.id();
     let chunks = column(&run, "chunks");
     p.until(T, || {
@@ -328,16 +275,13 @@ fn crafted_checkpoints_with_a_bad_config_or_wrong_lengths_are_refused() {
         assert_eq!(std::fs::read(&ck).unwrap(), before, "{tag}: file changed");
         // `actor eval` reads the policy part and refuses the same problems there
         if !matches!(tag, "adam") {
-            let mut a = Proc::spawn(
-                &bin("actor"),
-                &[
-                    "eval",
-                    "--checkpoint",
-                    ck.to_str().unwrap(),
-                    "--episodes",
-                    "1",
-                ],
-            );
+            let mut a = Proc::actor(&[
+                "eval",
+                "--checkpoint",
+                ck.to_str().unwrap(),
+                "--episodes",
+                "1",
+            ]);
             assert_ne!(a.wait(T), 0, "{tag}");
             let e = a.stderr_text();
             assert!(

@@ -1,5 +1,6 @@
 //! Helpers for the system tests: locate the built binaries, run them with captured
-//! output, write small configs, wait for conditions with deadlines.
+//! output, write and edit small configs (with `toml_edit`), start and resume trainings,
+//! read metrics.csv, wait for conditions with deadlines.
 #![forbid(unsafe_code)]
 
 pub use nix::sys::signal::Signal;
@@ -34,15 +35,65 @@ pub fn temp_dir(tag: &str) -> PathBuf {
     d
 }
 
-/// The residual config with a smaller batch, for fast system tests.
+/// Edit the TOML file at `path` in place with `toml_edit` (comments and layout kept).
+pub fn edit_config(path: &Path, edit: impl FnOnce(&mut toml_edit::DocumentMut)) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut doc: toml_edit::DocumentMut = text
+        .parse()
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    edit(&mut doc);
+    std::fs::write(path, doc.to_string()).unwrap();
+}
+
+/// The residual config with a smaller batch and a checkpoint every 2 iterations, for fast
+/// system tests.
 pub fn small_config(dir: &Path, batch_steps: usize) -> PathBuf {
     let base = common::config::workspace_root().join("configs/residual_trpo.toml");
-    let text = std::fs::read_to_string(base).unwrap();
-    let text = text.replace("batch_steps = 800", &format!("batch_steps = {batch_steps}"));
-    let text = text.replace("checkpoint_every = 10", "checkpoint_every = 2");
     let p = dir.join("small.toml");
-    std::fs::write(&p, text).unwrap();
+    std::fs::copy(base, &p).unwrap();
+    edit_config(&p, |doc| {
+        doc["trpo"]["batch_steps"] = toml_edit::value(batch_steps as i64);
+        doc["run"]["checkpoint_every"] = toml_edit::value(2);
+    });
     p
+}
+
+/// A temporary directory, the small test config in it (`batch`-step batches) and a run
+/// directory path.
+pub fn fresh_run(tag: &str, batch: usize) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = temp_dir(tag);
+    let cfg = small_config(&dir, batch);
+    let run = dir.join("run");
+    (dir, cfg, run)
+}
+
+/// `learner train` of a fresh run with `actors` actors and `iterations` iterations.
+pub fn train(cfg: &Path, run: &Path, actors: usize, iterations: usize) -> Proc {
+    Proc::learner(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--actors",
+        &actors.to_string(),
+        "--iterations",
+        &iterations.to_string(),
+        "--run-dir",
+        run.to_str().unwrap(),
+    ])
+}
+
+/// `learner train --resume` of the run in `run` up to `iterations` iterations.
+pub fn resume(run: &Path, actors: usize, iterations: u64) -> Proc {
+    Proc::learner(&[
+        "train",
+        "--resume",
+        "--actors",
+        &actors.to_string(),
+        "--iterations",
+        &iterations.to_string(),
+        "--run-dir",
+        run.to_str().unwrap(),
+    ])
 }
 
 /// A running process whose stdout and stderr lines are collected.
@@ -82,6 +133,10 @@ impl Proc {
 
     pub fn learner(args: &[&str]) -> Proc {
         Proc::spawn(&bin("learner"), args)
+    }
+
+    pub fn actor(args: &[&str]) -> Proc {
+        Proc::spawn(&bin("actor"), args)
     }
 
     /// Wait for exit with a deadline (kills the process and panics on timeout).
@@ -205,6 +260,30 @@ pub fn column(run_dir: &Path, name: &str) -> usize {
         .split(',')
         .position(|c| c == name)
         .unwrap()
+}
+
+/// Every metrics.csv row of the run has a `logp_gap` (the learner's recomputed
+/// log-probabilities against the actors') below `bound`.
+pub fn assert_logp_gap_below(run_dir: &Path, bound: f64) {
+    let gap = column(run_dir, "logp_gap");
+    for r in metrics_rows(run_dir) {
+        let g: f64 = r[gap].parse().unwrap();
+        assert!(g < bound, "iteration {}: log-prob gap {g}", r[0]);
+    }
+}
+
+/// Every iteration of the run used chunks of its current parameters only.
+pub fn assert_on_policy(run_dir: &Path) {
+    assert_logp_gap_below(run_dir, 1e-6);
+}
+
+/// metrics.csv holds iterations 1…n, each once, in order.
+pub fn assert_each_iteration_once(run_dir: &Path, n: u64) {
+    let its: Vec<u64> = metrics_rows(run_dir)
+        .iter()
+        .map(|r| r[0].parse().unwrap())
+        .collect();
+    assert_eq!(its, (1..=n).collect::<Vec<_>>());
 }
 
 /// True while a process with this pid exists and is not a zombie.

@@ -24,9 +24,7 @@ fn assert_nothing_lost_and_exactly_on_policy(run: &std::path::Path) {
 
 #[test]
 fn sixty_four_actors_and_one_started_by_hand_train_without_losses() {
-    let dir = temp_dir("sixty-four");
-    let cfg = small_config(&dir, 800);
-    let run = dir.join("run");
+    let (_dir, cfg, run) = fresh_run("sixty-four", 800);
     let t0 = std::time::Instant::now();
     let mut p = Proc::learner(&[
         "train",
@@ -49,10 +47,7 @@ fn sixty_four_actors_and_one_started_by_hand_train_without_losses() {
     };
     p.until(T, || started() >= 64 && !metrics_rows(&run).is_empty());
     let name = learner::runner::run_name(&run);
-    let mut a = Proc::spawn(
-        &bin("actor"),
-        &["run", "--run", &name, "--id", "1000", "--seed", "99"],
-    );
+    let mut a = Proc::actor(&["run", "--run", &name, "--id", "1000", "--seed", "99"]);
     let pid = a.child.id();
     let lines = p.stderr.clone();
     let err = move || lines.lock().unwrap().join("\n");

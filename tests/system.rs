@@ -11,43 +11,9 @@ mod tb_check;
 
 const T: Duration = Duration::from_secs(120);
 
-/// A temporary directory, the small test config in it (400-step batches) and a run
-/// directory path.
-fn fresh_run(tag: &str) -> (std::path::PathBuf, std::path::PathBuf, std::path::PathBuf) {
-    let dir = temp_dir(tag);
-    let cfg = small_config(&dir, 400);
-    let run = dir.join("run");
-    (dir, cfg, run)
-}
-
-/// Every iteration of the run used chunks of its current parameters only: the learner's
-/// recomputed log-probabilities equal the actors' (`logp_gap` of metrics.csv).
-fn assert_on_policy(run: &std::path::Path) {
-    let gap = column(run, "logp_gap");
-    for r in metrics_rows(run) {
-        let g: f64 = r[gap].parse().unwrap();
-        assert!(g < 1e-6, "iteration {}: log-prob gap {g}", r[0]);
-    }
-}
-
-/// `learner train` of a fresh run with `actors` actors and `iterations` iterations.
-fn train(cfg: &std::path::Path, run: &std::path::Path, actors: usize, iterations: usize) -> Proc {
-    Proc::learner(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--actors",
-        &actors.to_string(),
-        "--iterations",
-        &iterations.to_string(),
-        "--run-dir",
-        run.to_str().unwrap(),
-    ])
-}
-
 #[test]
 fn short_run_writes_metrics_and_a_checkpoint() {
-    let (_dir, cfg, run) = fresh_run("short");
+    let (_dir, cfg, run) = fresh_run("short", 400);
     let mut p = train(&cfg, &run, 2, 3);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let s = p.summary();
@@ -68,19 +34,14 @@ fn short_run_writes_metrics_and_a_checkpoint() {
 fn per_step_normalizer_statistics_are_replayed_exactly_by_the_learner() {
     // obs_norm.update = "per_step": each actor's copy of the statistics takes in every
     // observation; the learner's replay must give the very log-probabilities the actors got
-    let (_dir, cfg, run) = fresh_run("per-step");
+    let (_dir, cfg, run) = fresh_run("per-step", 400);
     // (the shipped configs use it)
     let text = std::fs::read_to_string(&cfg).unwrap();
     assert!(text.contains("update = \"per_step\""), "{text}");
     let mut p = train(&cfg, &run, 2, 3);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
-    let gap = column(&run, "logp_gap");
-    let rows = metrics_rows(&run);
-    assert_eq!(rows.len(), 3);
-    for r in rows {
-        let g: f64 = r[gap].parse().unwrap();
-        assert!(g < 1e-12, "iteration {}: log-prob gap {g}", r[0]);
-    }
+    assert_eq!(metrics_rows(&run).len(), 3);
+    assert_logp_gap_below(&run, 1e-12);
 }
 
 #[test]
@@ -88,9 +49,11 @@ fn two_envs_per_actor_give_segmented_chunks_the_learner_takes_on_policy() {
     // actor.envs = 2: each actor steps two environments and sends one chunk of two
     // segments per version; the batch is complete, nothing is dropped, and the learner's
     // replay of each segment gives the actors' log-probabilities
-    let (_dir, cfg, run) = fresh_run("envs2");
-    let text = std::fs::read_to_string(&cfg).unwrap() + "\n[actor]\nenvs = 2\n";
-    std::fs::write(&cfg, text).unwrap();
+    let (_dir, cfg, run) = fresh_run("envs2", 400);
+    edit_config(&cfg, |doc| {
+        doc["actor"] = toml_edit::table();
+        doc["actor"]["envs"] = toml_edit::value(2);
+    });
     let mut p = train(&cfg, &run, 2, 4);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let s = p.summary();
@@ -99,18 +62,13 @@ fn two_envs_per_actor_give_segmented_chunks_the_learner_takes_on_policy() {
     assert_eq!(s["malformed_chunks_dropped"], 0, "{s}");
     let published = std::fs::read_to_string(run.join("config.toml")).unwrap();
     assert!(published.contains("envs = 2"), "{published}");
-    let gap = column(&run, "logp_gap");
-    let rows = metrics_rows(&run);
-    assert_eq!(rows.len(), 4);
-    for r in rows {
-        let g: f64 = r[gap].parse().unwrap();
-        assert!(g < 1e-12, "iteration {}: log-prob gap {g}", r[0]);
-    }
+    assert_eq!(metrics_rows(&run).len(), 4);
+    assert_logp_gap_below(&run, 1e-12);
 }
 
 #[test]
 fn kill_9_of_an_actor_never_stops_the_run() {
-    let (_dir, cfg, run) = fresh_run("kill-actor");
+    let (_dir, cfg, run) = fresh_run("kill-actor", 400);
     let iterations = 25;
     let mut p = train(&cfg, &run, 2, iterations);
     p.until(T, || metrics_rows(&run).len() >= 3);
@@ -131,7 +89,7 @@ fn kill_9_of_an_actor_never_stops_the_run() {
 
 #[test]
 fn sigterm_checkpoints_and_resume_continues_the_count() {
-    let (_dir, cfg, run) = fresh_run("sigterm");
+    let (_dir, cfg, run) = fresh_run("sigterm", 400);
     let mut p = train(&cfg, &run, 2, 1000);
     p.until(T, || metrics_rows(&run).len() >= 3);
     signal(p.child.id(), Signal::SIGTERM);
@@ -150,25 +108,12 @@ fn sigterm_checkpoints_and_resume_continues_the_count() {
     }
     // the checkpoint holds the count; resume continues from it
     let target = done + 2;
-    let mut r = Proc::learner(&[
-        "train",
-        "--resume",
-        "--actors",
-        "2",
-        "--iterations",
-        &target.to_string(),
-        "--run-dir",
-        run.to_str().unwrap(),
-    ]);
+    let mut r = resume(&run, 2, target);
     assert_eq!(r.wait(T), 0, "stderr:\n{}", r.stderr_text());
     let s2 = r.summary();
     assert_eq!(s2["iterations"].as_u64().unwrap(), target);
     assert_eq!(s2["env_steps"].as_u64().unwrap(), target * 400);
-    let its: Vec<u64> = metrics_rows(&run)
-        .iter()
-        .map(|r| r[0].parse().unwrap())
-        .collect();
-    assert_eq!(its, (1..=target).collect::<Vec<_>>());
+    assert_each_iteration_once(&run, target);
     // TensorBoard: the resumed run appended to the same event file
     let tb = tb_check::assert_tensorboard_matches_metrics(&run);
     tb_check::assert_flipped_byte_is_detected(&tb);
@@ -176,23 +121,14 @@ fn sigterm_checkpoints_and_resume_continues_the_count() {
 
 #[test]
 fn kill_9_of_the_learner_then_resume_starts_cleanly() {
-    let (_dir, cfg, run) = fresh_run("kill-learner");
+    let (_dir, cfg, run) = fresh_run("kill-learner", 400);
     let mut p = train(&cfg, &run, 2, 1000);
     // checkpoints are written every 2 iterations in the small config
     p.until(T, || metrics_rows(&run).len() >= 5);
     let orphans = p.actor_pids();
     signal(p.child.id(), Signal::SIGKILL);
     p.wait(Duration::from_secs(10));
-    let mut r = Proc::learner(&[
-        "train",
-        "--resume",
-        "--actors",
-        "2",
-        "--iterations",
-        "8",
-        "--run-dir",
-        run.to_str().unwrap(),
-    ]);
+    let mut r = resume(&run, 2, 8);
     assert_eq!(r.wait(T), 0, "stderr:\n{}", r.stderr_text());
     let s = r.summary();
     assert_eq!(s["iterations"], 8);
@@ -240,16 +176,13 @@ fn corrupt_checkpoint_and_bad_config_are_refused() {
         b"GO1TRPO\0 this is not a checkpoint"
     );
     // the actor refuses the same file
-    let mut a = Proc::spawn(
-        &bin("actor"),
-        &[
-            "eval",
-            "--checkpoint",
-            ck.to_str().unwrap(),
-            "--episodes",
-            "1",
-        ],
-    );
+    let mut a = Proc::actor(&[
+        "eval",
+        "--checkpoint",
+        ck.to_str().unwrap(),
+        "--episodes",
+        "1",
+    ]);
     assert_ne!(a.wait(T), 0);
     assert!(
         a.stderr_text().contains("checkpoint.ckpt"),
@@ -260,7 +193,7 @@ fn corrupt_checkpoint_and_bad_config_are_refused() {
 
 #[test]
 fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
-    let (_dir, cfg_path, run) = fresh_run("malformed");
+    let (_dir, cfg_path, run) = fresh_run("malformed", 400);
     let mut p = train(&cfg_path, &run, 1, 1000);
     p.until(T, || !metrics_rows(&run).is_empty());
     // this test process joins the run as a foreign actor and sends bad chunks
@@ -331,7 +264,7 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
 
 #[test]
 fn shared_memory_segments_are_owner_only() {
-    let (_dir, cfg, run) = fresh_run("perm");
+    let (_dir, cfg, run) = fresh_run("perm", 400);
     let mut p = train(&cfg, &run, 1, 200);
     p.until(T, || !metrics_rows(&run).is_empty());
     use std::os::unix::fs::PermissionsExt;
@@ -354,7 +287,7 @@ fn shared_memory_segments_are_owner_only() {
 
 #[test]
 fn a_second_signal_exits_at_once() {
-    let (_dir, cfg, run) = fresh_run("second-signal");
+    let (_dir, cfg, run) = fresh_run("second-signal", 400);
     let mut p = train(&cfg, &run, 1, 1000);
     p.until(T, || !metrics_rows(&run).is_empty());
     signal(p.child.id(), Signal::SIGINT);
@@ -373,15 +306,12 @@ fn a_second_signal_exits_at_once() {
 
 #[test]
 fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
-    let (_dir, cfg, run) = fresh_run("by-hand");
+    let (_dir, cfg, run) = fresh_run("by-hand", 400);
     let mut p = train(&cfg, &run, 1, 1000);
     p.until(T, || metrics_rows(&run).len() >= 2);
     let name = learner::runner::run_name(&run);
     // no --config: the actor reads the config the learner published for the run
-    let mut a = Proc::spawn(
-        &bin("actor"),
-        &["run", "--run", &name, "--id", "9", "--seed", "99"],
-    );
+    let mut a = Proc::actor(&["run", "--run", &name, "--id", "9", "--seed", "99"]);
     let chunks = column(&run, "chunks");
     // the batch is now split over two actors
     p.until(T, || {
@@ -425,7 +355,7 @@ fn the_learner_links_no_mujoco() {
 
 #[test]
 fn bench_train_reports_training_speed_against_the_physics_limit() {
-    let (_dir, cfg, _run) = fresh_run("bench-train");
+    let (_dir, cfg, _run) = fresh_run("bench-train", 400);
     let mut p = Proc::learner(&[
         "bench-train",
         "--config",
