@@ -17,20 +17,54 @@ use common::normalizer::{RunningNorm, normalize};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-#[derive(Debug, Serialize)]
-pub struct BenchResult {
-    pub physics_steps_per_sec: f64,
-    pub env_steps_per_sec: f64,
-    /// 1 − frame_skip · env_steps_per_sec / physics_steps_per_sec.
-    pub overhead: f64,
-    pub frame_skip: usize,
-    pub env_steps: usize,
-    pub seconds: f64,
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    #[arg(long)]
+    config: PathBuf,
+    /// Measurement time in seconds.
+    #[arg(long, default_value_t = 5.0)]
+    seconds: f64,
+    /// Instead: env steps/s of a rollout as an actor does it (normalization and a
+    /// freshly initialized policy's sampled action each step), with no IPC; the
+    /// baseline of `learner bench-rollout`.
+    #[arg(long)]
+    with_policy: bool,
+    /// With --with-policy: env steps/s of one process stepping E environments in
+    /// lockstep (batched policy forward), for each E of the comma-separated list,
+    /// measured in turns in one run, e.g. `--envs 1,2,4,8`.
+    #[arg(long, value_delimiter = ',', requires = "with_policy")]
+    envs: Option<Vec<usize>>,
 }
 
-pub fn bench(cfg: &Config, seconds: f64) -> Result<BenchResult, String> {
+/// `actor bench`: runs the measurement asked for and prints it as JSON.
+pub fn run(args: &BenchArgs) -> Result<(), String> {
+    let cfg = Config::load(&args.config).map_err(|e| e.to_string())?;
+    let json = if let Some(envs) = &args.envs {
+        serde_json::to_string(&bench_envs(&cfg, args.seconds, envs)?)
+    } else if args.with_policy {
+        serde_json::to_string(&bench_with_policy(&cfg, args.seconds)?)
+    } else {
+        serde_json::to_string(&bench(&cfg, args.seconds)?)
+    };
+    println!("{}", json.map_err(|e| e.to_string())?);
+    Ok(())
+}
+
+#[derive(Debug, Serialize)]
+pub(crate) struct BenchResult {
+    pub(crate) physics_steps_per_sec: f64,
+    pub(crate) env_steps_per_sec: f64,
+    /// 1 − frame_skip · env_steps_per_sec / physics_steps_per_sec.
+    pub(crate) overhead: f64,
+    pub(crate) frame_skip: usize,
+    pub(crate) env_steps: usize,
+    pub(crate) seconds: f64,
+}
+
+pub(crate) fn bench(cfg: &Config, seconds: f64) -> Result<BenchResult, String> {
     let mut cfg = cfg.clone();
     cfg.policy.mode = ActionMode::PriorOnly;
     let mut env = Go1Env::new(&cfg, 0)?;
@@ -64,16 +98,16 @@ pub fn bench(cfg: &Config, seconds: f64) -> Result<BenchResult, String> {
 }
 
 #[derive(Debug, Serialize)]
-pub struct PolicyBenchResult {
+pub(crate) struct PolicyBenchResult {
     /// Env steps/s with normalization and the policy's sampled action each step.
-    pub env_steps_per_sec: f64,
-    pub env_steps: u64,
-    pub seconds: f64,
+    pub(crate) env_steps_per_sec: f64,
+    pub(crate) env_steps: u64,
+    pub(crate) seconds: f64,
 }
 
 /// Env + normalization + policy forward in one process, as an actor does it, with the
 /// initial policy of a run of seed 7 and the normalizer before any data.
-pub fn bench_with_policy(cfg: &Config, seconds: f64) -> Result<PolicyBenchResult, String> {
+pub(crate) fn bench_with_policy(cfg: &Config, seconds: f64) -> Result<PolicyBenchResult, String> {
     let mut env = Go1Env::new(cfg, 7)?;
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
@@ -105,24 +139,24 @@ pub fn bench_with_policy(cfg: &Config, seconds: f64) -> Result<PolicyBenchResult
 
 /// One E of [`bench_envs`].
 #[derive(Debug, Serialize)]
-pub struct EnvsBenchRow {
-    pub envs: usize,
+pub(crate) struct EnvsBenchRow {
+    pub(crate) envs: usize,
     /// Env steps/s of the whole process (all E environments together).
-    pub env_steps_per_sec: f64,
+    pub(crate) env_steps_per_sec: f64,
     /// env_steps_per_sec / that of the first E listed.
-    pub ratio: f64,
-    pub env_steps: u64,
-    pub seconds: f64,
+    pub(crate) ratio: f64,
+    pub(crate) env_steps: u64,
+    pub(crate) seconds: f64,
 }
 
 #[derive(Debug, Serialize)]
-pub struct EnvsBenchResult {
+pub(crate) struct EnvsBenchResult {
     /// Steps of each collected chunk (the share of an actor of a 2-actor batch).
-    pub share_steps: usize,
+    pub(crate) share_steps: usize,
     /// Measurement rounds; each round collects a chunk with every E in turn, so that a
     /// load that changes during the run weighs on every E alike.
-    pub rounds: usize,
-    pub results: Vec<EnvsBenchRow>,
+    pub(crate) rounds: usize,
+    pub(crate) results: Vec<EnvsBenchRow>,
 }
 
 /// What an actor process of `actor.envs = E` does per chunk without IPC, for each E of
@@ -130,7 +164,7 @@ pub struct EnvsBenchResult {
 /// body (normalization with per-step statistics as configured, E environments in
 /// lockstep with one forward pass over the E states per step), with the initial policy
 /// of a run of seed 7.
-pub fn bench_envs(cfg: &Config, seconds: f64, envs: &[usize]) -> Result<EnvsBenchResult, String> {
+pub(crate) fn bench_envs(cfg: &Config, seconds: f64, envs: &[usize]) -> Result<EnvsBenchResult, String> {
     use common::msg::ChunkLayout;
     if envs.is_empty() || envs.contains(&0) {
         return Err("--envs needs one or more environment counts, each at least 1".into());
@@ -148,7 +182,7 @@ pub fn bench_envs(cfg: &Config, seconds: f64, envs: &[usize]) -> Result<EnvsBenc
     let mut body = vec![0.0; layout.len()];
     let mut rollouts = envs
         .iter()
-        .map(|&e| crate::rollout::Rollout::new(cfg, 7, e))
+        .map(|&e| crate::rollout::collect::Rollout::new(cfg, 7, e))
         .collect::<Result<Vec<_>, String>>()?;
     let mut time = vec![Duration::ZERO; envs.len()];
     let mut rounds = 0;

@@ -1,17 +1,16 @@
-//! The MuJoCo Go1 environment and everything that steps it: the rollout worker, evaluation
-//! and gait metrics, rendering, the env benchmark, and the synthetic sender of
-//! `learner bench-ingest`.
-pub mod action;
+//! The MuJoCo Go1 environment and everything that steps it, one folder per layer:
+//!
+//! - [`env`]: one simulated Go1 — model loading, the action mapping (eq. 14), the PD law,
+//!   the observation and the reward (eq. 15);
+//! - [`rollout`]: the rollout worker of `actor run` (E environments in lockstep writing
+//!   chunks for the learner) and the synthetic sender of `actor synth`;
+//! - [`eval`]: whole-episode evaluation — the prior baseline, `actor eval` with its pushes
+//!   and gait metrics, and `actor render`;
+//! - [`bench`]: `actor bench`, env speed against bare MuJoCo.
+//!
+//! Imports run one way: `env` uses nothing of this crate; `rollout` and `eval` use `env`;
+//! `bench` uses `env` and `rollout`.
 pub mod bench;
 pub mod env;
-pub mod episodes;
 pub mod eval;
-pub mod gait_metrics;
-pub mod model;
-pub mod observation;
-pub mod pd;
-pub mod render;
-pub mod reward;
 pub mod rollout;
-pub mod synthetic;
-pub mod worker;

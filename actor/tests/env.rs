@@ -2,7 +2,7 @@
 //! truncation, divergence handling, residual bound, determinism.
 
 use actor::env::{Go1Env, HOME_HEIGHT};
-use actor::observation::{JOINT_POS, JOINT_VEL, LIN_VEL, PHASE, QUAT};
+use actor::env::observation::{JOINT_POS, JOINT_VEL, LIN_VEL, PHASE, QUAT};
 use common::config::{ActionMode, Config};
 
 fn cfg() -> Config {

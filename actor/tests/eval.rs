@@ -1,7 +1,7 @@
 //! `actor eval` on the real MuJoCo model: determinism for a seed, the prior-only row against
-//! the episode runner of `actor::episodes`, the policy path, pushes and survival, the plots.
+//! the episode runner of `actor::eval::episodes`, the policy path, pushes and survival, the plots.
 
-use actor::episodes::{self, ZeroController};
+use actor::eval::episodes::{self, ZeroController};
 use actor::eval::{EvalOptions, EvalReport, evaluate, evaluate_both, load_policy, resolve};
 use common::config::{ActionMode, Config, workspace_root};
 use common::gaussian::GaussianPolicy;

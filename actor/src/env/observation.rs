@@ -11,7 +11,7 @@ pub use common::go1::obs::{ANG_VEL, JOINT_POS, JOINT_VEL, LIN_VEL, PHASE, QUAT};
 /// (the tests check it against that) because it is part of every observation: nalgebra
 /// forms the diagonal of R as w² + x² − y² − z² where this has 1 − 2(y² + z²), a last-bit
 /// difference that would change every training run of a seed.
-pub fn world_to_body(q: &[f64], v: &[f64]) -> [f64; 3] {
+pub(crate) fn world_to_body(q: &[f64], v: &[f64]) -> [f64; 3] {
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
     // rows of R are the body axes in world coordinates; Rᵀ v dots v with the columns
     let r = [
@@ -41,7 +41,7 @@ pub fn world_to_body(q: &[f64], v: &[f64]) -> [f64; 3] {
 /// Fill `obs` from MuJoCo's qpos (19) and qvel (18) of the free-floating Go1. MuJoCo's
 /// free joint keeps the linear velocity in the world frame and the angular velocity in
 /// the body frame.
-pub fn write_observation(qpos: &[f64], qvel: &[f64], phase: Option<f64>, obs: &mut [f64]) {
+pub(crate) fn write_observation(qpos: &[f64], qvel: &[f64], phase: Option<f64>, obs: &mut [f64]) {
     let quat = &qpos[3..7];
     obs[QUAT].copy_from_slice(quat);
     obs[LIN_VEL].copy_from_slice(&world_to_body(quat, &qvel[0..3]));

@@ -13,9 +13,12 @@
 //! GIF: the `gif` crate, one quantized palette per frame, looping forever.
 
 use crate::env::Go1Env;
-use crate::episodes::Controller;
-use crate::eval::{EvalController, TrainedPolicy, push_schedule};
+use crate::eval::controller::EvalController;
+use crate::eval::episodes::Controller;
+use crate::eval::evaluate::resolve;
+use crate::eval::pushes::push_schedule;
 use common::config::Config;
+use common::policy_snapshot::TrainedPolicy;
 use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
 use std::fs::File;
@@ -24,44 +27,44 @@ use std::path::{Path, PathBuf};
 
 /// What to render.
 #[derive(Debug, Clone)]
-pub struct RenderOptions {
-    pub out: PathBuf,
-    pub seconds: f64,
-    pub width: u32,
-    pub height: u32,
+pub(crate) struct RenderOptions {
+    pub(crate) out: PathBuf,
+    pub(crate) seconds: f64,
+    pub(crate) width: u32,
+    pub(crate) height: u32,
     /// Environment seed of the episode.
-    pub seed: u64,
+    pub(crate) seed: u64,
     /// Frames per second; `None`: the control rate.
-    pub fps: Option<f64>,
+    pub(crate) fps: Option<f64>,
     /// Push force in N (see `eval`); `None`: no pushes.
-    pub push_newtons: Option<f64>,
+    pub(crate) push_newtons: Option<f64>,
 }
 
 /// What was written.
 #[derive(Debug, Clone, serde::Serialize)]
-pub struct RenderReport {
-    pub out: PathBuf,
-    pub format: &'static str,
-    pub frames: usize,
-    pub fps: f64,
-    pub width: u32,
-    pub height: u32,
-    pub bytes: u64,
+pub(crate) struct RenderReport {
+    pub(crate) out: PathBuf,
+    pub(crate) format: &'static str,
+    pub(crate) frames: usize,
+    pub(crate) fps: f64,
+    pub(crate) width: u32,
+    pub(crate) height: u32,
+    pub(crate) bytes: u64,
     /// Control steps simulated and whether the episode ended by a fall first.
-    pub steps: usize,
-    pub fell: bool,
-    pub render_seconds: f64,
+    pub(crate) steps: usize,
+    pub(crate) fell: bool,
+    pub(crate) render_seconds: f64,
 }
 
 /// Output container, from the file name's extension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Format {
+pub(crate) enum Format {
     Mp4,
     Gif,
 }
 
 impl Format {
-    pub fn of(path: &Path) -> Result<Self, String> {
+    pub(crate) fn of(path: &Path) -> Result<Self, String> {
         match path
             .extension()
             .and_then(|e| e.to_str())
@@ -79,7 +82,7 @@ impl Format {
 }
 
 /// An offscreen renderer with the side-tracking camera.
-pub struct Camera {
+pub(crate) struct Camera {
     renderer: MjRenderer,
     width: u32,
     height: u32,
@@ -88,7 +91,7 @@ pub struct Camera {
 impl Camera {
     /// Open the offscreen GL context for `env`'s model; the frame must fit the model's
     /// `<visual><global offwidth offheight>`.
-    pub fn new(env: &mut Go1Env, width: u32, height: u32) -> Result<Self, String> {
+    pub(crate) fn new(env: &mut Go1Env, width: u32, height: u32) -> Result<Self, String> {
         let model = env.mj_data_mut().model().clone();
         let g = &model.vis().global;
         let file = env.config().model_path();
@@ -134,7 +137,7 @@ impl Camera {
     }
 
     /// Render the environment's current state; returns RGB rows top to bottom.
-    pub fn frame(&mut self, env: &mut Go1Env) -> Result<&[u8], String> {
+    pub(crate) fn frame(&mut self, env: &mut Go1Env) -> Result<&[u8], String> {
         self.renderer.camera_mut().lookat = env.base_position();
         self.renderer
             .sync_data(env.mj_data_mut())
@@ -145,20 +148,20 @@ impl Camera {
             .ok_or_else(|| "rendering produced no RGB image".to_string())
     }
 
-    pub fn size(&self) -> (u32, u32) {
+    pub(crate) fn size(&self) -> (u32, u32) {
         (self.width, self.height)
     }
 }
 
 /// Where frames go.
-pub trait FrameSink {
+pub(crate) trait FrameSink {
     fn push(&mut self, rgb: &[u8]) -> Result<(), String>;
     /// Finish the file; returns the frames written.
     fn finish(self: Box<Self>) -> Result<usize, String>;
 }
 
 /// H.264 in an MP4 container.
-pub struct Mp4Sink {
+pub(crate) struct Mp4Sink {
     path: PathBuf,
     width: u32,
     height: u32,
@@ -172,7 +175,7 @@ pub struct Mp4Sink {
 }
 
 /// Split an Annex B byte stream into NAL units (without start codes).
-pub fn nal_units(stream: &[u8]) -> Vec<&[u8]> {
+pub(crate) fn nal_units(stream: &[u8]) -> Vec<&[u8]> {
     let mut starts = Vec::new();
     let mut i = 0;
     while i + 3 <= stream.len() {
@@ -196,7 +199,7 @@ pub fn nal_units(stream: &[u8]) -> Vec<&[u8]> {
 }
 
 impl Mp4Sink {
-    pub fn create(path: &Path, width: u32, height: u32, fps: f64) -> Result<Self, String> {
+    pub(crate) fn create(path: &Path, width: u32, height: u32, fps: f64) -> Result<Self, String> {
         use openh264::encoder::{
             BitRate, Complexity, EncoderConfig, FrameRate, RateControlMode, UsageType,
         };
@@ -323,7 +326,7 @@ impl FrameSink for Mp4Sink {
 }
 
 /// An animated GIF, looping.
-pub struct GifSink {
+pub(crate) struct GifSink {
     path: PathBuf,
     width: u16,
     height: u16,
@@ -334,7 +337,7 @@ pub struct GifSink {
 }
 
 impl GifSink {
-    pub fn create(path: &Path, width: u32, height: u32, fps: f64) -> Result<Self, String> {
+    pub(crate) fn create(path: &Path, width: u32, height: u32, fps: f64) -> Result<Self, String> {
         let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
         let file = File::create(path).map_err(|e| err(&e))?;
         let (w, h) = (width as u16, height as u16);
@@ -378,7 +381,7 @@ impl FrameSink for GifSink {
 }
 
 /// Open the sink for `path`'s format.
-pub fn sink(path: &Path, width: u32, height: u32, fps: f64) -> Result<Box<dyn FrameSink>, String> {
+pub(crate) fn sink(path: &Path, width: u32, height: u32, fps: f64) -> Result<Box<dyn FrameSink>, String> {
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {
@@ -391,7 +394,7 @@ pub fn sink(path: &Path, width: u32, height: u32, fps: f64) -> Result<Box<dyn Fr
 }
 
 /// Control steps between frames for `fps` (must divide the control rate).
-pub fn frame_stride(cfg: &Config, fps: Option<f64>) -> Result<(usize, f64), String> {
+pub(crate) fn frame_stride(cfg: &Config, fps: Option<f64>) -> Result<(usize, f64), String> {
     let rate = 1.0 / cfg.control_dt();
     let Some(fps) = fps else {
         return Ok((1, rate));
@@ -407,8 +410,64 @@ pub fn frame_stride(cfg: &Config, fps: Option<f64>) -> Result<(usize, f64), Stri
     Ok((k.round() as usize, fps))
 }
 
+#[derive(Debug, clap::Args)]
+pub struct RenderArgs {
+    /// Training checkpoint; its config is used.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Output file, FILE.mp4 or FILE.gif.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seconds of simulated time (the video is shorter if the robot falls).
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 360)]
+    height: u32,
+    /// Frames per second (default: the control rate; must divide it).
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Environment seed of the episode.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Render the prior alone (Δa = 0): with --config, or with a checkpoint's config.
+    #[arg(long)]
+    prior_only: bool,
+    /// Experiment config (TOML), with --prior-only.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Push the trunk with this force (N), as `actor eval --push-newtons`.
+    #[arg(long)]
+    push_newtons: Option<f64>,
+}
+
+/// `actor render`: renders the episode and prints its [`RenderReport`] as JSON.
+pub fn run(args: &RenderArgs) -> Result<(), String> {
+    let (cfg, policy) = resolve(
+        args.checkpoint.as_deref(),
+        args.config.as_deref(),
+        args.prior_only,
+    )?;
+    let opts = RenderOptions {
+        out: args.out.clone(),
+        seconds: args.seconds,
+        width: args.width,
+        height: args.height,
+        seed: args.seed,
+        fps: args.fps,
+        push_newtons: args.push_newtons,
+    };
+    let report = render(&cfg, policy.as_ref(), &opts)?;
+    println!(
+        "{}",
+        serde_json::to_string(&report).map_err(|e| e.to_string())?
+    );
+    Ok(())
+}
+
 /// Render one episode of `policy` (or of the prior alone, with `None`) to `opts.out`.
-pub fn render(
+pub(crate) fn render(
     cfg: &Config,
     policy: Option<&TrainedPolicy>,
     opts: &RenderOptions,

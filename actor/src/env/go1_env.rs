@@ -2,11 +2,11 @@
 //! 5 ms with the PD law at every one), reward (eq. 15), fall termination, truncation
 //! at the episode length, and divergence handling.
 
-use crate::action::joint_targets;
-use crate::model::{Go1Indices, load_go1};
-use crate::observation::write_observation;
-use crate::pd::pd_torques;
-use crate::reward::reward;
+use super::action::joint_targets;
+use super::model::{Go1Indices, load_go1};
+use super::observation::write_observation;
+use super::pd::pd_torques;
+use super::reward::reward;
 use common::config::Config;
 use common::prior::TrotPrior;
 use mujoco_rs::prelude::*;
@@ -14,7 +14,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
-pub use common::go1::{HOME_HEIGHT, HOME_LEG};
+pub use common::go1::HOME_HEIGHT;
+use common::go1::HOME_LEG;
 
 /// What one control step produced.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -100,7 +101,7 @@ impl Go1Env {
         Ok(env)
     }
 
-    pub fn config(&self) -> &Config {
+    pub(crate) fn config(&self) -> &Config {
         &self.cfg
     }
 
@@ -140,12 +141,12 @@ impl Go1Env {
     }
 
     /// Control steps taken in this episode.
-    pub fn step_count(&self) -> usize {
+    pub(crate) fn step_count(&self) -> usize {
         self.step_count
     }
 
     /// Episode time in seconds at the start of the next control step.
-    pub fn time(&self) -> f64 {
+    pub(crate) fn time(&self) -> f64 {
         self.step_count as f64 * self.cfg.control_dt()
     }
 
@@ -160,7 +161,7 @@ impl Go1Env {
     }
 
     /// Foot–floor contact after the last step, legs FR, FL, RR, RL.
-    pub fn foot_contacts(&self) -> [bool; 4] {
+    pub(crate) fn foot_contacts(&self) -> [bool; 4] {
         self.contacts
     }
 
@@ -176,12 +177,12 @@ impl Go1Env {
     }
 
     /// The simulator state, for rendering (MuJoCo's scene update takes it mutably).
-    pub fn mj_data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+    pub(crate) fn mj_data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
         &mut self.data
     }
 
     /// A constant external force on the trunk (world frame, N) until changed or reset.
-    pub fn set_push(&mut self, force: [f64; 3]) {
+    pub(crate) fn set_push(&mut self, force: [f64; 3]) {
         self.push = force;
     }
 
@@ -331,17 +332,17 @@ impl Go1Env {
     }
 
     /// Start accumulating the time spent inside mj_step (benchmark only).
-    pub fn enable_physics_timer(&mut self) {
+    pub(crate) fn enable_physics_timer(&mut self) {
         self.physics_timer = Some(std::time::Duration::ZERO);
     }
 
     /// Physics steps taken since construction.
-    pub fn physics_steps(&self) -> usize {
+    pub(crate) fn physics_steps(&self) -> usize {
         self.physics_steps
     }
 
     /// Time spent inside mj_step since the timer was enabled.
-    pub fn physics_time(&self) -> std::time::Duration {
+    pub(crate) fn physics_time(&self) -> std::time::Duration {
         self.physics_timer.unwrap_or_default()
     }
 }

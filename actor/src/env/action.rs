@@ -3,7 +3,7 @@
 
 use common::config::ActionMode;
 
-pub use common::go1::JOINT_RANGES;
+pub(crate) use common::go1::JOINT_RANGES;
 
 /// Compute the 12 joint targets.
 /// - Residual: a = a_prior + clip(Δa, −α, α) (eq. 14),
@@ -13,7 +13,7 @@ pub use common::go1::JOINT_RANGES;
 /// - PriorOnly: a = a_prior,
 ///
 /// and in every mode the result is clipped to the joint ranges.
-pub fn joint_targets(
+pub(crate) fn joint_targets(
     mode: ActionMode,
     alpha: f64,
     prior: &[f64; 12],

@@ -36,8 +36,15 @@ impl Controller for ZeroController {
     }
 }
 
+/// The default number of episode threads: the number of cores.
+pub(crate) fn cores() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
 /// Run one episode from a reset to its end.
-pub fn run_episode(env: &mut Go1Env, ctrl: &mut dyn Controller) -> EpisodeSummary {
+pub(crate) fn run_episode(env: &mut Go1Env, ctrl: &mut dyn Controller) -> EpisodeSummary {
     let mut delta = vec![0.0; env.config().act_dim()];
     let mut obs = env.reset().to_vec();
     let mut s = EpisodeSummary::default();
@@ -85,7 +92,7 @@ where
 
 /// Run `episode_fn(k)` for k in 0..episodes over `threads` threads (thread t takes
 /// k = t, t + threads, ...); the results come back in order of k.
-pub fn spread<T: Send>(
+pub(crate) fn spread<T: Send>(
     episodes: usize,
     threads: usize,
     episode_fn: impl Fn(usize) -> Result<T, String> + Sync,
@@ -132,7 +139,7 @@ pub struct TableStats {
 }
 
 /// Mean and population standard deviation of the values (NaN for none).
-pub fn mean_std(xs: impl Iterator<Item = f64>) -> (f64, f64) {
+pub(crate) fn mean_std(xs: impl Iterator<Item = f64>) -> (f64, f64) {
     let xs: Vec<f64> = xs.collect();
     common::stats::mean_std(&xs)
 }

@@ -7,17 +7,17 @@ use std::path::Path;
 
 /// Indices into the compiled model that the environment needs every step.
 #[derive(Debug, Clone)]
-pub struct Go1Indices {
-    pub floor_geom: i32,
+pub(crate) struct Go1Indices {
+    pub(crate) floor_geom: i32,
     /// Body id of the trunk: a contact of any of its geoms with the floor is a fall.
-    pub trunk_body: i32,
+    pub(crate) trunk_body: i32,
     /// Foot geoms in the order FR, FL, RR, RL.
-    pub foot_geoms: [i32; 4],
+    pub(crate) foot_geoms: [i32; 4],
 }
 
 /// Load the scene and apply timestep, gravity, contact model, solver iterations and
 /// friction from the config (so one MJCF serves every experiment).
-pub fn load_go1(path: &Path, sim: &SimConfig) -> Result<(MjModel, Go1Indices), String> {
+pub(crate) fn load_go1(path: &Path, sim: &SimConfig) -> Result<(MjModel, Go1Indices), String> {
     let mut model = MjModel::from_xml(path)
         .map_err(|e| format!("model {}: cannot load: {e}", path.display()))?;
     let geom = |m: &MjModel, name: &str| -> Result<i32, String> {

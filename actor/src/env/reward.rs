@@ -4,7 +4,7 @@ use common::config::RewardConfig;
 
 /// Eq. 15 with the config's weights: `v` is the forward (world x) velocity of the base
 /// over the control step, `alive` is false on the step that ends in a fall.
-pub fn reward(cfg: &RewardConfig, v: f64, alive: bool) -> f64 {
+pub(crate) fn reward(cfg: &RewardConfig, v: f64, alive: bool) -> f64 {
     let dv = v - cfg.target_velocity;
     let tracking =
         cfg.velocity_weight * (-(dv * dv) / (cfg.velocity_sigma * cfg.velocity_sigma)).exp();

@@ -3,20 +3,74 @@
 //! `actor.envs` environments in lockstep, one segment each; see `rollout`), sends it, and
 //! repeats. Episodes continue across chunks.
 
-use crate::rollout::Rollout;
+use crate::rollout::collect::Rollout;
 use common::config::Config;
 use common::msg::{ChunkLayout, WEIGHTS_FLAG_STOP};
 use common::normalizer::RunningNorm;
 use common::transport::ActorPorts;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Run name (the learner prints it; services are named per run).
+    #[arg(long)]
+    run: String,
+    /// Actor id, unique within the run.
+    #[arg(long)]
+    id: u32,
+    /// Seed of this actor's environment and action noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Experiment config; default: the one the learner of this run published.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Environments stepped in lockstep by this process (overrides the config's
+    /// `actor.envs`).
+    #[arg(long)]
+    envs: Option<usize>,
+}
+
+/// `actor run`: loads the config, stops on SIGINT/SIGTERM, and works until the learner
+/// stops or goes away. `GO1TRPO_FAIL_AFTER_CHUNKS=N` makes it panic after N chunks (the
+/// crash-recovery tests).
+pub fn run(args: &RunArgs) -> Result<(), String> {
+    let path = args
+        .config
+        .clone()
+        .unwrap_or_else(|| common::config::run_config_path(&args.run));
+    let mut cfg = Config::load(&path).map_err(|e| e.to_string())?;
+    if let Some(e) = args.envs {
+        cfg.actor.envs = e;
+        cfg.validate(std::path::Path::new("--envs"))
+            .map_err(|e| e.to_string())?;
+    }
+    let stop = stop_on_signals()?;
+    let fail_after = std::env::var("GO1TRPO_FAIL_AFTER_CHUNKS")
+        .ok()
+        .and_then(|v| v.parse().ok());
+    let id = args.id;
+    let exit = run_worker(&cfg, &args.run, id, args.seed, stop, fail_after)?;
+    eprintln!("actor {id}: exiting ({exit:?})");
+    Ok(())
+}
+
+/// A flag that SIGINT and SIGTERM set.
+pub(crate) fn stop_on_signals() -> Result<Arc<AtomicBool>, String> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).map_err(|e| e.to_string())?;
+    }
+    Ok(stop)
+}
+
 /// How long an actor keeps waiting without seeing a live learner before it exits.
-pub const LEARNER_GRACE: Duration = Duration::from_secs(10);
+pub(crate) const LEARNER_GRACE: Duration = Duration::from_secs(10);
 
 /// Heartbeat period while collecting a long chunk.
-pub const HEARTBEAT_EVERY: Duration = Duration::from_millis(500);
+pub(crate) const HEARTBEAT_EVERY: Duration = Duration::from_millis(500);
 
 /// Policy weights of one version, copied out of shared memory once per iteration.
 struct Weights {
@@ -42,7 +96,7 @@ impl Weights {
 
 /// Why the worker stopped.
 #[derive(Debug, PartialEq, Eq)]
-pub enum WorkerExit {
+pub(crate) enum WorkerExit {
     /// SIGINT/SIGTERM.
     Signal,
     /// The learner published the stop flag.
@@ -52,7 +106,7 @@ pub enum WorkerExit {
 }
 
 /// True while process `pid` exists and is not a zombie.
-pub fn pid_alive(pid: u32) -> bool {
+pub(crate) fn pid_alive(pid: u32) -> bool {
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
         Ok(s) => !s
             .rsplit_once(") ")
@@ -64,7 +118,7 @@ pub fn pid_alive(pid: u32) -> bool {
 /// Opens the actor's ports. The learner creates the run's services (and sizes them); an actor
 /// started by hand before its learner waits for them up to [`LEARNER_GRACE`], sleeping between
 /// tries. `None` when a signal arrived meanwhile.
-pub fn open_ports(
+pub(crate) fn open_ports(
     run: &str,
     id: u32,
     max_chunk: ChunkLayout,
@@ -98,7 +152,7 @@ pub fn open_ports(
 
 /// Run actor `id` of run `run` until the learner stops or goes away, or a signal
 /// arrives. `fail_after_chunks` makes the worker panic (test hook for crash recovery).
-pub fn run_worker(
+pub(crate) fn run_worker(
     cfg: &Config,
     run: &str,
     id: u32,

@@ -1,10 +1,10 @@
 //! The PD law that turns joint position targets into motor torques (Sec. IV-B):
 //! τ = Kp (q* − q) − Kd q̇, clipped to the Go1 torque limits, at every physics step.
 
-pub use common::go1::TORQUE_LIMITS;
+pub(crate) use common::go1::TORQUE_LIMITS;
 
 /// Write the 12 clipped PD torques into `tau`.
-pub fn pd_torques(kp: f64, kd: f64, target: &[f64; 12], q: &[f64], qd: &[f64], tau: &mut [f64]) {
+pub(crate) fn pd_torques(kp: f64, kd: f64, target: &[f64; 12], q: &[f64], qd: &[f64], tau: &mut [f64]) {
     for i in 0..12 {
         let lim = TORQUE_LIMITS[i % 3];
         tau[i] = (kp * (target[i] - q[i]) - kd * qd[i]).clamp(-lim, lim);

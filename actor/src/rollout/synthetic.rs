@@ -3,17 +3,50 @@
 //! steps asked of it) but sends ready-made chunks, built once per chunk length, so that
 //! `learner bench-ingest` measures what the learner can take in, not what MuJoCo can step.
 
-use crate::worker::{LEARNER_GRACE, WorkerExit, open_ports, pid_alive};
+use crate::rollout::worker::{LEARNER_GRACE, WorkerExit, open_ports, pid_alive, stop_on_signals};
 use common::config::Config;
 use common::msg::{Block, ChunkLayout, WEIGHTS_FLAG_STOP};
 use std::collections::HashMap;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+#[derive(Debug, clap::Args)]
+pub struct SynthArgs {
+    /// Run name.
+    #[arg(long)]
+    run: String,
+    /// Actor id, unique within the run.
+    #[arg(long)]
+    id: u32,
+    /// Ignored (the chunks are the same for every seed); accepted as `run` takes it.
+    #[arg(long, default_value_t = 0)]
+    #[allow(dead_code)]
+    seed: u64,
+    /// Experiment config (its dimensions and batch size); default: the run's.
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+/// `actor synth`: loads the config, stops on SIGINT/SIGTERM, and sends chunks until the
+/// learner stops or goes away.
+pub fn run(args: &SynthArgs) -> Result<(), String> {
+    let path = args
+        .config
+        .clone()
+        .unwrap_or_else(|| common::config::run_config_path(&args.run));
+    let cfg = Config::load(&path).map_err(|e| e.to_string())?;
+    let stop = stop_on_signals()?;
+    let id = args.id;
+    let exit = run_synthetic(&cfg, &args.run, id, stop)?;
+    eprintln!("actor {id} (synthetic): exiting ({exit:?})");
+    Ok(())
+}
+
 /// A valid chunk body of `layout`: finite observations and actions, log-probabilities and
 /// rewards, no episode ends (so the episode blocks are 0), one segment.
-pub fn template(layout: ChunkLayout) -> Vec<f64> {
+pub(crate) fn template(layout: ChunkLayout) -> Vec<f64> {
     let mut body = vec![0.0; layout.len()];
     for block in [Block::Obs, Block::NextObs, Block::Actions] {
         for (i, x) in body[layout.range(block)].iter_mut().enumerate() {
@@ -30,7 +63,7 @@ pub fn template(layout: ChunkLayout) -> Vec<f64> {
 
 /// Runs synthetic actor `id` of run `run` until the learner stops or goes away, or a signal
 /// arrives.
-pub fn run_synthetic(
+pub(crate) fn run_synthetic(
     cfg: &Config,
     run: &str,
     id: u32,

@@ -27,7 +27,7 @@ const NOISE_SALT: u64 = 0x9e37_79b9_7f4a_7c15;
 /// The environment seed of environment `k` of an actor of seed `actor_seed`: the actor seed
 /// itself for environment 0, a SplitMix64 hash of (seed, k) for the others, so that they
 /// do not coincide with the plain seeds the learner hands to the next actors.
-pub fn env_seed(actor_seed: u64, k: usize) -> u64 {
+pub(crate) fn env_seed(actor_seed: u64, k: usize) -> u64 {
     if k == 0 {
         return actor_seed;
     }
@@ -70,6 +70,13 @@ pub struct Rollout {
     batch: Vec<f64>,
     /// Their means, row-major.
     means: Vec<f64>,
+    /// Per environment: its steps of the chunk being collected, and its first row.
+    lens: Vec<usize>,
+    starts: Vec<usize>,
+    /// The nonzero `lens`, in order: the segment lengths.
+    segments: Vec<usize>,
+    /// The environments that still step at the current lockstep step.
+    active: Vec<usize>,
     /// Environment that gets the first of the extra steps of the next share not divisible
     /// by E (turns go round, so no environment falls behind).
     next_extra: usize,
@@ -94,6 +101,10 @@ impl Rollout {
             ws: policy.workspace(),
             batch: vec![0.0; envs * cfg.obs_dim()],
             means: vec![0.0; envs * cfg.act_dim()],
+            lens: vec![0; envs],
+            starts: vec![0; envs],
+            segments: Vec::with_capacity(envs),
+            active: Vec::with_capacity(envs),
             policy,
             slots,
             next_extra: 0,
@@ -101,23 +112,29 @@ impl Rollout {
     }
 
     /// E.
-    pub fn envs(&self) -> usize {
+    pub(crate) fn envs(&self) -> usize {
         self.slots.len()
     }
 
     /// The policy architecture the chunks are sampled from.
-    pub fn policy(&self) -> &GaussianPolicy {
+    pub(crate) fn policy(&self) -> &GaussianPolicy {
         &self.policy
     }
 
-    /// The steps each environment takes of a share of `steps`: ⌊steps / E⌋ each, and one
-    /// more for `steps mod E` of them, in turns.
-    pub fn split(&self, steps: usize) -> Vec<usize> {
+    /// The steps each environment takes of a share of `steps` into `lens`, and the
+    /// first row of each into `starts`: ⌊steps / E⌋ each, and one more for `steps mod E`
+    /// of them, in turns.
+    fn split(&mut self, steps: usize) {
         let e = self.envs();
         let (base, extra) = (steps / e, steps % e);
-        (0..e)
-            .map(|k| base + usize::from((k + e - self.next_extra) % e < extra))
-            .collect()
+        let mut at = 0;
+        for k in 0..e {
+            let n = base + usize::from((k + e - self.next_extra) % e < extra);
+            self.lens[k] = n;
+            self.starts[k] = at;
+            at += n;
+        }
+        self.next_extra = (self.next_extra + extra) % e;
     }
 
     /// Collects `b.layout.steps` steps with `params` into `b` (zero-filled, or holding an
@@ -134,34 +151,30 @@ impl Rollout {
     ) -> Result<ChunkCounts, String> {
         let steps = b.layout.steps;
         let act_dim = b.layout.act_dim;
-        let lens = self.split(steps);
         let e = self.envs();
-        self.next_extra = (self.next_extra + steps % e) % e;
-        let starts: Vec<usize> = lens
-            .iter()
-            .scan(0, |at, &n| {
-                let s = *at;
-                *at += n;
-                Some(s)
-            })
-            .collect();
-        let lengths: Vec<usize> = lens.iter().copied().filter(|&n| n > 0).collect();
+        self.split(steps);
+        let (lens, starts) = (&self.lens, &self.starts);
+        self.segments.clear();
+        self.segments.extend(lens.iter().copied().filter(|&n| n > 0));
         let mut counts = ChunkCounts {
-            segments: mark_segments(b.segment_end, &lengths),
+            segments: mark_segments(b.segment_end, &self.segments),
             ..Default::default()
         };
-        // each segment starts from the shipped statistics (the learner replays it so)
+        // each segment starts from the shipped statistics (the learner replays it so); E
+        // clones per chunk, nothing per step
         let mut norms: Vec<RunningNorm> = vec![norm.clone(); e];
         let update = cfg.obs_norm.update;
         let (_, log_std) = self.policy.split(params);
         let obs_dim = b.layout.obs_dim;
         let longest = lens.iter().copied().max().unwrap_or(0);
         let mut done = 0usize;
+        let active = &mut self.active;
         for t in 0..longest {
             if t % 128 == 127 {
                 beat(done)?;
             }
-            let active: Vec<usize> = (0..e).filter(|&k| lens[k] > t).collect();
+            active.clear();
+            active.extend((0..e).filter(|&k| lens[k] > t));
             let n = active.len();
             for (i, &k) in active.iter().enumerate() {
                 let row = starts[k] + t;
@@ -180,7 +193,7 @@ impl Rollout {
                 a.copy_from_slice(&means[i * act_dim..(i + 1) * act_dim]);
                 b.logp[row] = sample_around_mean(log_std, &mut self.slots[k].rng, true, a);
             }
-            for &k in &active {
+            for &k in active.iter() {
                 let row = starts[k] + t;
                 let slot = &mut self.slots[k];
                 let out = slot

@@ -11,15 +11,15 @@
 use serde::{Deserialize, Serialize};
 
 /// Leg indices in the order used throughout the project.
-pub const FR: usize = 0;
+pub(crate) const FR: usize = 0;
 /// Front left.
-pub const FL: usize = 1;
+pub(crate) const FL: usize = 1;
 /// Rear right.
-pub const RR: usize = 2;
+pub(crate) const RR: usize = 2;
 /// Rear left.
-pub const RL: usize = 3;
+pub(crate) const RL: usize = 3;
 /// Leg names in index order, and joint names within a leg.
-pub use common::prior::{JOINTS as JOINT_NAMES, LEGS as LEG_NAMES};
+pub(crate) use common::prior::{JOINTS as JOINT_NAMES, LEGS as LEG_NAMES};
 
 const RIGHT_LEGS: [usize; 2] = [FR, RR];
 const LEFT_LEGS: [usize; 2] = [FL, RL];
@@ -44,7 +44,7 @@ pub struct GaitMetrics {
 impl GaitMetrics {
     /// All metrics of one episode. The three slices are per control step; they need not have the
     /// same length (each metric uses only its own input).
-    pub fn of_episode(
+    pub(crate) fn of_episode(
         contacts: &[[bool; 4]],
         joint_pos: &[[f64; 12]],
         base_xy: &[[f64; 2]],
@@ -63,7 +63,7 @@ impl GaitMetrics {
 
 /// Mean of each metric over episodes, skipping `NaN` values (a metric that is `NaN` in every
 /// episode stays `NaN`). `None` for an empty slice.
-pub fn mean_over_episodes(episodes: &[GaitMetrics]) -> Option<GaitMetrics> {
+pub(crate) fn mean_over_episodes(episodes: &[GaitMetrics]) -> Option<GaitMetrics> {
     if episodes.is_empty() {
         return None;
     }
@@ -90,7 +90,7 @@ pub fn mean_over_episodes(episodes: &[GaitMetrics]) -> Option<GaitMetrics> {
 /// around the coarse peak with parabolic interpolation.
 ///
 /// `0.0` when the thigh angles do not move, `NaN` for fewer than 8 samples.
-pub fn gait_frequency_hz(joint_pos: &[[f64; 12]], dt: f64) -> f64 {
+pub(crate) fn gait_frequency_hz(joint_pos: &[[f64; 12]], dt: f64) -> f64 {
     let signals: Vec<Vec<f64>> = (0..4)
         .map(|leg| joint_pos.iter().map(|q| q[3 * leg + 1]).collect())
         .collect();
@@ -100,7 +100,7 @@ pub fn gait_frequency_hz(joint_pos: &[[f64; 12]], dt: f64) -> f64 {
 /// The dominant non-DC frequency (Hz) of several equally long signals sampled every `dt`: the
 /// peak of the sum of their power spectra (each signal mean-removed and Hann-windowed).
 /// `0.0` when no signal varies, `NaN` for fewer than 8 samples.
-pub fn dominant_frequency_hz(signals: &[Vec<f64>], dt: f64) -> f64 {
+pub(crate) fn dominant_frequency_hz(signals: &[Vec<f64>], dt: f64) -> f64 {
     let n = signals.iter().map(Vec::len).min().unwrap_or(0);
     if n < 8 || dt.is_nan() || dt <= 0.0 {
         return f64::NAN;
@@ -207,7 +207,7 @@ fn normalized_phi(contacts: &[[bool; 4]], i: usize, j: usize) -> Option<f64> {
 /// A trot scores 1 at any duty factor; a pace, a bound or a pronk scores 0; independent random
 /// contacts score about 0. A pair in which a foot never changes contact counts as 0. `NaN` for
 /// an empty episode.
-pub fn diagonal_pairing(contacts: &[[bool; 4]]) -> f64 {
+pub(crate) fn diagonal_pairing(contacts: &[[bool; 4]]) -> f64 {
     let raw = diagonal_pairing_unclipped(contacts);
     if raw.is_nan() { raw } else { raw.max(0.0) }
 }
@@ -230,7 +230,7 @@ fn leg_duty(contacts: &[[bool; 4]], leg: usize) -> f64 {
 
 /// Duty factor: the fraction of control steps in which a foot touches the floor, averaged over
 /// the four legs. `NaN` for an empty episode.
-pub fn duty_factor(contacts: &[[bool; 4]]) -> f64 {
+pub(crate) fn duty_factor(contacts: &[[bool; 4]]) -> f64 {
     if contacts.is_empty() {
         return f64::NAN;
     }
@@ -259,7 +259,7 @@ fn joint_std(joint_pos: &[[f64; 12]], index: usize) -> f64 {
 /// left (FL, RL) and the two right (FR, RR) legs.
 ///
 /// `NaN` when either input is empty.
-pub fn symmetry_index(contacts: &[[bool; 4]], joint_pos: &[[f64; 12]]) -> f64 {
+pub(crate) fn symmetry_index(contacts: &[[bool; 4]], joint_pos: &[[f64; 12]]) -> f64 {
     if contacts.is_empty() || joint_pos.is_empty() {
         return f64::NAN;
     }
@@ -279,7 +279,7 @@ pub fn symmetry_index(contacts: &[[bool; 4]], joint_pos: &[[f64; 12]]) -> f64 {
 /// Mean absolute jerk (rad/s³): the third finite difference of each joint angle,
 /// (q[t+3] - 3 q[t+2] + 3 q[t+1] - q[t]) / dt³, averaged in absolute value over all steps and
 /// the 12 joints. `NaN` for fewer than 4 samples.
-pub fn mean_abs_jerk(joint_pos: &[[f64; 12]], dt: f64) -> f64 {
+pub(crate) fn mean_abs_jerk(joint_pos: &[[f64; 12]], dt: f64) -> f64 {
     if joint_pos.len() < 4 {
         return f64::NAN;
     }
@@ -295,7 +295,7 @@ pub fn mean_abs_jerk(joint_pos: &[[f64; 12]], dt: f64) -> f64 {
 /// Lateral drift (m): |y_end - y_start|, the sideways displacement of the trunk over the
 /// episode in the world frame, whose +x axis is the commanded forward direction. `NaN` for an
 /// empty episode.
-pub fn lateral_drift_m(base_xy: &[[f64; 2]]) -> f64 {
+pub(crate) fn lateral_drift_m(base_xy: &[[f64; 2]]) -> f64 {
     match (base_xy.first(), base_xy.last()) {
         (Some(a), Some(b)) => (b[1] - a[1]).abs(),
         _ => f64::NAN,

@@ -1,0 +1,21 @@
+//! Whole-episode evaluation, one file each:
+//!
+//! - [`episodes`]: episodes spread over threads, reduced to Table I statistics;
+//! - [`prior`]: `actor prior`, the trot prior alone;
+//! - `controller.rs`: the evaluated policy (or the prior alone) driving an episode, with
+//!   its pushes (`pushes.rs`: when, which way, how hard) and a per-step trace;
+//! - [`gait_metrics`]: the gait qualities of one episode as numbers;
+//! - [`evaluate`]: `actor eval`, all of the above for a checkpoint or the prior;
+//! - [`render`]: `actor render`, one episode filmed to MP4 or GIF.
+
+mod controller;
+pub mod episodes;
+pub mod evaluate;
+pub mod gait_metrics;
+pub mod prior;
+mod pushes;
+pub mod render;
+
+pub use evaluate::{
+    EvalOptions, EvalReport, TrainedPolicy, evaluate, evaluate_both, load_policy, resolve,
+};
