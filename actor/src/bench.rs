@@ -164,7 +164,11 @@ pub(crate) struct EnvsBenchResult {
 /// body (normalization with per-step statistics as configured, E environments in
 /// lockstep with one forward pass over the E states per step), with the initial policy
 /// of a run of seed 7.
-pub(crate) fn bench_envs(cfg: &Config, seconds: f64, envs: &[usize]) -> Result<EnvsBenchResult, String> {
+pub(crate) fn bench_envs(
+    cfg: &Config,
+    seconds: f64,
+    envs: &[usize],
+) -> Result<EnvsBenchResult, String> {
     use common::msg::ChunkLayout;
     if envs.is_empty() || envs.contains(&0) {
         return Err("--envs needs one or more environment counts, each at least 1".into());

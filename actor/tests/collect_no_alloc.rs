@@ -48,7 +48,11 @@ fn collect_allocates_nothing_per_step() {
         cfg.policy.init,
     );
     let mut norm = RunningNorm::from_config(obs_dim, &cfg.obs_norm);
-    norm.update(&(0..3 * obs_dim).map(|i| (i % 13) as f64 * 0.1).collect::<Vec<_>>());
+    norm.update(
+        &(0..3 * obs_dim)
+            .map(|i| (i % 13) as f64 * 0.1)
+            .collect::<Vec<_>>(),
+    );
     for envs in [1, 3] {
         let mut rollout = Rollout::new(&cfg, 11, envs).unwrap();
         // the allocations of collecting one chunk of `steps` steps

@@ -1,8 +1,8 @@
 //! Environment tests on the real MuJoCo model: observation layout, fall detection,
 //! truncation, divergence handling, residual bound, determinism.
 
-use actor::env::{Go1Env, HOME_HEIGHT};
 use actor::env::observation::{JOINT_POS, JOINT_VEL, LIN_VEL, PHASE, QUAT};
+use actor::env::{Go1Env, HOME_HEIGHT};
 use common::config::{ActionMode, Config};
 
 fn cfg() -> Config {

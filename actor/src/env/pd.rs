@@ -4,7 +4,14 @@
 pub(crate) use common::go1::TORQUE_LIMITS;
 
 /// Write the 12 clipped PD torques into `tau`.
-pub(crate) fn pd_torques(kp: f64, kd: f64, target: &[f64; 12], q: &[f64], qd: &[f64], tau: &mut [f64]) {
+pub(crate) fn pd_torques(
+    kp: f64,
+    kd: f64,
+    target: &[f64; 12],
+    q: &[f64],
+    qd: &[f64],
+    tau: &mut [f64],
+) {
     for i in 0..12 {
         let lim = TORQUE_LIMITS[i % 3];
         tau[i] = (kp * (target[i] - q[i]) - kd * qd[i]).clamp(-lim, lim);

@@ -11,7 +11,7 @@
 
 use crate::env::Go1Env;
 use crate::eval::controller::{EvalController, Trace};
-use crate::eval::episodes::{self, EpisodeSummary, cores, TableStats, run_episode, table_stats};
+use crate::eval::episodes::{self, EpisodeSummary, TableStats, cores, run_episode, table_stats};
 use crate::eval::gait_metrics::{GaitMetrics, mean_over_episodes};
 use crate::eval::pushes::push_schedule;
 use common::config::{ActionMode, Config};

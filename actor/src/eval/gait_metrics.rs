@@ -18,8 +18,6 @@ pub(crate) const FL: usize = 1;
 pub(crate) const RR: usize = 2;
 /// Rear left.
 pub(crate) const RL: usize = 3;
-/// Leg names in index order, and joint names within a leg.
-pub(crate) use common::prior::{JOINTS as JOINT_NAMES, LEGS as LEG_NAMES};
 
 const RIGHT_LEGS: [usize; 2] = [FR, RR];
 const LEFT_LEGS: [usize; 2] = [FL, RL];

@@ -19,7 +19,6 @@ pub(crate) const PUSH_DURATION_S: f64 = 0.2;
 /// environment seeds with the plain episode seed.
 const PUSH_SALT: u64 = 0xbb67_ae85_84ca_a73b;
 
-
 /// One push: the force (world frame, N) is applied from control step `start` up to, not
 /// including, step `end`. `heading_relative` is the direction in the trunk's heading frame
 /// (x forward, y left); the world force is fixed when the push starts.
@@ -31,7 +30,12 @@ pub(crate) struct Push {
 }
 
 /// The push schedule of one episode of `episode_steps` control steps of `dt` seconds.
-pub(crate) fn push_schedule(episode_seed: u64, episode_steps: usize, dt: f64, force: f64) -> Vec<Push> {
+pub(crate) fn push_schedule(
+    episode_seed: u64,
+    episode_steps: usize,
+    dt: f64,
+    force: f64,
+) -> Vec<Push> {
     let mut rng = ChaCha8Rng::seed_from_u64(episode_seed ^ PUSH_SALT);
     let duration = ((PUSH_DURATION_S / dt).round() as usize).max(1);
     let directions = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]];

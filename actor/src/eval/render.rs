@@ -84,8 +84,6 @@ impl Format {
 /// An offscreen renderer with the side-tracking camera.
 pub(crate) struct Camera {
     renderer: MjRenderer,
-    width: u32,
-    height: u32,
 }
 
 impl Camera {
@@ -129,11 +127,7 @@ impl Camera {
                     "cannot open an offscreen OpenGL context (EGL): {e}; on Debian install libegl1 libegl-mesa0 libgl1-mesa-dri (scripts/setup.sh does as root)"
                 )
             })?;
-        Ok(Self {
-            renderer,
-            width,
-            height,
-        })
+        Ok(Self { renderer })
     }
 
     /// Render the environment's current state; returns RGB rows top to bottom.
@@ -146,10 +140,6 @@ impl Camera {
         self.renderer
             .rgb_flat()
             .ok_or_else(|| "rendering produced no RGB image".to_string())
-    }
-
-    pub(crate) fn size(&self) -> (u32, u32) {
-        (self.width, self.height)
     }
 }
 
@@ -381,7 +371,12 @@ impl FrameSink for GifSink {
 }
 
 /// Open the sink for `path`'s format.
-pub(crate) fn sink(path: &Path, width: u32, height: u32, fps: f64) -> Result<Box<dyn FrameSink>, String> {
+pub(crate) fn sink(
+    path: &Path,
+    width: u32,
+    height: u32,
+    fps: f64,
+) -> Result<Box<dyn FrameSink>, String> {
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {

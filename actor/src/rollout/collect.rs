@@ -155,7 +155,8 @@ impl Rollout {
         self.split(steps);
         let (lens, starts) = (&self.lens, &self.starts);
         self.segments.clear();
-        self.segments.extend(lens.iter().copied().filter(|&n| n > 0));
+        self.segments
+            .extend(lens.iter().copied().filter(|&n| n > 0));
         let mut counts = ChunkCounts {
             segments: mark_segments(b.segment_end, &self.segments),
             ..Default::default()
