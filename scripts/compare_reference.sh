@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Side by side: our TRPO (`learner train`) against sb3-contrib's TRPO on the same MJCF,
 # reward, termination and hyperparameters, through scripts/reference/go1_env.py (a Gymnasium
-# environment over the `mujoco` package that reproduces actor/src/env.rs). Optional: not
+# environment over the `mujoco` package that reproduces actor/src/env/go1_env.rs). Optional: not
 # part of the test suite.
 #
 #   scripts/compare_reference.sh [--seeds K] [--steps N] [--config FILE] [--out DIR]

@@ -11,6 +11,7 @@
 //! single-process baseline that `learner bench-rollout` compares its actor processes to.
 
 use crate::env::Go1Env;
+use crate::rollout::collect::Rollout;
 use common::config::{ActionMode, Config};
 use common::gaussian::GaussianPolicy;
 use common::normalizer::{RunningNorm, normalize};
@@ -160,7 +161,7 @@ pub(crate) struct EnvsBenchResult {
 }
 
 /// What an actor process of `actor.envs = E` does per chunk without IPC, for each E of
-/// `envs` in one run: `rollout::Rollout::collect` of a share of half a batch into a chunk
+/// `envs` in one run: [`Rollout::collect`] of a share of half a batch into a chunk
 /// body (normalization with per-step statistics as configured, E environments in
 /// lockstep with one forward pass over the E states per step), with the initial policy
 /// of a run of seed 7.
@@ -186,7 +187,7 @@ pub(crate) fn bench_envs(
     let mut body = vec![0.0; layout.len()];
     let mut rollouts = envs
         .iter()
-        .map(|&e| crate::rollout::collect::Rollout::new(cfg, 7, e))
+        .map(|&e| Rollout::new(cfg, 7, e))
         .collect::<Result<Vec<_>, String>>()?;
     let mut time = vec![Duration::ZERO; envs.len()];
     let mut rounds = 0;

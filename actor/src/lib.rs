@@ -1,12 +1,12 @@
 //! The MuJoCo Go1 environment and everything that steps it, one folder per layer:
 //!
-//! - [`env`]: one simulated Go1 — model loading, the action mapping (eq. 14), the PD law,
+//! - [`env`](mod@env): one simulated Go1 — model loading, the action mapping (eq. 14), the PD law,
 //!   the observation and the reward (eq. 15);
 //! - [`rollout`]: the rollout worker of `actor run` (E environments in lockstep writing
 //!   chunks for the learner) and the synthetic sender of `actor synth`;
 //! - [`eval`]: whole-episode evaluation — the prior baseline, `actor eval` with its pushes
 //!   and gait metrics, and `actor render`;
-//! - [`bench`]: `actor bench`, env speed against bare MuJoCo.
+//! - [`bench`](mod@bench): `actor bench`, env speed against bare MuJoCo.
 //!
 //! Imports run one way: `env` uses nothing of this crate; `rollout` and `eval` use `env`;
 //! `bench` uses `env` and `rollout`.

@@ -1,20 +1,20 @@
 """A Gymnasium version of go1-trpo's environment, over the `mujoco` Python package.
 
-It does what the Rust actor does (actor/src/env.rs and the modules it uses), so that a
+It does what the Rust actor does (actor/src/env/go1_env.rs and the modules it uses), so that a
 Python TRPO (sb3-contrib) can be compared with ours on the same task:
 
-- model (actor/src/model.rs): assets/go1/scene.xml with timestep, gravity, friction cone,
+- model (actor/src/env/model.rs): assets/go1/scene.xml with timestep, gravity, friction cone,
   impratio, solver iterations, foot condim and floor/foot friction from the config;
 - control step: prior target of eqs. 7-13 at t = step * control_dt, then
   residual a = prior + clip(da, -alpha, alpha) or vanilla a = q_home + da, clipped to the
-  joint ranges (actor/src/action.rs); then frame_skip physics steps, each with the PD law
-  tau = Kp (a - q) - Kd qd clipped to the torque limits (actor/src/pd.rs);
+  joint ranges (actor/src/env/action.rs); then frame_skip physics steps, each with the PD law
+  tau = Kp (a - q) - Kd qd clipped to the torque limits (actor/src/env/pd.rs);
 - a fall is any trunk geom in contact with the floor, checked after every physics step
   (the step stops there); a non-finite or exploding state, or a MuJoCo instability
   warning, ends the episode as well ("diverged");
 - reward eq. 15 with v = world-x displacement of the base over the step divided by the
-  simulated time of the step (actor/src/reward.rs); the alive bonus is lost on a fall;
-- state (actor/src/observation.rs): quaternion, body-frame linear velocity, angular
+  simulated time of the step (actor/src/env/reward.rs); the alive bonus is lost on a fall;
+- state (actor/src/env/observation.rs): quaternion, body-frame linear velocity, angular
   velocity, 12 joint angles, 12 joint velocities, optionally sin/cos of the prior phase;
 - reset: home pose (0, 0.9, -1.8 per leg, trunk at 0.27 m) with uniform noise of
   +-reset_noise on every joint angle and joint velocity; truncation at episode_steps.
@@ -41,17 +41,17 @@ from gymnasium import spaces
 # The repository root (this file is scripts/reference/go1_env.py).
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
-# Home pose per leg (hip, thigh, calf) and trunk height, actor/src/env.rs.
+# Home pose per leg (hip, thigh, calf) and trunk height, actor/src/env/go1_env.rs.
 HOME_LEG = (0.0, 0.9, -1.8)
 HOME_HEIGHT = 0.27
-# Torque limits per joint of a leg, actor/src/pd.rs.
+# Torque limits per joint of a leg, actor/src/env/pd.rs.
 TORQUE_LIMITS = (23.7, 23.7, 35.55)
-# Joint ranges per joint of a leg, actor/src/action.rs.
+# Joint ranges per joint of a leg, actor/src/env/action.rs.
 JOINT_RANGES = ((-0.863, 0.863), (-0.686, 4.501), (-2.818, -0.888))
 # Leg phase offsets FR, FL, RR, RL, eqs. 7-10.
 LEG_PHASE_OFFSET = (0.0, math.pi, math.pi, 0.0)
 LEGS = ("FR", "FL", "RR", "RL")
-# A state coordinate beyond this magnitude counts as diverged, actor/src/env.rs.
+# A state coordinate beyond this magnitude counts as diverged, actor/src/env/go1_env.rs.
 DIVERGENCE_LIMIT = 1e3
 
 # The defaults of common/src/config.rs (the paper's values), for keys a config leaves out.
@@ -122,7 +122,7 @@ DEFAULTS = {
     "run": {"seed": 0, "checkpoint_every": 10},
 }
 
-# Contact model name -> (cone, impratio, foot condim), actor/src/model.rs.
+# Contact model name -> (cone, impratio, foot condim), actor/src/env/model.rs.
 CONTACT_MODELS = {
     "pyramidal": (mujoco.mjtCone.mjCONE_PYRAMIDAL, 1.0, 3),
     "elliptic": (mujoco.mjtCone.mjCONE_ELLIPTIC, 1.0, 3),
@@ -341,7 +341,7 @@ class Go1TrotEnv(gym.Env):
         elif self.mode == "vanilla":
             a = self.home + delta
         elif self.mode == "vanilla_tanh":
-            # an absolute target squashed into the joint range (actor/src/action.rs)
+            # an absolute target squashed into the joint range (actor/src/env/action.rs)
             a = 0.5 * (self.range_lo + self.range_hi) + 0.5 * (self.range_hi - self.range_lo) * np.tanh(delta)
         else:
             a = prior.copy()

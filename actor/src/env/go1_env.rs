@@ -195,7 +195,7 @@ impl Go1Env {
     }
 
     /// One control step with policy output `delta` (12 values; see eq. 14 and
-    /// [`joint_targets`]). After a step with `done()`, call [`Go1Env::reset`].
+    /// `joint_targets`). After a step with `done()`, call [`Go1Env::reset`].
     pub fn step(&mut self, delta: &[f64]) -> StepOutcome {
         let t = self.time();
         self.prior.targets(t, &mut self.prior_targets);

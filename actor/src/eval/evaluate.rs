@@ -7,7 +7,7 @@
 //! drawn from generators seeded from that same number, so a report depends on the seed only,
 //! not on the number of threads.
 //!
-//! Pushes: see [`crate::eval::pushes`].
+//! Pushes: see `pushes.rs`.
 
 use crate::env::Go1Env;
 use crate::eval::controller::{EvalController, Trace};

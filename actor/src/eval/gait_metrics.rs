@@ -6,7 +6,7 @@
 //! that order, hip, thigh and calf angles (12 values per step). `dt` is the control period
 //! (0.05 s at 20 Hz). Every function is pure and independent of the simulator.
 //!
-//! Undefined values (too few samples) are `NaN`; [`mean_over_episodes`] skips them.
+//! Undefined values (too few samples) are `NaN`; `mean_over_episodes` skips them.
 
 use serde::{Deserialize, Serialize};
 
@@ -25,17 +25,17 @@ const LEFT_LEGS: [usize; 2] = [FL, RL];
 /// The gait metrics of one episode (or their mean over episodes).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GaitMetrics {
-    /// See [`gait_frequency_hz`].
+    /// See the function `gait_frequency_hz` of this module.
     pub gait_frequency_hz: f64,
-    /// See [`diagonal_pairing`].
+    /// See the function `diagonal_pairing` of this module.
     pub diagonal_pairing: f64,
-    /// See [`symmetry_index`].
+    /// See the function `symmetry_index` of this module.
     pub symmetry_index: f64,
-    /// See [`mean_abs_jerk`].
+    /// See the function `mean_abs_jerk` of this module.
     pub mean_abs_jerk: f64,
-    /// See [`lateral_drift_m`].
+    /// See the function `lateral_drift_m` of this module.
     pub lateral_drift_m: f64,
-    /// See [`duty_factor`].
+    /// See the function `duty_factor` of this module.
     pub duty_factor: f64,
 }
 

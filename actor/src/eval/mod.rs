@@ -5,7 +5,7 @@
 //! - `controller.rs`: the evaluated policy (or the prior alone) driving an episode, with
 //!   its pushes (`pushes.rs`: when, which way, how hard) and a per-step trace;
 //! - [`gait_metrics`]: the gait qualities of one episode as numbers;
-//! - [`evaluate`]: `actor eval`, all of the above for a checkpoint or the prior;
+//! - [`evaluate`](mod@evaluate): `actor eval`, all of the above for a checkpoint or the prior;
 //! - [`render`]: `actor render`, one episode filmed to MP4 or GIF.
 
 mod controller;

@@ -437,7 +437,7 @@ pub struct RenderArgs {
     push_newtons: Option<f64>,
 }
 
-/// `actor render`: renders the episode and prints its [`RenderReport`] as JSON.
+/// `actor render`: renders the episode and prints its `RenderReport` as JSON.
 pub fn run(args: &RenderArgs) -> Result<(), String> {
     let (cfg, policy) = resolve(
         args.checkpoint.as_deref(),

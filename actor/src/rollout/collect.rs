@@ -83,7 +83,7 @@ pub struct Rollout {
 }
 
 impl Rollout {
-    /// `envs` environments of an actor of seed `seed` (environment k: [`env_seed`]).
+    /// `envs` environments of an actor of seed `seed` (environment k: `env_seed`).
     pub fn new(cfg: &Config, seed: u64, envs: usize) -> Result<Self, String> {
         assert!(envs >= 1, "an actor steps at least one environment");
         let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);

@@ -1,6 +1,6 @@
 //! The rollout worker behind `actor run`: waits for weights, collects its share of the
 //! batch with the current policy version straight into a loaned iceoryx2 sample (with
-//! `actor.envs` environments in lockstep, one segment each; see `rollout`), sends it, and
+//! `actor.envs` environments in lockstep, one segment each; see `collect.rs`), sends it, and
 //! repeats. Episodes continue across chunks.
 
 use crate::rollout::collect::Rollout;
