@@ -140,7 +140,8 @@ impl Rollout {
     /// Collects `b.layout.steps` steps with `params` into `b` (zero-filled, or holding an
     /// earlier chunk: every block is written), each environment's steps normalized from
     /// `norm` (the shipped statistics) on. `beat(steps_done)` is called every 128 lockstep
-    /// steps, for the heartbeat of long chunks.
+    /// steps, for the heartbeat of long chunks. Nothing is allocated per step (the buffers
+    /// are the rollout's; `tests/collect_no_alloc.rs` counts).
     pub fn collect(
         &mut self,
         cfg: &Config,
