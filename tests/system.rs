@@ -319,7 +319,8 @@ fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
     });
     signal(a.child.id(), Signal::SIGKILL);
     a.wait(Duration::from_secs(10));
-    // the learner notices the missed heartbeats, asks the others for the missing share,
+    // the learner notices the silence (missed heartbeats or, on a loaded machine, its
+    // share's deadline, whichever comes first), asks the others for the missing share,
     // and keeps training
     let lost = column(&run, "actors_lost");
     p.until(T, || {
@@ -327,9 +328,11 @@ fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
     });
     let n = metrics_rows(&run).len();
     p.until(T, || metrics_rows(&run).len() >= n + 3);
+    let text = p.stderr_text();
     assert!(
-        p.stderr_text()
-            .contains("started by hand) missed its heartbeats")
+        text.contains("started by hand) missed its heartbeats")
+            || text.contains("started by hand) missed its deadline"),
+        "stderr:\n{text}"
     );
     signal(p.child.id(), Signal::SIGTERM);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
