@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# The test suite on a fresh machine: MuJoCo setup, the binaries the system tests run,
-# then every test of the workspace (release profile: the simulator tests need speed).
+# The test suite on a fresh machine: MuJoCo setup, formatting and lint checks, the binaries
+# the system tests run, then every test of the workspace (release profile: the simulator
+# tests need speed).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+cargo fmt --all -- --check
+cargo clippy --release --workspace --all-targets -- -D warnings
 cargo build --release --workspace --bins
 cargo test --release --workspace
