@@ -5,7 +5,7 @@
 use actor::env::Go1Env;
 use actor::eval::{TrainedPolicy, load_policy};
 use common::config::{ActionMode, Config};
-use learner::export::{ExportArgs, reference_action, run};
+use learner::output::export::{ExportArgs, reference_action, run};
 use safetensors::SafeTensors;
 use std::path::{Path, PathBuf};
 use tract_onnx::prelude::*;

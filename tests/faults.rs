@@ -130,7 +130,7 @@ fn a_stopped_actor_started_by_hand_wakes_up_to_find_its_late_chunk_dropped() {
     let (_dir, cfg, run) = fresh_run("stop-by-hand", 4000);
     let mut p = train(&cfg, &run, 1, 1000);
     p.until(T, || !metrics_rows(&run).is_empty());
-    let name = learner::runner::run_name(&run);
+    let name = learner::train::run_name(&run);
     let mut a = Proc::spawn(
         &bin("actor"),
         &["run", "--run", &name, "--id", "9", "--seed", "99"],
@@ -245,13 +245,13 @@ fn kill_9_of_the_learner_then_a_resume_takes_the_lock() {
 
 /// A training checkpoint written with the real format (magic, version, length, CRC),
 /// after `edit` changed its content.
-fn crafted(path: &Path, edit: impl FnOnce(&mut learner::runner::TrainCheckpoint)) {
+fn crafted(path: &Path, edit: impl FnOnce(&mut learner::train::TrainCheckpoint)) {
     use common::config::Config;
     use common::policy_snapshot::PolicySnapshot;
     let cfg =
         Config::load(&common::config::workspace_root().join("configs/residual_trpo.toml")).unwrap();
-    let l = learner::algorithm::Learner::new(&cfg);
-    let mut ck = learner::runner::TrainCheckpoint {
+    let l = learner::algo::Learner::new(&cfg);
+    let mut ck = learner::train::TrainCheckpoint {
         policy: PolicySnapshot {
             config: cfg,
             iteration: 0,
@@ -269,7 +269,7 @@ fn crafted(path: &Path, edit: impl FnOnce(&mut learner::runner::TrainCheckpoint)
 #[test]
 fn crafted_checkpoints_with_a_bad_config_or_wrong_lengths_are_refused() {
     let dir = temp_dir("crafted");
-    type Edit = Box<dyn FnOnce(&mut learner::runner::TrainCheckpoint)>;
+    type Edit = Box<dyn FnOnce(&mut learner::train::TrainCheckpoint)>;
     let cases: Vec<(&str, Edit, &str)> = vec![
         (
             "every0",
@@ -286,7 +286,7 @@ fn crafted_checkpoints_with_a_bad_config_or_wrong_lengths_are_refused() {
             Box::new(|c| {
                 let mut other = c.policy.config.clone();
                 other.value.hidden = vec![64, 64];
-                c.learner.value_adam = learner::algorithm::Learner::new(&other).state.value_adam;
+                c.learner.value_adam = learner::algo::Learner::new(&other).state.value_adam;
             }),
             "Adam moments",
         ),
@@ -295,7 +295,7 @@ fn crafted_checkpoints_with_a_bad_config_or_wrong_lengths_are_refused() {
             Box::new(|c| {
                 let mut other = c.policy.config.clone();
                 other.policy.phase_in_state = true;
-                let n = learner::algorithm::Learner::new(&other).state.obs_norm;
+                let n = learner::algo::Learner::new(&other).state.obs_norm;
                 c.policy.obs_norm = n.clone();
                 c.learner.obs_norm = n;
             }),

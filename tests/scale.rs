@@ -48,7 +48,7 @@ fn sixty_four_actors_and_one_started_by_hand_train_without_losses() {
             .count()
     };
     p.until(T, || started() >= 64 && !metrics_rows(&run).is_empty());
-    let name = learner::runner::run_name(&run);
+    let name = learner::train::run_name(&run);
     let mut a = Proc::spawn(
         &bin("actor"),
         &["run", "--run", &name, "--id", "1000", "--seed", "99"],

@@ -258,7 +258,7 @@ fn main() {
     let mut bad_ports: Option<ActorPorts> = None;
     let mut next_fault = Instant::now() + Duration::from_secs(5);
     let mut next_rss = Instant::now();
-    let run = learner::runner::run_name(&dir);
+    let run = learner::train::run_name(&dir);
     let cfg = common::config::Config::load(&args.config).expect("config");
     let soak_start = Instant::now();
     let hard_limit = Duration::from_secs_f64(reference_s * 4.0 + 600.0);

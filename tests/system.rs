@@ -264,7 +264,7 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
     let mut p = train(&cfg_path, &run, 1, 1000);
     p.until(T, || !metrics_rows(&run).is_empty());
     // this test process joins the run as a foreign actor and sends bad chunks
-    let name = learner::runner::run_name(&run);
+    let name = learner::train::run_name(&run);
     let layout = ChunkLayout {
         steps: 400,
         obs_dim: 34,
@@ -376,7 +376,7 @@ fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
     let (_dir, cfg, run) = fresh_run("by-hand");
     let mut p = train(&cfg, &run, 1, 1000);
     p.until(T, || metrics_rows(&run).len() >= 2);
-    let name = learner::runner::run_name(&run);
+    let name = learner::train::run_name(&run);
     // no --config: the actor reads the config the learner published for the run
     let mut a = Proc::spawn(
         &bin("actor"),

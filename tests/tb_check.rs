@@ -1,6 +1,6 @@
 //! TensorBoard event files of a run against its metrics.csv.
 
-use learner::tensorboard::{event_files, read_events, scalars};
+use learner::output::tensorboard::{event_files, read_events, scalars};
 use std::path::Path;
 use system_tests::metrics_rows;
 

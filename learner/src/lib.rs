@@ -1,31 +1,19 @@
 //! The learner process: the TRPO learner and its update (GAE, value fit, TRPO step), the
 //! training loop (collect, update, log, save), actor supervision, checkpoints, metrics,
 //! export and benchmarks. It simulates nothing and links no MuJoCo: the actors do that.
-pub mod adam;
-pub mod algorithm;
+//!
+//! One folder per layer; each imports only from the layers listed before it:
+//!
+//! - [`algo`]: the [`algo::Learner`] and its storage, GAE, value fit, Adam, and the TRPO
+//!   step ([`algo`]`::trpo`). Knows nothing of processes or files.
+//! - [`supervise`]: the actor processes of a run, started, judged and replaced.
+//! - [`output`]: what a run and a trained policy leave on disk and on screen: the
+//!   progress line, metrics.csv, TensorBoard events, the exported policy.
+//! - [`train`]: `learner train`, the [`train::Trainer`] that runs collect → update → log
+//!   → save, with its resume state and the run-directory lock.
+//! - [`bench`]: the `learner bench*` subcommands.
+pub mod algo;
 pub mod bench;
-pub mod bench_ingest;
-pub mod bench_rollout;
-pub mod bench_train;
-pub mod cg;
-pub mod checkpoint_check;
-pub mod collect;
-pub mod crew;
-pub mod deadline;
-pub mod episode_window;
-pub mod export;
-pub mod fvp;
-pub mod gae;
-pub mod iteration_log;
-pub mod metrics;
-pub mod onnx_proto;
-pub mod rollout_buffer;
-pub mod run_lock;
-pub mod runner;
-pub mod shards;
-pub mod supervisor;
-pub mod surrogate;
-pub mod tensorboard;
-pub mod train_state;
-pub mod trpo;
-pub mod value_fit;
+pub mod output;
+pub mod supervise;
+pub mod train;

@@ -13,20 +13,20 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Time one full update and one Fisher-vector product on a synthetic batch.
-    Bench(learner::bench::BenchArgs),
+    Bench(learner::bench::update::BenchArgs),
     /// Train: start and supervise the actors, run TRPO, log metrics, checkpoint.
-    Train(learner::runner::TrainArgs),
+    Train(learner::train::TrainArgs),
     /// Export a checkpoint's policy: policy.onnx (raw observation in, deterministic
     /// action out), policy.safetensors (f32 weights) and policy.json (its meaning).
-    Export(learner::export::ExportArgs),
+    Export(learner::output::export::ExportArgs),
     /// Rollout throughput of N actor processes against one process without IPC.
-    BenchRollout(learner::bench_rollout::BenchRolloutArgs),
+    BenchRollout(learner::bench::rollout::BenchRolloutArgs),
     /// Ingest capacity: env steps/s of validated chunks from N `actor synth` processes,
     /// which send ready-made chunks without simulating; prints one JSON line.
-    BenchIngest(learner::bench_ingest::BenchIngestArgs),
+    BenchIngest(learner::bench::ingest::BenchIngestArgs),
     /// End-to-end training speed against the physics limit (cores × single-environment
     /// steps/s), both measured in one run; prints one JSON line.
-    BenchTrain(learner::bench_train::BenchTrainArgs),
+    BenchTrain(learner::bench::train::BenchTrainArgs),
     /// Draw learning curves (episode return against env steps, mean and min–max over the
     /// seeds of each configuration) from run directories' metrics.csv, as in Fig. 2.
     Plot {
@@ -42,12 +42,12 @@ enum Command {
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Bench(args) => learner::bench::run(&args),
+        Command::Bench(args) => learner::bench::update::run(&args),
         Command::Train(args) => train(&args),
-        Command::Export(args) => learner::export::run(&args),
-        Command::BenchRollout(args) => learner::bench_rollout::run(&args),
-        Command::BenchIngest(args) => learner::bench_ingest::run(&args),
-        Command::BenchTrain(args) => learner::bench_train::run(&args),
+        Command::Export(args) => learner::output::export::run(&args),
+        Command::BenchRollout(args) => learner::bench::rollout::run(&args),
+        Command::BenchIngest(args) => learner::bench::ingest::run(&args),
+        Command::BenchTrain(args) => learner::bench::train::run(&args),
         Command::Plot { runs, out } => {
             common::plot::learning_curves(&out, &common::curves::label_runs(&runs))
                 .map_err(|e| e.to_string())
@@ -61,7 +61,7 @@ fn main() {
 
 /// SIGINT/SIGTERM: the first finishes or abandons the iteration in flight, writes a
 /// checkpoint and stops the actors; a second exits at once.
-fn train(args: &learner::runner::TrainArgs) -> Result<(), String> {
+fn train(args: &learner::train::TrainArgs) -> Result<(), String> {
     use signal_hook::consts::{SIGINT, SIGTERM};
     use std::sync::Arc;
     use std::sync::atomic::AtomicBool;
@@ -71,7 +71,7 @@ fn train(args: &learner::runner::TrainArgs) -> Result<(), String> {
             .map_err(|e| e.to_string())?;
         signal_hook::flag::register(sig, term.clone()).map_err(|e| e.to_string())?;
     }
-    let summary = learner::runner::train(args, term)?;
+    let summary = learner::train::train(args, term)?;
     println!(
         "{}",
         serde_json::to_string(&summary).map_err(|e| e.to_string())?

@@ -10,7 +10,7 @@
 use common::config::Config;
 use common::gaussian::GaussianPolicy;
 use faer::Mat;
-use learner::algorithm::{Batch, Learner};
+use learner::algo::{Batch, Learner};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -11,13 +11,14 @@
 //! and [`Learner::finish_value_fit`] installs its result (same numbers as [`Learner::learn`],
 //! tested).
 
-use crate::adam::Adam;
-use crate::gae::{Transitions, gae, normalize_advantages};
-use crate::rollout_buffer::RolloutBuffer;
-use crate::shards::Pool;
-use crate::surrogate::{PolicyBatch, log_probs};
-use crate::trpo::{TrpoStats, trpo_step_in};
-use crate::value_fit::{Precision, Schedule, ValueFitStats, fit_value_from};
+use crate::algo::adam::Adam;
+use crate::algo::batch::Batch;
+use crate::algo::gae::{gae, normalize_advantages};
+use crate::algo::rollout_buffer::RolloutBuffer;
+use crate::algo::trpo::shards::Pool;
+use crate::algo::trpo::step::{TrpoStats, trpo_step_in};
+use crate::algo::trpo::surrogate::{PolicyBatch, log_probs};
+use crate::algo::value_fit::{Precision, Schedule, ValueFitStats, fit_value_from};
 use common::config::{Config, NetInit, NormUpdate, TrpoConfig, ValueConfig};
 use common::gaussian::GaussianPolicy;
 use common::mlp::{Mlp, Tape};
@@ -28,87 +29,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::thread::JoinHandle;
-
-/// N transitions in time order; several actor chunks may be concatenated.
-///
-/// Row i of every field describes step t_i: observation s_t, raw Gaussian sample Δa_t (the
-/// unclipped action whose log-probability the actor returned), reward r_t, and the state
-/// s'_t reached by the step **before any reset**. Observations are already normalized with
-/// the normalizer that was shipped with the weights that produced the batch.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Batch {
-    /// N × obs_dim, normalized s_t.
-    pub obs: Mat<f64>,
-    /// N × obs_dim, normalized s'_t (before reset).
-    pub next_obs: Mat<f64>,
-    /// N × act_dim, Δa_t as sampled (before clipping to ±α).
-    pub actions: Mat<f64>,
-    /// log π(Δa_t | s_t) reported by the actor (diagnostic: compared to the learner's own).
-    pub behaviour_logp: Vec<f64>,
-    pub rewards: Vec<f64>,
-    /// The robot fell at step t (no bootstrap).
-    pub terminated: Vec<bool>,
-    /// Step t hit the episode limit (bootstrap with V(s'_t)).
-    pub truncated: Vec<bool>,
-    /// Step t is the last of an actor's chunk (bootstrap with V(s'_t)).
-    pub chunk_end: Vec<bool>,
-}
-
-impl Batch {
-    pub fn len(&self) -> usize {
-        self.obs.nrows()
-    }
-
-    /// The batch as GAE reads it (eq. 6), with V(s_t) and V(s'_t) of its rows.
-    pub fn transitions<'a>(&'a self, values: &'a [f64], next_values: &'a [f64]) -> Transitions<'a> {
-        Transitions {
-            rewards: &self.rewards,
-            values,
-            next_values,
-            terminated: &self.terminated,
-            truncated: &self.truncated,
-            chunk_end: &self.chunk_end,
-        }
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// Check shapes against the architecture.
-    pub fn validate(&self, obs_dim: usize, act_dim: usize) -> Result<(), String> {
-        let n = self.len();
-        if n == 0 {
-            return Err("empty batch".into());
-        }
-        let shape = |name: &str, m: &Mat<f64>, c: usize| {
-            if m.nrows() != n || m.ncols() != c {
-                Err(format!(
-                    "{name} is {}×{}, expected {n}×{c}",
-                    m.nrows(),
-                    m.ncols()
-                ))
-            } else {
-                Ok(())
-            }
-        };
-        shape("obs", &self.obs, obs_dim)?;
-        shape("next_obs", &self.next_obs, obs_dim)?;
-        shape("actions", &self.actions, act_dim)?;
-        for (name, len) in [
-            ("behaviour_logp", self.behaviour_logp.len()),
-            ("rewards", self.rewards.len()),
-            ("terminated", self.terminated.len()),
-            ("truncated", self.truncated.len()),
-            ("chunk_end", self.chunk_end.len()),
-        ] {
-            if len != n {
-                return Err(format!("{name} has {len} entries, expected {n}"));
-            }
-        }
-        Ok(())
-    }
-}
 
 /// Everything the learner must checkpoint.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -438,8 +358,8 @@ pub fn explained_variance(y: &[f64], pred: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bench::synthetic_batch;
-    use crate::value_fit::fit_value;
+    use crate::algo::synthetic::synthetic_batch;
+    use crate::algo::value_fit::fit_value;
 
     fn small_config() -> Config {
         let mut cfg = Config::default();
@@ -452,10 +372,10 @@ mod tests {
     fn learning_normalizes_with_the_shipped_statistics_then_updates_them() {
         let cfg = small_config();
         let mut learner = Learner::with_dims(&cfg, 3, 2);
-        let first = crate::rollout_buffer::test_buffer(3, 2, 64, 1);
+        let first = crate::algo::test_support::test_buffer(3, 2, 64, 1);
         learner.learn(&first);
         assert_eq!(learner.state.obs_norm.count(), 64);
-        let second = crate::rollout_buffer::test_buffer(3, 2, 64, 2);
+        let second = crate::algo::test_support::test_buffer(3, 2, 64, 2);
         let mut by_hand = learner.clone();
         let stats = learner.learn(&second);
         let batch = second.to_batch(&by_hand.state.obs_norm, by_hand.norm_update);
@@ -472,7 +392,7 @@ mod tests {
         let mut learner = Learner::with_dims(&cfg, 3, 2);
         let mut reference = learner.clone();
         for seed in 1..4 {
-            let buffer = crate::rollout_buffer::test_buffer(3, 2, 64, seed);
+            let buffer = crate::algo::test_support::test_buffer(3, 2, 64, seed);
             let expected = reference.learn(&buffer);
             let value_before = learner.state.value_params.clone();
             let (mut stats, fit) = learner.start_learn(&buffer);
@@ -543,7 +463,7 @@ mod tests {
             &mut st.value_adam,
             batch.obs.as_ref(),
             &g.returns,
-            crate::value_fit::Schedule {
+            crate::algo::value_fit::Schedule {
                 epochs: cfg.value.epochs,
                 minibatch: cfg.value.minibatch,
                 precision: Precision::F64,

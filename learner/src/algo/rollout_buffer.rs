@@ -2,7 +2,7 @@
 //! out of shared memory as they arrive (so their samples go back to the actors at once)
 //! and turned into a normalized [`Batch`] for the update.
 
-use crate::algorithm::Batch;
+use crate::algo::batch::Batch;
 use common::config::NormUpdate;
 use common::msg::{ChunkView, EpisodeRecord};
 use common::normalizer::RunningNorm;
@@ -128,60 +128,6 @@ impl RolloutBuffer {
     }
 }
 
-/// A buffer of one chunk of `steps` made-up steps (an episode ends every 25 steps), for
-/// tests of what consumes a batch.
-#[cfg(test)]
-pub(crate) fn test_buffer(
-    obs_dim: usize,
-    act_dim: usize,
-    steps: usize,
-    seed: u64,
-) -> RolloutBuffer {
-    use common::msg::ChunkLayout;
-    use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut draw = |n: usize| -> Vec<f64> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
-    let (obs, next_obs, actions) = (
-        draw(steps * obs_dim),
-        draw(steps * obs_dim),
-        draw(steps * act_dim),
-    );
-    let (logp, rewards) = (
-        draw(steps).iter().map(|x| x - 3.0).collect::<Vec<_>>(),
-        draw(steps),
-    );
-    let ends: Vec<f64> = (0..steps)
-        .map(|t| if t % 25 == 24 { 1.0 } else { 0.0 })
-        .collect();
-    let zeros = vec![0.0; steps];
-    let lengths: Vec<f64> = ends.iter().map(|e| e * 25.0).collect();
-    let mut segment_end = vec![0.0; steps];
-    if let Some(last) = segment_end.last_mut() {
-        *last = 1.0;
-    }
-    let view = ChunkView {
-        layout: ChunkLayout {
-            steps,
-            obs_dim,
-            act_dim,
-        },
-        obs: &obs,
-        next_obs: &next_obs,
-        actions: &actions,
-        logp: &logp,
-        rewards: &rewards,
-        terminated: &zeros,
-        truncated: &ends,
-        episode_return: &ends,
-        episode_velocity: &zeros,
-        episode_length: &lengths,
-        segment_end: &segment_end,
-    };
-    let mut b = RolloutBuffer::new(obs_dim, act_dim);
-    b.push(&view);
-    b
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -230,7 +176,7 @@ mod tests {
         let value = |m: &Mat<f64>, i: usize| (0..m.ncols()).map(|j| m[(i, j)]).sum::<f64>() * 0.1;
         let values: Vec<f64> = (0..n).map(|i| value(&batch.obs, i)).collect();
         let next_values: Vec<f64> = (0..n).map(|i| value(&batch.next_obs, i)).collect();
-        let g = crate::gae::gae(&batch.transitions(&values, &next_values), 0.99, 0.95);
+        let g = crate::algo::gae::gae(&batch.transitions(&values, &next_values), 0.99, 0.95);
         (g.advantages, batch.obs)
     }
 

@@ -6,9 +6,9 @@
 //! the N actors), receives, validates and copies every chunk into a rollout buffer, reads
 //! the heartbeats, and publishes the next version as soon as the batch is full.
 
-use crate::deadline::split_shares;
-use crate::rollout_buffer::RolloutBuffer;
-use crate::supervisor::{Supervisor, actor_binary};
+use crate::algo::rollout_buffer::RolloutBuffer;
+use crate::supervise::judge::split_shares;
+use crate::supervise::supervisor::{Supervisor, actor_binary};
 use common::config::{Config, workspace_root};
 use common::msg::{ChunkExpect, WEIGHTS_FLAG_STOP, WeightsHeader};
 use common::transport::Capacity;
@@ -69,9 +69,9 @@ pub fn run(args: &BenchIngestArgs) -> Result<(), String> {
         .clone()
         .unwrap_or_else(|| workspace_root().join("configs/residual_trpo.toml"));
     let cfg = Config::load(&cfg_path).map_err(|e| e.to_string())?;
-    let learner = crate::algorithm::Learner::new(&cfg);
+    let learner = crate::algo::learner::Learner::new(&cfg);
     let (dir, run_cfg, run, ports) =
-        crate::runner::scratch_run("bench-ingest", &cfg, learner.policy.num_params(), cap)?;
+        crate::train::session::scratch_run("bench-ingest", &cfg, learner.policy.num_params(), cap)?;
     let mut sup = Supervisor::new(
         actor_binary()?,
         &run,
@@ -105,7 +105,7 @@ pub fn run(args: &BenchIngestArgs) -> Result<(), String> {
     let mut pids = BTreeSet::new();
     let tend = |sup: &mut Supervisor, pids: &mut BTreeSet<u32>| -> Result<(), String> {
         for e in sup.poll()? {
-            if let crate::supervisor::ActorEvent::Died { id, status, .. } = e {
+            if let crate::supervise::supervisor::ActorEvent::Died { id, status, .. } = e {
                 return Err(format!("synthetic actor {id} died ({status})"));
             }
         }

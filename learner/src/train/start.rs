@@ -1,120 +1,12 @@
-//! What a training run carries from iteration to iteration and across a resume: the
-//! counters ([`Progress`]), the checkpoint that holds them with the learner's state
-//! ([`TrainCheckpoint`]), how a run starts (fresh or resumed, refused before anything is
-//! touched) and the "save" step of the loop.
+//! How a run starts: fresh from a config file and a seed, or resumed from its checkpoint
+//! (with the policy versions continuing from a new block), refused before anything is
+//! touched when the two do not fit the run directory.
 
-use crate::algorithm::{Learner, LearnerState};
-use crate::episode_window::EpisodeWindow;
-use crate::rollout_buffer::RolloutBuffer;
-use common::checkpoint;
+use crate::algo::Learner;
+use crate::train::checkpoint::load_checkpoint;
+use crate::train::progress::Progress;
 use common::config::Config;
-use common::policy_snapshot::{PolicySnapshot, PolicySnapshotV3};
-use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// Counters that survive a resume.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Progress {
-    pub iteration: u64,
-    pub env_steps: u64,
-    pub policy_version: u64,
-    pub wall_time_s: f64,
-    pub actor_seed_next: u64,
-    pub actor_restarts: u64,
-    pub actors_lost: u64,
-    /// Lost children that were killed and replaced (part of `actors_lost`).
-    pub actors_killed: u64,
-    /// Shares of lost actors asked again from the others.
-    pub shares_reassigned: u64,
-    pub stale_chunks_dropped: u64,
-    pub malformed_chunks_dropped: u64,
-    /// The most recent finished episodes.
-    pub recent_episodes: EpisodeWindow,
-}
-
-impl Progress {
-    /// The counters of a fresh run of `cfg`.
-    pub fn fresh(cfg: &Config) -> Self {
-        Self {
-            actor_seed_next: cfg.run.seed.wrapping_mul(1000).wrapping_add(1),
-            ..Default::default()
-        }
-    }
-
-    /// One more iteration done on `batch`: its steps counted, its finished episodes added
-    /// to the window of the training curve.
-    pub fn record_iteration(&mut self, batch: &RolloutBuffer) {
-        self.iteration += 1;
-        self.env_steps += batch.len() as u64;
-        for e in &batch.episodes {
-            self.recent_episodes.push(e);
-        }
-    }
-}
-
-/// A training checkpoint. The policy snapshot comes first so that `actor eval` can
-/// read it alone.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainCheckpoint {
-    pub policy: PolicySnapshot,
-    pub learner: LearnerState,
-    pub progress: Progress,
-}
-
-impl TrainCheckpoint {
-    /// The checkpoint of a run of `cfg` at `progress`.
-    pub fn of(cfg: &Config, learner: &Learner, progress: &Progress) -> Self {
-        Self {
-            policy: PolicySnapshot {
-                config: cfg.clone(),
-                iteration: progress.iteration,
-                env_steps: progress.env_steps,
-                policy_params: learner.state.policy_params.clone(),
-                obs_norm: learner.state.obs_norm.clone(),
-            },
-            learner: learner.state.clone(),
-            progress: progress.clone(),
-        }
-    }
-}
-
-/// The "save" step: write the checkpoint atomically (temporary file, fsync, rename).
-pub fn save(
-    path: &Path,
-    cfg: &Config,
-    learner: &Learner,
-    progress: &Progress,
-) -> Result<(), String> {
-    checkpoint::save_atomic(path, &TrainCheckpoint::of(cfg, learner, progress))
-        .map_err(|e| e.to_string())
-}
-
-/// Format 3's training checkpoint: its config had no `actor` section (one environment per
-/// actor); the rest is the current shape.
-#[derive(Deserialize)]
-struct TrainCheckpointV3 {
-    policy: PolicySnapshotV3,
-    learner: LearnerState,
-    progress: Progress,
-}
-
-/// Load a training checkpoint (of the current format, or of format 3, read with
-/// `actor.envs = 1`) and validate its content (see `checkpoint_check`).
-pub fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
-    let ck: TrainCheckpoint = match checkpoint::load(path) {
-        Err(checkpoint::CheckpointError::WrongVersion { found: 3, .. }) => {
-            checkpoint::load_with_version::<TrainCheckpointV3>(path, 3).map(|v| TrainCheckpoint {
-                policy: v.policy.into(),
-                learner: v.learner,
-                progress: v.progress,
-            })
-        }
-        other => other,
-    }
-    .map_err(|e| e.to_string())?;
-    crate::checkpoint_check::validate(path, &ck)?;
-    Ok(ck)
-}
 
 /// Config, learner and counters a run starts from: those of `ckpt_path` when resuming (the
 /// policy versions continue from a new block, see [`resumed_version`]), else a fresh
@@ -168,7 +60,11 @@ pub fn resumed_version(checkpointed: u64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::algo::LearnerState;
+    use crate::train::checkpoint::{TrainCheckpoint, save};
+    use common::checkpoint;
     use common::config::workspace_root;
+    use serde::Serialize;
     use std::path::PathBuf;
 
     fn scratch(tag: &str) -> PathBuf {
@@ -278,21 +174,5 @@ mod tests {
         assert_eq!(resumed_version(0), 1 << 32);
         assert_eq!(resumed_version(12), 1 << 32);
         assert_eq!(resumed_version((1 << 32) + 5), 2 << 32);
-    }
-
-    #[test]
-    fn an_iteration_counts_its_steps_and_episodes() {
-        let mut p = Progress::default();
-        p.record_iteration(&RolloutBuffer::new(3, 2));
-        assert_eq!(
-            (p.iteration, p.env_steps, p.recent_episodes.len()),
-            (1, 0, 0)
-        );
-        // 60 steps with an episode ending every 25: two finished episodes
-        p.record_iteration(&crate::rollout_buffer::test_buffer(3, 2, 60, 1));
-        assert_eq!(
-            (p.iteration, p.env_steps, p.recent_episodes.len()),
-            (2, 60, 2)
-        );
     }
 }

@@ -156,7 +156,6 @@ pub struct Supervisor {
     slots: Vec<Slot>,
     dying: Vec<Dying>,
     next_seed: u64,
-    restarts: u64,
     backoff: StartBackoff,
     max_starting: usize,
     subcommand: &'static str,
@@ -183,7 +182,7 @@ pub fn actor_binary() -> Result<PathBuf, String> {
 impl Supervisor {
     /// `seed_base` seeds the first actors; every start takes the next seed, so a
     /// replacement never repeats the trajectory of the actor it replaces. At most
-    /// [`Supervisor::max_starting`] children start at once (default: 2 per core, at least 4).
+    /// `max_starting` children start at once (default: 2 per core, at least 4).
     pub fn new(
         actor_bin: PathBuf,
         run: &str,
@@ -207,7 +206,6 @@ impl Supervisor {
                 .collect(),
             dying: Vec::new(),
             next_seed: seed_base,
-            restarts: 0,
             backoff: StartBackoff::default(),
             max_starting: std::thread::available_parallelism()
                 .map_or(4, |n| 2 * n.get())
@@ -220,12 +218,6 @@ impl Supervisor {
     /// sender of `learner bench-ingest`).
     pub fn subcommand(mut self, sub: &'static str) -> Self {
         self.subcommand = sub;
-        self
-    }
-
-    /// Children that may be starting (not yet reported) at once.
-    pub fn max_starting(mut self, n: usize) -> Self {
-        self.max_starting = n.max(1);
         self
     }
 
@@ -248,27 +240,9 @@ impl Supervisor {
             .count()
     }
 
-    /// Replacement starts so far (not counting the first start of each slot).
-    pub fn restarts(&self) -> u64 {
-        self.restarts
-    }
-
     /// The seed counter, stored in checkpoints so a resumed run uses new seeds.
     pub fn next_seed(&self) -> u64 {
         self.next_seed
-    }
-
-    /// Number of running children.
-    pub fn live(&self) -> usize {
-        self.slots.iter().filter(|s| s.child.is_some()).count()
-    }
-
-    /// Process ids of the running children.
-    pub fn pids(&self) -> Vec<u32> {
-        self.slots
-            .iter()
-            .filter_map(|s| s.child.as_ref().map(|c| c.id()))
-            .collect()
     }
 
     fn spawn(&mut self, idx: usize) -> Result<ActorEvent, String> {
@@ -316,7 +290,7 @@ impl Supervisor {
         Ok(ActorEvent::Started { id, pid, seed })
     }
 
-    /// Start slots that have no running child, as many as [`Supervisor::max_starting`] and
+    /// Start slots that have no running child, as many as `max_starting` and
     /// the back-off allow. A failed start is an [`ActorEvent::StartFailed`]; the
     /// [`MAX_START_FAILURES`]-th in a row is the error.
     pub fn start_missing(&mut self) -> Result<Vec<ActorEvent>, String> {
@@ -385,15 +359,9 @@ impl Supervisor {
             since: Instant::now(),
             sigkilled: false,
         });
-        self.restarts += 1;
         let mut ev = vec![ActorEvent::Killing { id, pid }];
         ev.extend(self.start_missing()?);
         Ok(ev)
-    }
-
-    /// Children being killed that have not exited yet.
-    pub fn dying(&self) -> usize {
-        self.dying.len()
     }
 
     /// Reap children that exited and start their replacements (and children not yet
@@ -437,7 +405,6 @@ impl Supervisor {
                         pid,
                         status: status.to_string(),
                     });
-                    self.restarts += 1;
                     // killed from outside (an operator, a test) is no failure to start
                     let killed = matches!(status.signal(), Some(9 | 15));
                     if !self.slots[i].up && !killed {
@@ -510,6 +477,14 @@ impl Drop for Supervisor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    impl Supervisor {
+        /// Children that may be starting (not yet reported) at once.
+        fn max_starting(mut self, n: usize) -> Self {
+            self.max_starting = n.max(1);
+            self
+        }
+    }
 
     #[test]
     fn the_back_off_doubles_is_capped_and_gives_up_after_the_fifth_failure() {

@@ -1,7 +1,7 @@
 //! Value function fit (Algorithm 1, line 6): minibatch Adam on the mean squared error
 //! (1/n) Σ (V_φ(s_i) − R_i)² against the GAE returns R_i = Â_i + V_old(s_i).
 
-use crate::adam::{Adam, Adam32};
+use crate::algo::adam::{Adam, Adam32};
 use common::mlp::{Mlp, Real, Tape};
 use faer::{Mat, MatRef};
 use rand::Rng;
@@ -43,6 +43,7 @@ pub fn value_loss(
 }
 
 /// MSE and its gradient (∂/∂V_i = 2 (V_i − R_i) / n, backpropagated) into `grad`.
+#[cfg(test)]
 pub fn value_loss_and_grad(
     mlp: &Mlp,
     params: &[f64],

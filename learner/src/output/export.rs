@@ -14,7 +14,7 @@
 //! - `policy.json`: observation layout and order, action meaning, mode, α, the prior's
 //!   parameters and formula, the normalizer, the PD law and the control rate.
 
-use crate::onnx_proto::{self as pb, float_tensor, float_value_info, node};
+use crate::output::onnx_proto::{self as pb, float_tensor, float_value_info, node};
 use common::config::{ActionMode, Config};
 use common::policy_snapshot::{TrainedPolicy, load_policy};
 use prost::Message;

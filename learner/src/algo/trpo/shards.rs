@@ -8,8 +8,8 @@
 //! The threads are a [`Pool`] started once with the learner; every operation (a gradient,
 //! one F v, one line-search candidate) hands each of them one shard.
 
-use crate::fvp::{Fisher, every_kth_row};
-use crate::surrogate::{PolicyBatch, log_probs, ratio_sum};
+use crate::algo::trpo::fvp::{Fisher, every_kth_row};
+use crate::algo::trpo::surrogate::{PolicyBatch, log_probs, ratio_sum};
 use common::gaussian::GaussianPolicy;
 use common::mlp::Tape;
 use faer::{Mat, MatRef};
@@ -131,7 +131,7 @@ impl<'a> Shards<'a> {
     pub fn surrogate_and_grad(&mut self, old: &[f64], grad: &mut [f64]) -> f64 {
         let (policy, n) = (self.policy, self.n);
         self.pool.run_parts(&mut self.parts, |p| {
-            p.ratio_sum = crate::surrogate::surrogate_and_grad_part(
+            p.ratio_sum = crate::algo::trpo::surrogate::surrogate_and_grad_part(
                 policy,
                 old,
                 &p.batch,
@@ -199,14 +199,14 @@ impl<'a> Shards<'a> {
             let mean = policy.mlp().forward(net, p.batch.obs, &mut p.tape);
             log_probs(mean, log_std, p.batch.actions, &mut p.lp);
             p.ratio_sum = ratio_sum(&p.lp, &p.batch);
-            crate::trpo::squared_mean_gaps(p.old_mean.as_ref(), mean, &mut p.sq);
+            crate::algo::trpo::kl::squared_mean_gaps(p.old_mean.as_ref(), mean, &mut p.sq);
         });
         let mut sq = self.parts[0].sq.clone();
         for p in &self.parts[1..] {
             sq.iter_mut().zip(&p.sq).for_each(|(a, b)| *a += b);
         }
         let (_, log_std) = policy.split(params);
-        let kl = crate::trpo::mean_kl_from_gaps(n, &sq, old_log_std, log_std);
+        let kl = crate::algo::trpo::kl::mean_kl_from_gaps(n, &sq, old_log_std, log_std);
         (self.sum_ratio() / n as f64, kl)
     }
 }
@@ -241,7 +241,7 @@ impl ShardedFisher<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::surrogate::tests::fixture;
+    use crate::algo::trpo::surrogate::tests::fixture;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

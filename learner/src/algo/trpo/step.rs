@@ -16,13 +16,12 @@
 //! `fvp`); g, the surrogate and the line-search KL use the whole batch. Each line-search
 //! candidate costs one forward pass; π_old's means come from the pass that computed g.
 
-use crate::cg::conjugate_gradient;
-use crate::shards::{Pool, Shards};
-use crate::surrogate::PolicyBatch;
+use crate::algo::trpo::cg::conjugate_gradient;
+use crate::algo::trpo::shards::{Pool, Shards};
+use crate::algo::trpo::surrogate::PolicyBatch;
 use common::config::TrpoConfig;
 use common::gaussian::GaussianPolicy;
 use common::stats::dot;
-use faer::MatRef;
 use serde::{Deserialize, Serialize};
 
 /// What one TRPO step did.
@@ -53,45 +52,8 @@ pub struct TrpoStats {
     pub cg_residual: f64,
 }
 
-/// Mean over the batch of KL(N(μ_old, σ_old²) ‖ N(μ_new, σ_new²)), diagonal Gaussians.
-pub fn mean_kl(
-    mean_old: MatRef<'_, f64>,
-    log_std_old: &[f64],
-    mean_new: MatRef<'_, f64>,
-    log_std_new: &[f64],
-) -> f64 {
-    let mut sq = vec![0.0; log_std_old.len()];
-    squared_mean_gaps(mean_old, mean_new, &mut sq);
-    mean_kl_from_gaps(mean_old.nrows(), &sq, log_std_old, log_std_new)
-}
-
-/// Σ_i (μ_old,ij − μ_new,ij)² for every action dimension j, into `sq`.
-pub fn squared_mean_gaps(mean_old: MatRef<'_, f64>, mean_new: MatRef<'_, f64>, sq: &mut [f64]) {
-    let n = mean_old.nrows();
-    for (j, s) in sq.iter_mut().enumerate() {
-        let (mo, mn) = (mean_old.col(j), mean_new.col(j));
-        let mut acc = 0.0;
-        for i in 0..n {
-            let d = mo[i] - mn[i];
-            acc += d * d;
-        }
-        *s = acc;
-    }
-}
-
-/// The mean KL over `n` samples from their summed squared mean gaps (closed form of the
-/// Gaussian KL, eq. 3's constraint).
-pub fn mean_kl_from_gaps(n: usize, sq: &[f64], log_std_old: &[f64], log_std_new: &[f64]) -> f64 {
-    let mut s = 0.0;
-    for j in 0..log_std_old.len() {
-        let (vo, vn) = ((2.0 * log_std_old[j]).exp(), (2.0 * log_std_new[j]).exp());
-        s += n as f64 * (log_std_new[j] - log_std_old[j] + vo / (2.0 * vn) - 0.5)
-            + sq[j] / (2.0 * vn);
-    }
-    s / n as f64
-}
-
 /// One TRPO step on `params` (updated in place: every entry, log σ included), on one thread.
+#[cfg(test)]
 pub fn trpo_step(
     policy: &GaussianPolicy,
     params: &mut [f64],
@@ -200,32 +162,13 @@ pub fn trpo_step_in(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::surrogate::tests::fixture;
-    use crate::surrogate::{log_probs, surrogate};
-    use common::gaussian::kl;
+    use crate::algo::trpo::kl::mean_kl;
+    use crate::algo::trpo::surrogate::tests::fixture;
+    use crate::algo::trpo::surrogate::{log_probs, surrogate};
     use common::mlp::Tape;
-    use faer::Mat;
-
-    #[test]
-    fn mean_kl_matches_per_sample_closed_form() {
-        let mo = Mat::from_fn(3, 2, |i, j| 0.1 * i as f64 - 0.3 * j as f64);
-        let mn = Mat::from_fn(3, 2, |i, j| 0.2 * (i * j) as f64);
-        let (lo, ln) = ([0.1, -0.4], [0.3, -0.2]);
-        let mut expect = 0.0;
-        for i in 0..3 {
-            expect += kl(
-                &[mo[(i, 0)], mo[(i, 1)]],
-                &lo,
-                &[mn[(i, 0)], mn[(i, 1)]],
-                &ln,
-            ) / 3.0;
-        }
-        assert!((mean_kl(mo.as_ref(), &lo, mn.as_ref(), &ln) - expect).abs() < 1e-14);
-        assert_eq!(mean_kl(mo.as_ref(), &lo, mo.as_ref(), &lo), 0.0);
-    }
 
     /// old_logp from the parameters themselves (π_old = current policy).
-    fn on_policy_logp(f: &crate::surrogate::tests::Fixture) -> Vec<f64> {
+    fn on_policy_logp(f: &crate::algo::trpo::surrogate::tests::Fixture) -> Vec<f64> {
         let mut tape = Tape::default();
         let (net, ls) = f.policy.split(&f.params);
         let mean = f.policy.mlp().forward(net, f.obs.as_ref(), &mut tape);

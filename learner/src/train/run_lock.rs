@@ -8,7 +8,7 @@ use nix::errno::Errno;
 use nix::fcntl::{Flock, FlockArg};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Name of the lock file inside the run directory.
 pub const LOCK_FILE: &str = "learner.lock";
@@ -16,7 +16,6 @@ pub const LOCK_FILE: &str = "learner.lock";
 /// The held lock; dropping it (or the process ending) releases it.
 #[derive(Debug)]
 pub struct RunLock {
-    path: PathBuf,
     _file: Flock<File>,
 }
 
@@ -57,12 +56,7 @@ impl RunLock {
             .and_then(|_| writeln!(file, "{}", std::process::id()))
             .and_then(|_| file.flush())
             .map_err(|e| err("cannot write the holder's pid", e))?;
-        Ok(Self { path, _file: file })
-    }
-
-    /// The lock file.
-    pub fn path(&self) -> &Path {
-        &self.path
+        Ok(Self { _file: file })
     }
 }
 
@@ -76,7 +70,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let first = RunLock::acquire(&dir).unwrap();
-        let text = std::fs::read_to_string(first.path()).unwrap();
+        let text = std::fs::read_to_string(dir.join(LOCK_FILE)).unwrap();
         assert_eq!(text.trim(), std::process::id().to_string());
         // flock locks belong to the open file, so a second open in the same process
         // conflicts just as another process would

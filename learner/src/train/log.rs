@@ -1,11 +1,11 @@
-//! The "log" step of the loop: one iteration's metrics.csv row (and TensorBoard event),
-//! and the progress line printed at most every `--progress-every` seconds.
+//! What the "log" step of the loop writes: one iteration's metrics.csv row (also its
+//! TensorBoard event and progress line, see [`crate::output`]) from the run's counters,
+//! the update's statistics and the iteration's times.
 
-use crate::algorithm::UpdateStats;
-use crate::metrics::Row;
-use crate::rollout_buffer::RolloutBuffer;
-use crate::train_state::Progress;
-use std::time::Instant;
+use crate::algo::learner::UpdateStats;
+use crate::algo::rollout_buffer::RolloutBuffer;
+use crate::train::progress::Progress;
+use common::metrics::Row;
 
 /// Time spent in one iteration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,68 +72,12 @@ pub fn metrics_row(
     }
 }
 
-fn fmt_opt(x: Option<f64>, prec: usize) -> String {
-    x.map(|v| format!("{v:.prec$}"))
-        .unwrap_or_else(|| "-".into())
-}
-
-/// The progress line of a row, out of `total` iterations, with `actors` live actors.
-pub fn progress_line(row: &Row, total: u64, actors: usize) -> String {
-    format!(
-        "iter {:>5}/{total}  steps {:>9}  {:>6.0} steps/s  return {:>7}  vel {:>6}  falls {:>5}  kl {:.4}  actors {actors}",
-        row.iteration,
-        row.env_steps,
-        row.steps_per_sec,
-        fmt_opt(row.mean_return, 1),
-        fmt_opt(row.mean_forward_velocity, 3),
-        fmt_opt(row.fall_rate, 2),
-        row.kl,
-    )
-}
-
-/// When the progress line is due: the first iteration, then every `every` seconds, and
-/// the last iteration of the run.
-#[derive(Debug)]
-pub struct ProgressPrinter {
-    every_s: f64,
-    total: u64,
-    last: Option<Instant>,
-}
-
-impl ProgressPrinter {
-    pub fn new(every_s: f64, total: u64) -> Self {
-        Self {
-            every_s,
-            total,
-            last: None,
-        }
-    }
-
-    /// Whether to print after `iteration`; if so, the clock restarts.
-    pub fn due(&mut self, iteration: u64) -> bool {
-        let due = self
-            .last
-            .is_none_or(|t| t.elapsed().as_secs_f64() >= self.every_s)
-            || iteration == self.total;
-        if due {
-            self.last = Some(Instant::now());
-        }
-        due
-    }
-
-    /// Print the progress line of `row` if it is due.
-    pub fn maybe_print(&mut self, row: &Row, actors: usize) {
-        if self.due(row.iteration) {
-            println!("{}", progress_line(row, self.total, actors));
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trpo::TrpoStats;
-    use crate::value_fit::ValueFitStats;
+    use crate::algo::trpo::step::TrpoStats;
+    use crate::algo::value_fit::ValueFitStats;
+    use crate::output::progress_line::progress_line;
 
     fn stats() -> UpdateStats {
         UpdateStats {
@@ -231,16 +175,5 @@ mod tests {
             "{}",
             progress_line(&row, 300, 2)
         );
-    }
-
-    #[test]
-    fn progress_is_printed_first_then_by_the_clock_and_at_the_end() {
-        let mut p = ProgressPrinter::new(3600.0, 10);
-        assert!(p.due(1));
-        assert!(!p.due(2));
-        assert!(!p.due(9));
-        assert!(p.due(10));
-        let mut every = ProgressPrinter::new(0.0, 10);
-        assert!((1..=10).all(|i| every.due(i)));
     }
 }

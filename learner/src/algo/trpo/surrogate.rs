@@ -62,6 +62,7 @@ pub fn log_probs(
 }
 
 /// L(θ) of eq. 2. Leaves the forward pass at `params` on `tape`.
+#[cfg(test)]
 pub fn surrogate(
     policy: &GaussianPolicy,
     params: &[f64],
@@ -78,6 +79,7 @@ pub fn surrogate(
 
 /// The mean over the batch of ratio_i Â_i, ratio_i = exp(log π(a_i) − log π_old(a_i)):
 /// L of eq. 2 from the log-probabilities `lp` of the batch's actions.
+#[cfg(test)]
 pub fn ratio_weighted_mean(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
     ratio_sum(lp, batch) / batch.len() as f64
 }
@@ -94,6 +96,7 @@ pub fn ratio_sum(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
 /// L(θ) and ∇_θ L into `grad` (length `policy.num_params()`, log σ part included).
 /// With w_i = ratio_i Â_i / N: ∂L/∂μ_ij = w_i (a_ij − μ_ij)/σ_j², backpropagated through the
 /// MLP; ∂L/∂log σ_j = Σ_i w_i ((a_ij − μ_ij)²/σ_j² − 1). Leaves the forward pass on `tape`.
+#[cfg(test)]
 pub fn surrogate_and_grad(
     policy: &GaussianPolicy,
     params: &[f64],

@@ -1,12 +1,12 @@
 //! `learner bench`: wall-clock cost of one full update (GAE + value fit + TRPO step) and of
 //! one Fisher-vector product on a synthetic batch with the configured (paper) networks.
 
-use crate::algorithm::{Batch, Learner};
-use crate::fvp::Fisher;
-use crate::trpo::trpo_step_in;
-use crate::value_fit::fit_value;
+use crate::algo::Learner;
+use crate::algo::synthetic::synthetic_batch;
+use crate::algo::trpo::fvp::Fisher;
+use crate::algo::trpo::step::trpo_step_in;
+use crate::algo::value_fit::fit_value;
 use common::config::Config;
-use faer::Mat;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
@@ -32,24 +32,6 @@ pub struct BenchArgs {
     pub value_precision: Option<String>,
 }
 
-/// A batch of `n` random transitions shaped for `cfg`: observations in ±1 (as normalized),
-/// actions of the size of the residual, rewards like eq. 15, a fall every 97 steps and a
-/// chunk end every 400.
-pub fn synthetic_batch(cfg: &Config, n: usize, seed: u64) -> Batch {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (d, a) = (cfg.obs_dim(), cfg.act_dim());
-    Batch {
-        obs: Mat::from_fn(n, d, |_, _| rng.random_range(-1.0..1.0)),
-        next_obs: Mat::from_fn(n, d, |_, _| rng.random_range(-1.0..1.0)),
-        actions: Mat::from_fn(n, a, |_, _| rng.random_range(-0.3..0.3)),
-        behaviour_logp: vec![0.0; n],
-        rewards: (0..n).map(|_| rng.random_range(0.5..2.5)).collect(),
-        terminated: (0..n).map(|i| i % 97 == 96).collect(),
-        truncated: vec![false; n],
-        chunk_end: (0..n).map(|i| i % 400 == 399 || i + 1 == n).collect(),
-    }
-}
-
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -71,20 +53,20 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     }
     let threads = args
         .threads
-        .unwrap_or_else(crate::algorithm::default_trpo_threads);
+        .unwrap_or_else(crate::algo::learner::default_trpo_threads);
     if threads == 0 {
         return Err("--threads must be at least 1".into());
     }
     let batch = synthetic_batch(&cfg, args.batch, 1);
     let mut fresh = Learner::new(&cfg);
-    fresh.trpo_pool = crate::shards::Pool::new(threads)?;
+    fresh.trpo_pool = crate::algo::trpo::shards::Pool::new(threads)?;
     let pool = fresh.trpo_pool.clone();
     match args.value_precision.as_deref() {
-        Some("f32") => fresh.value_precision = crate::value_fit::Precision::F32,
-        Some(_) => fresh.value_precision = crate::value_fit::Precision::F64,
+        Some("f32") => fresh.value_precision = crate::algo::value_fit::Precision::F32,
+        Some(_) => fresh.value_precision = crate::algo::value_fit::Precision::F64,
         None => {}
     }
-    let sched = crate::value_fit::Schedule {
+    let sched = crate::algo::value_fit::Schedule {
         epochs: cfg.value.epochs,
         minibatch: cfg.value.minibatch,
         precision: fresh.value_precision,
@@ -114,7 +96,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         .mlp()
         .forward(net, batch.obs.as_ref(), &mut tape);
     let mut old_logp = vec![0.0; batch.len()];
-    crate::surrogate::log_probs(mean, ls, batch.actions.as_ref(), &mut old_logp);
+    crate::algo::trpo::surrogate::log_probs(mean, ls, batch.actions.as_ref(), &mut old_logp);
     for _ in 0..args.repeats {
         let mut l = fresh.clone();
         let s = &mut l.state;
@@ -130,7 +112,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
             )
         });
         t_value.push(dt);
-        let pb = crate::surrogate::PolicyBatch {
+        let pb = crate::algo::trpo::surrogate::PolicyBatch {
             obs: batch.obs.as_ref(),
             actions: batch.actions.as_ref(),
             old_logp: &old_logp,

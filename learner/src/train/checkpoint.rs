@@ -1,18 +1,89 @@
-//! Validation of a training checkpoint's content. The file format (magic, version,
-//! length, CRC) only proves that the bytes are the ones written; a checkpoint written by
-//! another build, or edited and re-checksummed, can still carry a config that a config
-//! file would be refused for, or state vectors that do not fit the networks. Everything
-//! is checked here before any network is built from it.
+//! A training checkpoint ([`TrainCheckpoint`]): the policy snapshot, the learner's state
+//! and the run's counters, written atomically by the "save" step and read back (current
+//! format or format 3) for a resume. Its content is validated on load: the file format
+//! (magic, version, length, CRC) only proves that the bytes are the ones written; a
+//! checkpoint written by another build, or edited and re-checksummed, can still carry a
+//! config that a config file would be refused for, or state vectors that do not fit the
+//! networks. Everything is checked here before any network is built from it.
 
-use crate::train_state::TrainCheckpoint;
+use crate::algo::{Learner, LearnerState};
+use crate::train::progress::Progress;
+use common::checkpoint;
+use common::config::Config;
 use common::msg::mlp_param_count;
+use common::policy_snapshot::{PolicySnapshot, PolicySnapshotV3};
+use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// A training checkpoint. The policy snapshot comes first so that `actor eval` can
+/// read it alone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainCheckpoint {
+    pub policy: PolicySnapshot,
+    pub learner: LearnerState,
+    pub progress: Progress,
+}
+
+impl TrainCheckpoint {
+    /// The checkpoint of a run of `cfg` at `progress`.
+    pub fn of(cfg: &Config, learner: &Learner, progress: &Progress) -> Self {
+        Self {
+            policy: PolicySnapshot {
+                config: cfg.clone(),
+                iteration: progress.iteration,
+                env_steps: progress.env_steps,
+                policy_params: learner.state.policy_params.clone(),
+                obs_norm: learner.state.obs_norm.clone(),
+            },
+            learner: learner.state.clone(),
+            progress: progress.clone(),
+        }
+    }
+}
+
+/// The "save" step: write the checkpoint atomically (temporary file, fsync, rename).
+pub fn save(
+    path: &Path,
+    cfg: &Config,
+    learner: &Learner,
+    progress: &Progress,
+) -> Result<(), String> {
+    checkpoint::save_atomic(path, &TrainCheckpoint::of(cfg, learner, progress))
+        .map_err(|e| e.to_string())
+}
+
+/// Format 3's training checkpoint: its config had no `actor` section (one environment per
+/// actor); the rest is the current shape.
+#[derive(Deserialize)]
+struct TrainCheckpointV3 {
+    policy: PolicySnapshotV3,
+    learner: LearnerState,
+    progress: Progress,
+}
+
+/// Load a training checkpoint (of the current format, or of format 3, read with
+/// `actor.envs = 1`) and validate its content ([`validate`]).
+pub fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
+    let ck: TrainCheckpoint = match checkpoint::load(path) {
+        Err(checkpoint::CheckpointError::WrongVersion { found: 3, .. }) => {
+            checkpoint::load_with_version::<TrainCheckpointV3>(path, 3).map(|v| TrainCheckpoint {
+                policy: v.policy.into(),
+                learner: v.learner,
+                progress: v.progress,
+            })
+        }
+        other => other,
+    }
+    .map_err(|e| e.to_string())?;
+    validate(path, &ck)?;
+    Ok(ck)
+}
 
 /// Checks `ck`, read from `path`: the policy snapshot (embedded config by the config-file
 /// rules, policy parameters, normalizer), then the learner state (value parameters, Adam
 /// moments, normalizer) against the sizes the config gives, and the counters against
 /// each other. Errors name the file and the problem.
-pub fn validate(path: &Path, ck: &TrainCheckpoint) -> Result<(), String> {
+fn validate(path: &Path, ck: &TrainCheckpoint) -> Result<(), String> {
     ck.policy.validate(path)?;
     let at = |what: String| format!("checkpoint {}: {what}", path.display());
     let cfg = &ck.policy.config;
@@ -53,11 +124,7 @@ pub fn validate(path: &Path, ck: &TrainCheckpoint) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::algorithm::Learner;
-    use crate::train_state::{Progress, load_checkpoint};
     use common::checkpoint::save_atomic;
-    use common::config::Config;
-    use common::policy_snapshot::PolicySnapshot;
 
     fn good() -> TrainCheckpoint {
         let mut cfg = Config::default();

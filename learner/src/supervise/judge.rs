@@ -185,10 +185,6 @@ impl ProgressJudge {
         }
     }
 
-    pub fn timing(&self) -> &Timing {
-        &self.timing
-    }
-
     /// Actors currently counted on.
     pub fn live(&self) -> usize {
         self.actors.len()
@@ -257,14 +253,6 @@ impl ProgressJudge {
             )),
             _ => self.timing.unmeasured_allowance,
         }
-    }
-
-    /// Weights of `version` were published asking every actor for `steps` steps. An
-    /// actor still working on an earlier share gets this one's allowance on top.
-    pub fn assign(&mut self, version: u64, steps: usize, now: Instant) {
-        let mut plan: Vec<(u32, usize)> = self.actors.keys().map(|&pid| (pid, steps)).collect();
-        plan.sort_unstable();
-        self.assign_shares(version, &plan, now);
     }
 
     /// Chooses who collects `need` steps of `version`: [`split_shares`] into shares of at
@@ -337,11 +325,6 @@ impl ProgressJudge {
             .filter(|sh| sh.version >= from)
             .map(|sh| sh.steps)
             .sum()
-    }
-
-    /// True once the actor `pid` has sent a heartbeat.
-    pub fn has_reported(&self, pid: u32) -> bool {
-        self.actors.get(&pid).is_some_and(|a| a.beats > 0)
     }
 
     /// A valid chunk of `version` and `steps` steps arrived from `pid`. A chunk of the
@@ -440,6 +423,21 @@ impl ProgressJudge {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    impl ProgressJudge {
+        /// Weights of `version` were published asking every actor for `steps` steps. An
+        /// actor still working on an earlier share gets this one's allowance on top.
+        fn assign(&mut self, version: u64, steps: usize, now: Instant) {
+            let mut plan: Vec<(u32, usize)> = self.actors.keys().map(|&pid| (pid, steps)).collect();
+            plan.sort_unstable();
+            self.assign_shares(version, &plan, now);
+        }
+
+        /// True once the actor `pid` has sent a heartbeat.
+        fn has_reported(&self, pid: u32) -> bool {
+            self.actors.get(&pid).is_some_and(|a| a.beats > 0)
+        }
+    }
 
     fn ms(n: u64) -> Duration {
         Duration::from_millis(n)

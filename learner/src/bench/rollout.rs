@@ -4,8 +4,8 @@
 //! one run. The learner republishes the weights as soon as a batch
 //! is complete (no update), so the figure is collection speed alone.
 
-use crate::algorithm::Learner;
-use crate::supervisor::{Supervisor, actor_binary};
+use crate::algo::learner::Learner;
+use crate::supervise::supervisor::{Supervisor, actor_binary};
 use common::config::Config;
 use common::msg::{ChunkExpect, WEIGHTS_FLAG_STOP, WeightsHeader};
 use serde::Serialize;
@@ -68,8 +68,12 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
     let actor = actor_binary()?;
     let single = single_process(&actor, &args.config, args.seconds)?;
 
-    let (dir, cfg_path, run, ports) =
-        crate::runner::scratch_run("bench-rollout", &cfg, learner.policy.num_params(), cap)?;
+    let (dir, cfg_path, run, ports) = crate::train::session::scratch_run(
+        "bench-rollout",
+        &cfg,
+        learner.policy.num_params(),
+        cap,
+    )?;
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
     let mut sup = Supervisor::new(actor, &run, &cfg_path, &dir.join("logs"), args.actors, 100);
     sup.start_missing()?;

@@ -142,17 +142,12 @@ impl<'a> Fisher<'a> {
                 .for_each(|(o, vi)| *o += self.damping * vi);
         }
     }
-
-    /// Give the tape back (it still holds the forward pass at `params`).
-    pub fn into_tape(self) -> Tape {
-        self.tape
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::surrogate::tests::fixture;
+    use crate::algo::trpo::surrogate::tests::fixture;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

@@ -3,11 +3,10 @@
 //! ([`ProgressJudge`]). One call of [`Crew::tend`] per wake-up of the collection loop
 //! reaps and replaces dead children, reads the heartbeats, judges every actor, kills and
 //! replaces hung children, cleans up the shared memory of this run's dead processes, and
-//! counts all of it in the run's [`Progress`].
+//! counts all of it ([`Tended`]) for the run's counters.
 
-use crate::deadline::{Beat, Origin, ProgressJudge, Timing};
-use crate::supervisor::{ActorEvent, Supervisor};
-use crate::train_state::Progress;
+use crate::supervise::judge::{Beat, Origin, ProgressJudge, Timing};
+use crate::supervise::supervisor::{ActorEvent, Supervisor};
 use common::transport::{LearnerPorts, LossKind, cleanup_dead_nodes};
 use std::time::{Duration, Instant};
 
@@ -24,6 +23,24 @@ pub struct Crew {
 pub struct MessageLosses {
     pub chunks: u64,
     pub heartbeats: u64,
+}
+
+/// What one round of supervision ([`Crew::tend`]) counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Tended {
+    /// Children that died or were killed, and replaced.
+    pub actor_restarts: u64,
+    /// Actors judged lost.
+    pub actors_lost: u64,
+    /// Lost children that were killed and replaced (part of `actors_lost`).
+    pub actors_killed: u64,
+}
+
+impl Tended {
+    /// An actor was judged lost: the caller asks the others for the missing share at once.
+    pub fn lost_actor(&self) -> bool {
+        self.actors_lost > 0
+    }
 }
 
 impl Crew {
@@ -109,17 +126,18 @@ impl Crew {
         self.judge.chunk(pid, version, steps, Instant::now());
     }
 
-    /// One round of supervision. Returns true when an actor was judged lost, so that the
-    /// caller asks the others for the missing share at once.
-    pub fn tend(&mut self, ports: &LearnerPorts, progress: &mut Progress) -> Result<bool, String> {
+    /// One round of supervision, with `policy_version` the latest version published.
+    /// Returns what it counted; see [`Tended::lost_actor`].
+    pub fn tend(&mut self, ports: &LearnerPorts, policy_version: u64) -> Result<Tended, String> {
         let now = Instant::now();
+        let mut counted = Tended::default();
         let mut exited = false;
         for e in self.sup.poll()? {
             match &e {
                 ActorEvent::Died { pid, .. } => {
                     self.judge.child_exited(*pid);
                     ports.forget_process(*pid);
-                    progress.actor_restarts += 1;
+                    counted.actor_restarts += 1;
                     exited = true;
                 }
                 ActorEvent::Reaped { pid, .. } => {
@@ -146,9 +164,9 @@ impl Crew {
             })
             .map_err(|e| e.to_string())?;
         self.note_losses(ports);
-        let lost = self.judge.check(now, progress.policy_version);
+        let lost = self.judge.check(now, policy_version);
         for l in &lost {
-            progress.actors_lost += 1;
+            counted.actors_lost += 1;
             let who = match l.origin {
                 Origin::Child => "child",
                 Origin::ByHand => "started by hand",
@@ -168,8 +186,8 @@ impl Crew {
             if l.origin == Origin::Child {
                 let events = self.sup.kill_hung(l.pid)?;
                 if !events.is_empty() {
-                    progress.actors_killed += 1;
-                    progress.actor_restarts += 1;
+                    counted.actors_killed += 1;
+                    counted.actor_restarts += 1;
                 }
                 for e in &events {
                     self.note(e, now);
@@ -187,7 +205,7 @@ impl Crew {
                 Err(e) => eprintln!("learner: cleanup of dead actor nodes failed: {e}"),
             }
         }
-        Ok(!lost.is_empty())
+        Ok(counted)
     }
 
     /// The seed counter of the supervisor (stored in checkpoints).

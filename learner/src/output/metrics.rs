@@ -14,7 +14,7 @@ pub struct MetricsWriter {
     /// The column names, for the TensorBoard tags.
     columns: Vec<String>,
     /// TensorBoard events of the same rows (step = env_steps), when attached.
-    tb: Option<crate::tensorboard::TbWriter>,
+    tb: Option<crate::output::tensorboard::TbWriter>,
 }
 
 impl MetricsWriter {
@@ -61,10 +61,10 @@ impl MetricsWriter {
     }
 
     /// Also write every appended row to TensorBoard event files in `dir` (see
-    /// [`crate::tensorboard`]); `resume_at` is the env-step count of the checkpoint a
+    /// [`crate::output::tensorboard`]); `resume_at` is the env-step count of the checkpoint a
     /// resumed run continues from.
     pub fn attach_tensorboard(&mut self, dir: &Path, resume_at: Option<u64>) -> Result<(), String> {
-        self.tb = Some(crate::tensorboard::TbWriter::open(dir, resume_at)?);
+        self.tb = Some(crate::output::tensorboard::TbWriter::open(dir, resume_at)?);
         Ok(())
     }
 

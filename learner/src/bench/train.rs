@@ -7,9 +7,9 @@
 //! time over the measured window says how much of the machine the update took from the
 //! actors.
 
-use crate::bench_rollout::single_process;
-use crate::runner::{TrainArgs, train};
-use crate::supervisor::actor_binary;
+use crate::bench::rollout::single_process;
+use crate::supervise::supervisor::actor_binary;
+use crate::train::{TrainArgs, train};
 use common::config::Config;
 use nix::sys::resource::{UsageWho, getrusage};
 use serde::Serialize;
@@ -130,8 +130,8 @@ pub fn run(args: &BenchTrainArgs) -> Result<(), String> {
         resume: false,
         seed: None,
         progress_every: 5.0,
-        actor_timeout: crate::runner::HEARTBEAT_TIMEOUT.as_secs_f64(),
-        min_share: crate::runner::MIN_SHARE,
+        actor_timeout: crate::train::args::HEARTBEAT_TIMEOUT.as_secs_f64(),
+        min_share: crate::train::args::MIN_SHARE,
         actor_bin: Some(actor.clone()),
         threads: args.threads,
     };

@@ -1,0 +1,53 @@
+//! The arguments of `learner train` ([`TrainArgs`]) and their defaults.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Default of `--actor-timeout`: an actor silent this long is lost (see `supervise::judge`).
+pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Arguments of `learner train`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    /// Experiment config (TOML). With --resume, the checkpoint's config is used.
+    #[arg(long, required_unless_present = "resume")]
+    pub config: Option<PathBuf>,
+    /// Actor processes to start and supervise (default: the number of cores; 0: only
+    /// actors started by hand with `actor run`; at most 256). The run's shared-memory services
+    /// are sized for them and 16 more started by hand.
+    #[arg(long)]
+    pub actors: Option<usize>,
+    /// Total iterations of the run (default: the config's trpo.iterations).
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Where metrics.csv, checkpoint.ckpt, config.toml and actor logs go.
+    #[arg(long, default_value = "runs/default")]
+    pub run_dir: PathBuf,
+    /// Continue from DIR/checkpoint.ckpt.
+    #[arg(long)]
+    pub resume: bool,
+    /// Seed (overrides run.seed of the config; ignored with --resume).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Write progress only every this many seconds (0: every iteration).
+    #[arg(long, default_value_t = 1.0)]
+    pub progress_every: f64,
+    /// Seconds of silence (no heartbeat) after which an actor is lost; also the smallest
+    /// deadline for its share of a batch (see `supervise::judge`).
+    #[arg(long, default_value_t = HEARTBEAT_TIMEOUT.as_secs_f64())]
+    pub actor_timeout: f64,
+    /// Smallest share of a batch asked of one actor: with more actors than
+    /// batch_steps / min_share, each batch goes to that many of them, in turns.
+    #[arg(long, default_value_t = MIN_SHARE)]
+    pub min_share: usize,
+    /// The actor executable (default: $GO1TRPO_ACTOR_BIN, or `actor` next to this one).
+    #[arg(long)]
+    pub actor_bin: Option<PathBuf>,
+    /// Threads of the TRPO step (default: the cores but one, which the value fit takes).
+    /// A run is deterministic for its seed and this number.
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// Default of `--min-share`.
+pub const MIN_SHARE: usize = 32;
