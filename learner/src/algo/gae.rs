@@ -24,13 +24,13 @@ pub struct Transitions<'a> {
 
 /// Advantages Â_t and value targets Â_t + V(s_t).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Gae {
+pub(crate) struct Gae {
     pub advantages: Vec<f64>,
     pub returns: Vec<f64>,
 }
 
 /// Eq. 6 with the end handling described in the module docs.
-pub fn gae(tr: &Transitions<'_>, gamma: f64, lambda: f64) -> Gae {
+pub(crate) fn gae(tr: &Transitions<'_>, gamma: f64, lambda: f64) -> Gae {
     let n = tr.rewards.len();
     for len in [
         tr.values.len(),
@@ -65,7 +65,7 @@ pub fn gae(tr: &Transitions<'_>, gamma: f64, lambda: f64) -> Gae {
 
 /// Normalize to zero mean and unit (population) standard deviation over the batch.
 /// A batch with (near) zero spread is only centred.
-pub fn normalize_advantages(adv: &mut [f64]) {
+pub(crate) fn normalize_advantages(adv: &mut [f64]) {
     if adv.is_empty() {
         return;
     }

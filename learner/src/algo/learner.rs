@@ -8,7 +8,7 @@
 //! The value function is needed again only for the next batch's GAE, so the training loop
 //! lets the fit run on while the actors collect that batch: [`Learner::start_learn`]
 //! returns once the TRPO step is done, with the fit still running as a [`ValueFitInFlight`],
-//! and [`Learner::finish_value_fit`] installs its result (same numbers as [`Learner::learn`],
+//! and [`Learner::finish_value_fit`] installs its result (same numbers as `Learner::learn`,
 //! tested).
 
 use crate::algo::adam::Adam;
@@ -67,22 +67,22 @@ pub struct UpdateStats {
 #[derive(Debug, Clone)]
 pub struct Learner {
     pub policy: GaussianPolicy,
-    pub value: Mlp,
-    pub trpo: TrpoConfig,
-    pub value_cfg: ValueConfig,
+    pub(crate) value: Mlp,
+    pub(crate) trpo: TrpoConfig,
+    pub(crate) value_cfg: ValueConfig,
     /// When the actors' normalizer statistics changed during collection (`obs_norm.update`).
-    pub norm_update: NormUpdate,
+    pub(crate) norm_update: NormUpdate,
     /// The TRPO step's threads (`shards`; the value fit has one more of its own). Not part
     /// of the state: a run is deterministic for a seed and this thread count.
-    pub trpo_pool: Pool,
+    pub(crate) trpo_pool: Pool,
     /// The float type of the value fit's minibatch steps.
-    pub value_precision: Precision,
+    pub(crate) value_precision: Precision,
     pub state: LearnerState,
 }
 
 /// Default TRPO-step pool for `learner train`: every core but the one the value fit takes
 /// (on 2 cores: one thread for each, the split of earlier versions).
-pub fn default_trpo_threads() -> usize {
+pub(crate) fn default_trpo_threads() -> usize {
     std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1)
@@ -127,7 +127,7 @@ impl Learner {
     }
 
     /// Resume from a checkpointed state; refuses a state that does not fit `cfg`'s networks.
-    pub fn from_state(cfg: &Config, state: LearnerState) -> Result<Self, String> {
+    pub(crate) fn from_state(cfg: &Config, state: LearnerState) -> Result<Self, String> {
         let mut l = Self::new(cfg);
         if state.policy_params.len() != l.policy.num_params() {
             return Err(format!(
@@ -155,7 +155,7 @@ impl Learner {
     }
 
     /// V_φ on every row of `x`.
-    pub fn values(&self, x: MatRef<'_, f64>, tape: &mut Tape) -> Vec<f64> {
+    pub(crate) fn values(&self, x: MatRef<'_, f64>, tape: &mut Tape) -> Vec<f64> {
         let v = self.value.forward(&self.state.value_params, x, tape);
         v.col(0).iter().copied().collect()
     }
@@ -165,18 +165,22 @@ impl Learner {
     /// with the weights that collected it, per step or not: [`Learner::norm_update`]), one
     /// [`Learner::update`], then its raw observations folded into the normalizer for the
     /// next iteration.
-    pub fn learn(&mut self, collected: &RolloutBuffer) -> UpdateStats {
+    #[cfg(test)]
+    pub(crate) fn learn(&mut self, collected: &RolloutBuffer) -> UpdateStats {
         let (mut stats, fit) = self.start_learn(collected);
         stats.value = self.finish_value_fit(fit);
         stats
     }
 
-    /// [`Learner::learn`] up to the end of the TRPO step (the new policy and normalizer are
+    /// `Learner::learn` up to the end of the TRPO step (the new policy and normalizer are
     /// ready to ship); the value fit (line 6) is still running in the returned handle and
     /// `stats.value` is [`ValueFitStats::pending`]. Until [`Learner::finish_value_fit`]
     /// installs the fit, `state.value_params` (and its Adam moments and RNG) are the ones
     /// before it: neither checkpoint nor update before then.
-    pub fn start_learn(&mut self, collected: &RolloutBuffer) -> (UpdateStats, ValueFitInFlight) {
+    pub(crate) fn start_learn(
+        &mut self,
+        collected: &RolloutBuffer,
+    ) -> (UpdateStats, ValueFitInFlight) {
         let batch = collected.to_batch(&self.state.obs_norm, self.norm_update);
         let started = self.start_update(&batch);
         self.state.obs_norm.update(collected.raw_obs());
@@ -191,7 +195,7 @@ impl Learner {
     }
 
     /// Wait for a value fit started by [`Learner::start_learn`] and install its result.
-    pub fn finish_value_fit(&mut self, fit: ValueFitInFlight) -> ValueFitStats {
+    pub(crate) fn finish_value_fit(&mut self, fit: ValueFitInFlight) -> ValueFitStats {
         let done = fit
             .handle
             .join()
@@ -273,7 +277,7 @@ impl Learner {
 /// A value fit (Algorithm 1, line 6) running on its own thread; see
 /// [`Learner::start_learn`].
 #[derive(Debug)]
-pub struct ValueFitInFlight {
+pub(crate) struct ValueFitInFlight {
     handle: JoinHandle<FittedValue>,
 }
 
@@ -348,7 +352,7 @@ fn policy_step(
 }
 
 /// 1 − Var(y − ŷ) / Var(y) (NaN when y is constant).
-pub fn explained_variance(y: &[f64], pred: &[f64]) -> f64 {
+pub(crate) fn explained_variance(y: &[f64], pred: &[f64]) -> f64 {
     let residual: Vec<f64> = y.iter().zip(pred).map(|(a, b)| a - b).collect();
     let (_, vy) = mean_var(y);
     let (_, vr) = mean_var(&residual);

@@ -9,7 +9,7 @@ use common::normalizer::RunningNorm;
 use faer::Mat;
 
 #[derive(Debug)]
-pub struct RolloutBuffer {
+pub(crate) struct RolloutBuffer {
     obs_dim: usize,
     act_dim: usize,
     obs: Vec<f64>,
@@ -26,7 +26,7 @@ pub struct RolloutBuffer {
 }
 
 impl RolloutBuffer {
-    pub fn new(obs_dim: usize, act_dim: usize) -> Self {
+    pub(crate) fn new(obs_dim: usize, act_dim: usize) -> Self {
         Self {
             obs_dim,
             act_dim,
@@ -44,16 +44,12 @@ impl RolloutBuffer {
     }
 
     /// Steps stored.
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.rewards.len()
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
-    }
-
     /// Forget everything (keeps the allocations).
-    pub fn clear(&mut self) {
+    pub(crate) fn clear(&mut self) {
         self.obs.clear();
         self.next_obs.clear();
         self.actions.clear();
@@ -69,7 +65,7 @@ impl RolloutBuffer {
     /// Append a validated chunk. The last step of each of its segments (one environment's
     /// steps; the chunk's last step among them) is a chunk end: GAE bootstraps there and the
     /// per-step normalizer replay restarts, as for separate chunks.
-    pub fn push(&mut self, c: &ChunkView<'_>) {
+    pub(crate) fn push(&mut self, c: &ChunkView<'_>) {
         self.obs.extend_from_slice(c.obs);
         self.next_obs.extend_from_slice(c.next_obs);
         self.actions.extend_from_slice(c.actions);
@@ -85,7 +81,7 @@ impl RolloutBuffer {
     }
 
     /// Raw observations, row-major (for the normalizer update).
-    pub fn raw_obs(&self) -> &[f64] {
+    pub(crate) fn raw_obs(&self) -> &[f64] {
         &self.obs
     }
 
@@ -94,7 +90,7 @@ impl RolloutBuffer {
     /// [`NormUpdate::PerStep`] each chunk replayed from those statistics, taking in every
     /// observation before normalizing it (as the actor did). s'_t is normalized with the
     /// statistics that have taken it in as well (those s_{t+1} gets when no reset follows).
-    pub fn to_batch(&self, norm: &RunningNorm, update: NormUpdate) -> Batch {
+    pub(crate) fn to_batch(&self, norm: &RunningNorm, update: NormUpdate) -> Batch {
         let (n, d, a) = (self.len(), self.obs_dim, self.act_dim);
         let mut obs = Mat::<f64>::zeros(n, d);
         let mut next_obs = Mat::<f64>::zeros(n, d);

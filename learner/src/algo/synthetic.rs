@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 /// A batch of `n` random transitions shaped for `cfg`: observations in ±1 (as normalized),
 /// actions of the size of the residual, rewards like eq. 15, a fall every 97 steps and a
 /// chunk end every 400.
-pub fn synthetic_batch(cfg: &Config, n: usize, seed: u64) -> Batch {
+pub(crate) fn synthetic_batch(cfg: &Config, n: usize, seed: u64) -> Batch {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (d, a) = (cfg.obs_dim(), cfg.act_dim());
     Batch {

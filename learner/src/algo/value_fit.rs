@@ -28,7 +28,7 @@ impl ValueFitStats {
 }
 
 /// Mean squared error of the scalar network `mlp` on (x, targets).
-pub fn value_loss(
+pub(crate) fn value_loss(
     mlp: &Mlp,
     params: &[f64],
     x: MatRef<'_, f64>,
@@ -44,7 +44,7 @@ pub fn value_loss(
 
 /// MSE and its gradient (∂/∂V_i = 2 (V_i − R_i) / n, backpropagated) into `grad`.
 #[cfg(test)]
-pub fn value_loss_and_grad(
+pub(crate) fn value_loss_and_grad(
     mlp: &Mlp,
     params: &[f64],
     x: MatRef<'_, f64>,
@@ -177,7 +177,7 @@ fn minibatch_loop<T: Real, R: Rng + ?Sized>(
 /// `epochs` passes over a fresh shuffle (from `rng`) in minibatches of `minibatch` rows
 /// (the last one may be smaller), one Adam step each.
 #[allow(clippy::too_many_arguments)]
-pub fn fit_value<R: Rng + ?Sized>(
+pub(crate) fn fit_value<R: Rng + ?Sized>(
     mlp: &Mlp,
     params: &mut [f64],
     adam: &mut Adam,
@@ -195,11 +195,11 @@ pub fn fit_value<R: Rng + ?Sized>(
 /// The float type of the minibatch steps (`learner.value_fit_precision`): f64, or f32 for
 /// parameters, moments and products (about twice the speed); the fitted parameters are
 /// stored in f64 again (exactly) and the losses computed in f64.
-pub use common::config::Precision;
+pub(crate) use common::config::Precision;
 
 /// How the fit steps: `epochs` passes of minibatches of `minibatch` rows, in `precision`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Schedule {
+pub(crate) struct Schedule {
     pub epochs: usize,
     pub minibatch: usize,
     pub precision: Precision,
@@ -208,7 +208,7 @@ pub struct Schedule {
 /// [`fit_value`] when V_φ(obs) at the current `params` is already known (`values_before`,
 /// e.g. from GAE): saves the forward pass for `loss_before`, same result bit for bit.
 #[allow(clippy::too_many_arguments)]
-pub fn fit_value_from<R: Rng + ?Sized>(
+pub(crate) fn fit_value_from<R: Rng + ?Sized>(
     mlp: &Mlp,
     params: &mut [f64],
     adam: &mut Adam,

@@ -5,10 +5,10 @@
 use std::fs::{File, OpenOptions};
 use std::path::{Path, PathBuf};
 
-pub use common::metrics::Row;
+pub(crate) use common::metrics::Row;
 
 /// Appends rows to `DIR/metrics.csv`.
-pub struct MetricsWriter {
+pub(crate) struct MetricsWriter {
     path: PathBuf,
     csv: csv::Writer<File>,
     /// The column names, for the TensorBoard tags.
@@ -22,7 +22,7 @@ impl MetricsWriter {
     /// past `resume_from` (iterations written after the checkpoint it resumes from) so
     /// that every iteration appears once. A row that does not read (the cut last line of
     /// a killed run) is dropped too.
-    pub fn open(path: &Path, resume_from: Option<u64>) -> Result<Self, String> {
+    pub(crate) fn open(path: &Path, resume_from: Option<u64>) -> Result<Self, String> {
         let err = |e: std::io::Error| format!("{}: {e}", path.display());
         let csv_err = |e: csv::Error| format!("{}: {e}", path.display());
         let mut keep = Vec::new();
@@ -63,12 +63,16 @@ impl MetricsWriter {
     /// Also write every appended row to TensorBoard event files in `dir` (see
     /// [`crate::output::tensorboard`]); `resume_at` is the env-step count of the checkpoint a
     /// resumed run continues from.
-    pub fn attach_tensorboard(&mut self, dir: &Path, resume_at: Option<u64>) -> Result<(), String> {
+    pub(crate) fn attach_tensorboard(
+        &mut self,
+        dir: &Path,
+        resume_at: Option<u64>,
+    ) -> Result<(), String> {
         self.tb = Some(crate::output::tensorboard::TbWriter::open(dir, resume_at)?);
         Ok(())
     }
 
-    pub fn append(&mut self, row: &Row) -> Result<(), String> {
+    pub(crate) fn append(&mut self, row: &Row) -> Result<(), String> {
         let at = |e: String| format!("{}: {e}", self.path.display());
         self.csv.serialize(row).map_err(|e| at(e.to_string()))?;
         self.csv.flush().map_err(|e| at(e.to_string()))?;

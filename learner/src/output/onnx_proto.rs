@@ -5,7 +5,7 @@
 
 /// `onnx.ModelProto`.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct ModelProto {
+pub(crate) struct ModelProto {
     #[prost(int64, tag = "1")]
     pub ir_version: i64,
     #[prost(string, tag = "2")]
@@ -24,7 +24,7 @@ pub struct ModelProto {
 
 /// `onnx.OperatorSetIdProto`.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct OperatorSetIdProto {
+pub(crate) struct OperatorSetIdProto {
     #[prost(string, tag = "1")]
     pub domain: String,
     #[prost(int64, tag = "2")]
@@ -33,7 +33,7 @@ pub struct OperatorSetIdProto {
 
 /// `onnx.StringStringEntryProto`.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct StringStringEntryProto {
+pub(crate) struct StringStringEntryProto {
     #[prost(string, tag = "1")]
     pub key: String,
     #[prost(string, tag = "2")]
@@ -42,7 +42,7 @@ pub struct StringStringEntryProto {
 
 /// `onnx.GraphProto`.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct GraphProto {
+pub(crate) struct GraphProto {
     #[prost(message, repeated, tag = "1")]
     pub node: Vec<NodeProto>,
     #[prost(string, tag = "2")]
@@ -59,7 +59,7 @@ pub struct GraphProto {
 
 /// `onnx.NodeProto` (no attributes needed by the ops used).
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct NodeProto {
+pub(crate) struct NodeProto {
     #[prost(string, repeated, tag = "1")]
     pub input: Vec<String>,
     #[prost(string, repeated, tag = "2")]
@@ -71,11 +71,11 @@ pub struct NodeProto {
 }
 
 /// `onnx.TensorProto.DataType.FLOAT`.
-pub const FLOAT: i32 = 1;
+pub(crate) const FLOAT: i32 = 1;
 
 /// `onnx.TensorProto` holding f32 data.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct TensorProto {
+pub(crate) struct TensorProto {
     #[prost(int64, repeated, tag = "1")]
     pub dims: Vec<i64>,
     #[prost(int32, tag = "2")]
@@ -88,7 +88,7 @@ pub struct TensorProto {
 
 /// `onnx.ValueInfoProto`.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct ValueInfoProto {
+pub(crate) struct ValueInfoProto {
     #[prost(string, tag = "1")]
     pub name: String,
     #[prost(message, optional, tag = "2")]
@@ -99,14 +99,14 @@ pub struct ValueInfoProto {
 
 /// `onnx.TypeProto` with its `tensor_type` case.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct TypeProto {
+pub(crate) struct TypeProto {
     #[prost(message, optional, tag = "1")]
     pub tensor_type: Option<TypeProtoTensor>,
 }
 
 /// `onnx.TypeProto.Tensor`.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct TypeProtoTensor {
+pub(crate) struct TypeProtoTensor {
     #[prost(int32, tag = "1")]
     pub elem_type: i32,
     #[prost(message, optional, tag = "2")]
@@ -115,21 +115,21 @@ pub struct TypeProtoTensor {
 
 /// `onnx.TensorShapeProto`.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct TensorShapeProto {
+pub(crate) struct TensorShapeProto {
     #[prost(message, repeated, tag = "1")]
     pub dim: Vec<Dimension>,
 }
 
 /// `onnx.TensorShapeProto.Dimension`: a fixed size or a named (symbolic) one.
 #[derive(Clone, PartialEq, prost::Message)]
-pub struct Dimension {
+pub(crate) struct Dimension {
     #[prost(oneof = "DimValue", tags = "1, 2")]
     pub value: Option<DimValue>,
 }
 
 /// The `value` oneof of a dimension.
 #[derive(Clone, PartialEq, prost::Oneof)]
-pub enum DimValue {
+pub(crate) enum DimValue {
     #[prost(int64, tag = "1")]
     DimValue(i64),
     #[prost(string, tag = "2")]
@@ -137,7 +137,7 @@ pub enum DimValue {
 }
 
 /// A float tensor value info of shape `dims` (`None` = a symbolic batch dimension).
-pub fn float_value_info(name: &str, dims: &[Option<i64>], doc: &str) -> ValueInfoProto {
+pub(crate) fn float_value_info(name: &str, dims: &[Option<i64>], doc: &str) -> ValueInfoProto {
     ValueInfoProto {
         name: name.into(),
         r#type: Some(TypeProto {
@@ -161,7 +161,7 @@ pub fn float_value_info(name: &str, dims: &[Option<i64>], doc: &str) -> ValueInf
 }
 
 /// A float initializer.
-pub fn float_tensor(name: &str, dims: &[i64], data: Vec<f32>) -> TensorProto {
+pub(crate) fn float_tensor(name: &str, dims: &[i64], data: Vec<f32>) -> TensorProto {
     assert_eq!(dims.iter().product::<i64>() as usize, data.len());
     TensorProto {
         dims: dims.to_vec(),
@@ -172,7 +172,7 @@ pub fn float_tensor(name: &str, dims: &[i64], data: Vec<f32>) -> TensorProto {
 }
 
 /// A node with no attributes.
-pub fn node(op: &str, inputs: &[&str], output: &str) -> NodeProto {
+pub(crate) fn node(op: &str, inputs: &[&str], output: &str) -> NodeProto {
     NodeProto {
         input: inputs.iter().map(|s| s.to_string()).collect(),
         output: vec![output.into()],

@@ -10,7 +10,7 @@ fn fmt_opt(x: Option<f64>, prec: usize) -> String {
 }
 
 /// The progress line of a row, out of `total` iterations, with `actors` live actors.
-pub fn progress_line(row: &Row, total: u64, actors: usize) -> String {
+pub(crate) fn progress_line(row: &Row, total: u64, actors: usize) -> String {
     format!(
         "iter {:>5}/{total}  steps {:>9}  {:>6.0} steps/s  return {:>7}  vel {:>6}  falls {:>5}  kl {:.4}  actors {actors}",
         row.iteration,
@@ -26,14 +26,14 @@ pub fn progress_line(row: &Row, total: u64, actors: usize) -> String {
 /// When the progress line is due: the first iteration, then every `every` seconds, and
 /// the last iteration of the run.
 #[derive(Debug)]
-pub struct ProgressPrinter {
+pub(crate) struct ProgressPrinter {
     every_s: f64,
     total: u64,
     last: Option<Instant>,
 }
 
 impl ProgressPrinter {
-    pub fn new(every_s: f64, total: u64) -> Self {
+    pub(crate) fn new(every_s: f64, total: u64) -> Self {
         Self {
             every_s,
             total,
@@ -42,7 +42,7 @@ impl ProgressPrinter {
     }
 
     /// Whether to print after `iteration`; if so, the clock restarts.
-    pub fn due(&mut self, iteration: u64) -> bool {
+    pub(crate) fn due(&mut self, iteration: u64) -> bool {
         let due = self
             .last
             .is_none_or(|t| t.elapsed().as_secs_f64() >= self.every_s)
@@ -54,7 +54,7 @@ impl ProgressPrinter {
     }
 
     /// Print the progress line of `row` if it is due.
-    pub fn maybe_print(&mut self, row: &Row, actors: usize) {
+    pub(crate) fn maybe_print(&mut self, row: &Row, actors: usize) {
         if self.due(row.iteration) {
             println!("{}", progress_line(row, self.total, actors));
         }

@@ -10,7 +10,7 @@ use crate::supervise::supervisor::{ActorEvent, Supervisor};
 use common::transport::{LearnerPorts, LossKind, cleanup_dead_nodes};
 use std::time::{Duration, Instant};
 
-pub struct Crew {
+pub(crate) struct Crew {
     sup: Supervisor,
     judge: ProgressJudge,
     run: String,
@@ -20,14 +20,14 @@ pub struct Crew {
 
 /// Messages that never reached the learner (see `transport::SeqGaps`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct MessageLosses {
+pub(crate) struct MessageLosses {
     pub chunks: u64,
     pub heartbeats: u64,
 }
 
 /// What one round of supervision ([`Crew::tend`]) counted.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Tended {
+pub(crate) struct Tended {
     /// Children that died or were killed, and replaced.
     pub actor_restarts: u64,
     /// Actors judged lost.
@@ -38,13 +38,13 @@ pub struct Tended {
 
 impl Tended {
     /// An actor was judged lost: the caller asks the others for the missing share at once.
-    pub fn lost_actor(&self) -> bool {
+    pub(crate) fn lost_actor(&self) -> bool {
         self.actors_lost > 0
     }
 }
 
 impl Crew {
-    pub fn new(sup: Supervisor, timing: Timing, run: &str) -> Self {
+    pub(crate) fn new(sup: Supervisor, timing: Timing, run: &str) -> Self {
         Self {
             sup,
             judge: ProgressJudge::new(timing),
@@ -54,7 +54,7 @@ impl Crew {
     }
 
     /// Logs and counts the chunks and heartbeats the ports found missing.
-    pub fn note_losses(&mut self, ports: &LearnerPorts) {
+    pub(crate) fn note_losses(&mut self, ports: &LearnerPorts) {
         for l in ports.take_losses() {
             let what = match l.kind {
                 LossKind::Chunk => {
@@ -78,12 +78,12 @@ impl Crew {
     }
 
     /// The losses counted since the last call.
-    pub fn take_losses(&mut self) -> MessageLosses {
+    pub(crate) fn take_losses(&mut self) -> MessageLosses {
         std::mem::take(&mut self.losses)
     }
 
     /// Starts every child that is not running.
-    pub fn start(&mut self) -> Result<(), String> {
+    pub(crate) fn start(&mut self) -> Result<(), String> {
         let now = Instant::now();
         for e in self.sup.start_missing()? {
             self.note(&e, now);
@@ -99,36 +99,45 @@ impl Crew {
     }
 
     /// Actors counted on for the next share (children and actors started by hand).
-    pub fn live(&self) -> usize {
+    pub(crate) fn live(&self) -> usize {
         self.judge.live()
     }
 
     /// Who collects `need` steps of `version`, in shares of at least `min_share` (see
     /// [`ProgressJudge::plan_shares`]): the `(pid, steps)` table to publish, already assigned.
-    pub fn plan(&mut self, version: u64, need: usize, min_share: usize) -> Vec<(u32, usize)> {
+    pub(crate) fn plan(
+        &mut self,
+        version: u64,
+        need: usize,
+        min_share: usize,
+    ) -> Vec<(u32, usize)> {
         self.judge
             .plan_shares(version, need, min_share, Instant::now())
     }
 
     /// Steps asked of the actors counted on, of versions `from` and later, not yet delivered.
-    pub fn outstanding(&self, from: u64) -> usize {
+    pub(crate) fn outstanding(&self, from: u64) -> usize {
         self.judge.outstanding(from)
     }
 
     /// True when a chunk of `version` from process `pid` must be dropped as stale: that
     /// actor was judged lost after the version was published.
-    pub fn is_void(&self, pid: u32, version: u64) -> bool {
+    pub(crate) fn is_void(&self, pid: u32, version: u64) -> bool {
         self.judge.is_void(pid, version)
     }
 
     /// A valid chunk was taken into the batch.
-    pub fn delivered(&mut self, pid: u32, version: u64, steps: usize) {
+    pub(crate) fn delivered(&mut self, pid: u32, version: u64, steps: usize) {
         self.judge.chunk(pid, version, steps, Instant::now());
     }
 
     /// One round of supervision, with `policy_version` the latest version published.
     /// Returns what it counted; see [`Tended::lost_actor`].
-    pub fn tend(&mut self, ports: &LearnerPorts, policy_version: u64) -> Result<Tended, String> {
+    pub(crate) fn tend(
+        &mut self,
+        ports: &LearnerPorts,
+        policy_version: u64,
+    ) -> Result<Tended, String> {
         let now = Instant::now();
         let mut counted = Tended::default();
         let mut exited = false;
@@ -209,12 +218,12 @@ impl Crew {
     }
 
     /// The seed counter of the supervisor (stored in checkpoints).
-    pub fn next_seed(&self) -> u64 {
+    pub(crate) fn next_seed(&self) -> u64 {
         self.sup.next_seed()
     }
 
     /// Stops every child (SIGTERM, then SIGKILL after `grace`), hung ones included.
-    pub fn stop_all(&mut self, grace: Duration) {
+    pub(crate) fn stop_all(&mut self, grace: Duration) {
         for e in self.sup.stop_all(grace) {
             log_event(&e);
         }

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 /// Where an actor came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Origin {
+pub(crate) enum Origin {
     /// Started and supervised by this learner.
     Child,
     /// Started by hand (`actor run --run NAME`), known from its heartbeats.
@@ -23,7 +23,7 @@ pub enum Origin {
 
 /// The time limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Timing {
+pub(crate) struct Timing {
     /// Longest silence between two heartbeats.
     pub heartbeat_timeout: Duration,
     /// Longest time a new child may take to send its first heartbeat.
@@ -41,7 +41,7 @@ impl Timing {
     /// child gets 10 × `timeout` (at least 20 s) to start, a share 4× the time the
     /// actor's measured speed needs, and 15 × `timeout` (at least 30 s) before any speed
     /// is known.
-    pub fn from_timeout(timeout: Duration) -> Self {
+    pub(crate) fn from_timeout(timeout: Duration) -> Self {
         Self {
             heartbeat_timeout: timeout,
             startup: (timeout * 10).max(Duration::from_secs(20)),
@@ -54,7 +54,7 @@ impl Timing {
 
 /// Why an actor was judged lost.
 #[derive(Debug, Clone, PartialEq)]
-pub enum LossReason {
+pub(crate) enum LossReason {
     /// No heartbeat for this long.
     Silent(Duration),
     /// Its share of `steps` steps (latest version `version`) was not in after `allowed`.
@@ -98,7 +98,7 @@ impl std::fmt::Display for LossReason {
 
 /// An actor judged lost.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Lost {
+pub(crate) struct Lost {
     pub pid: u32,
     pub id: u32,
     pub origin: Origin,
@@ -109,7 +109,7 @@ pub struct Lost {
 
 /// What a heartbeat meant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Beat {
+pub(crate) enum Beat {
     /// From an actor already tracked.
     Known,
     /// From an actor started by hand that was not tracked: it joined.
@@ -151,7 +151,7 @@ struct Tracked {
 /// `need` steps split into shares of at least `min_share` steps (one share when `need` is
 /// smaller) over at most `actors` actors, as evenly as whole steps allow: the first
 /// `need % k` of the `k` shares get one step more.
-pub fn split_shares(need: usize, actors: usize, min_share: usize) -> Vec<usize> {
+pub(crate) fn split_shares(need: usize, actors: usize, min_share: usize) -> Vec<usize> {
     if need == 0 || actors == 0 {
         return Vec::new();
     }
@@ -162,7 +162,7 @@ pub fn split_shares(need: usize, actors: usize, min_share: usize) -> Vec<usize> 
 
 /// Every actor of the run and the judgement of its progress.
 #[derive(Debug)]
-pub struct ProgressJudge {
+pub(crate) struct ProgressJudge {
     timing: Timing,
     actors: HashMap<u32, Tracked>,
     /// pid → (origin, newest void version) of every actor judged lost.
@@ -175,7 +175,7 @@ pub struct ProgressJudge {
 const SPEED_GAIN: f64 = 0.3;
 
 impl ProgressJudge {
-    pub fn new(timing: Timing) -> Self {
+    pub(crate) fn new(timing: Timing) -> Self {
         Self {
             timing,
             actors: HashMap::new(),
@@ -186,12 +186,12 @@ impl ProgressJudge {
     }
 
     /// Actors currently counted on.
-    pub fn live(&self) -> usize {
+    pub(crate) fn live(&self) -> usize {
         self.actors.len()
     }
 
     /// A child was started; it has `timing.startup` to send its first heartbeat.
-    pub fn child_started(&mut self, pid: u32, id: u32, now: Instant) {
+    pub(crate) fn child_started(&mut self, pid: u32, id: u32, now: Instant) {
         self.actors.insert(
             pid,
             Tracked {
@@ -207,12 +207,12 @@ impl ProgressJudge {
     }
 
     /// A child exited (or was reaped after a kill): forget it.
-    pub fn child_exited(&mut self, pid: u32) {
+    pub(crate) fn child_exited(&mut self, pid: u32) {
         self.actors.remove(&pid);
     }
 
     /// A heartbeat of actor `id`, process `pid`.
-    pub fn heartbeat(&mut self, pid: u32, id: u32, now: Instant) -> Beat {
+    pub(crate) fn heartbeat(&mut self, pid: u32, id: u32, now: Instant) -> Beat {
         let unmeasured = self.timing.unmeasured_allowance;
         if let Some(a) = self.actors.get_mut(&pid) {
             a.last_beat = now;
@@ -259,7 +259,7 @@ impl ProgressJudge {
     /// least `min_share`, given to the actors that have waited longest for a turn among those
     /// that have reported (sent a heartbeat; those still starting only when none has); then
     /// asks them as [`ProgressJudge::assign_shares`] does. Returns the `(pid, steps)` table to publish.
-    pub fn plan_shares(
+    pub(crate) fn plan_shares(
         &mut self,
         version: u64,
         need: usize,
@@ -288,7 +288,7 @@ impl ProgressJudge {
     /// Weights of `version` were published asking each listed actor for its steps (the
     /// others are asked for nothing). An actor still working on an earlier share gets this
     /// one's allowance on top.
-    pub fn assign_shares(&mut self, version: u64, plan: &[(u32, usize)], now: Instant) {
+    pub(crate) fn assign_shares(&mut self, version: u64, plan: &[(u32, usize)], now: Instant) {
         for &(pid, steps) in plan {
             let Some(speed) = self.actors.get(&pid).map(|a| a.speed) else {
                 continue;
@@ -318,7 +318,7 @@ impl ProgressJudge {
     }
 
     /// Steps asked of the actors counted on, of versions `from` and later, not yet delivered.
-    pub fn outstanding(&self, from: u64) -> usize {
+    pub(crate) fn outstanding(&self, from: u64) -> usize {
         self.actors
             .values()
             .filter_map(|a| a.share.as_ref())
@@ -330,7 +330,7 @@ impl ProgressJudge {
     /// A valid chunk of `version` and `steps` steps arrived from `pid`. A chunk of the
     /// latest version asked for completes the share (and, when it was the only one
     /// outstanding, measures the speed); an older one leaves the newer share pending.
-    pub fn chunk(&mut self, pid: u32, version: u64, steps: usize, now: Instant) {
+    pub(crate) fn chunk(&mut self, pid: u32, version: u64, steps: usize, now: Instant) {
         let Some(a) = self.actors.get_mut(&pid) else {
             return;
         };
@@ -355,7 +355,7 @@ impl ProgressJudge {
 
     /// True when a chunk of `version` from `pid` must be dropped: the actor was judged
     /// lost after that version was published, so its share went to the others.
-    pub fn is_void(&self, pid: u32, version: u64) -> bool {
+    pub(crate) fn is_void(&self, pid: u32, version: u64) -> bool {
         self.lost.get(&pid).is_some_and(|&(_, v)| version <= v)
     }
 
@@ -364,7 +364,7 @@ impl ProgressJudge {
     /// the previous call longer than half the heartbeat time-out is the learner's own
     /// pause (a long update, the learner stopped or descheduled): it is not charged to
     /// the actors, whose clocks are moved on by it.
-    pub fn check(&mut self, now: Instant, newest_version: u64) -> Vec<Lost> {
+    pub(crate) fn check(&mut self, now: Instant, newest_version: u64) -> Vec<Lost> {
         if let Some(prev) = self.last_check {
             let gap = now.saturating_duration_since(prev);
             if gap > self.timing.heartbeat_timeout / 2 {

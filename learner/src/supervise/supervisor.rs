@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 
 /// Something that happened to the actors.
 #[derive(Debug, Clone, PartialEq)]
-pub enum ActorEvent {
+pub(crate) enum ActorEvent {
     Started {
         id: u32,
         pid: u32,
@@ -54,13 +54,13 @@ pub enum ActorEvent {
 }
 
 /// Consecutive failed starts after which the run ends.
-pub const MAX_START_FAILURES: u32 = 5;
+pub(crate) const MAX_START_FAILURES: u32 = 5;
 
 /// The back-off between failed actor starts: `first` after the first failure, doubling
 /// up to `cap`; `max_failures` consecutive failures are an error naming the last cause.
 /// A child that reports (its first heartbeat) ends the run of failures.
 #[derive(Debug, Clone)]
-pub struct StartBackoff {
+pub(crate) struct StartBackoff {
     first: Duration,
     cap: Duration,
     max_failures: u32,
@@ -80,7 +80,7 @@ impl Default for StartBackoff {
 }
 
 impl StartBackoff {
-    pub fn new(first: Duration, cap: Duration, max_failures: u32) -> Self {
+    pub(crate) fn new(first: Duration, cap: Duration, max_failures: u32) -> Self {
         Self {
             first,
             cap,
@@ -91,24 +91,24 @@ impl StartBackoff {
     }
 
     /// The wait after the `n`-th consecutive failure (n ≥ 1).
-    pub fn delay(&self, n: u32) -> Duration {
+    pub(crate) fn delay(&self, n: u32) -> Duration {
         let doublings = n.saturating_sub(1).min(31);
         self.first.saturating_mul(1 << doublings).min(self.cap)
     }
 
     /// Consecutive failures so far.
-    pub fn failures(&self) -> u32 {
+    pub(crate) fn failures(&self) -> u32 {
         self.failures
     }
 
     /// True when a start may be tried at `now`.
-    pub fn ready(&self, now: Instant) -> bool {
+    pub(crate) fn ready(&self, now: Instant) -> bool {
         self.not_before.is_none_or(|t| now >= t)
     }
 
     /// A start failed at `now` because of `cause`: the wait before the next try, or, at the
     /// `max_failures`-th consecutive failure, the error that ends the run.
-    pub fn failed(&mut self, now: Instant, cause: &str) -> Result<Duration, String> {
+    pub(crate) fn failed(&mut self, now: Instant, cause: &str) -> Result<Duration, String> {
         self.failures += 1;
         if self.failures >= self.max_failures {
             return Err(format!(
@@ -122,14 +122,14 @@ impl StartBackoff {
     }
 
     /// A started actor reported: failures are no longer consecutive.
-    pub fn succeeded(&mut self) {
+    pub(crate) fn succeeded(&mut self) {
         self.failures = 0;
         self.not_before = None;
     }
 }
 
 /// Time between SIGTERM and SIGKILL for a hung child.
-pub const KILL_GRACE: Duration = Duration::from_secs(1);
+pub(crate) const KILL_GRACE: Duration = Duration::from_secs(1);
 
 /// A hung child on its way out.
 struct Dying {
@@ -148,7 +148,7 @@ struct Slot {
 }
 
 /// The actor children of one learner.
-pub struct Supervisor {
+pub(crate) struct Supervisor {
     actor_bin: PathBuf,
     run: String,
     config_path: PathBuf,
@@ -162,7 +162,7 @@ pub struct Supervisor {
 }
 
 /// The `actor` binary: `GO1TRPO_ACTOR_BIN`, or next to the running executable.
-pub fn actor_binary() -> Result<PathBuf, String> {
+pub(crate) fn actor_binary() -> Result<PathBuf, String> {
     if let Ok(p) = std::env::var("GO1TRPO_ACTOR_BIN") {
         return Ok(PathBuf::from(p));
     }
@@ -183,7 +183,7 @@ impl Supervisor {
     /// `seed_base` seeds the first actors; every start takes the next seed, so a
     /// replacement never repeats the trajectory of the actor it replaces. At most
     /// `max_starting` children start at once (default: 2 per core, at least 4).
-    pub fn new(
+    pub(crate) fn new(
         actor_bin: PathBuf,
         run: &str,
         config_path: &Path,
@@ -216,13 +216,13 @@ impl Supervisor {
 
     /// The `actor` subcommand the children run (default `run`; `synth` for the synthetic
     /// sender of `learner bench-ingest`).
-    pub fn subcommand(mut self, sub: &'static str) -> Self {
+    pub(crate) fn subcommand(mut self, sub: &'static str) -> Self {
         self.subcommand = sub;
         self
     }
 
     /// The child `pid` sent a heartbeat: it is up (ends a run of failed starts).
-    pub fn mark_up(&mut self, pid: u32) {
+    pub(crate) fn mark_up(&mut self, pid: u32) {
         if let Some(s) = self
             .slots
             .iter_mut()
@@ -241,7 +241,7 @@ impl Supervisor {
     }
 
     /// The seed counter, stored in checkpoints so a resumed run uses new seeds.
-    pub fn next_seed(&self) -> u64 {
+    pub(crate) fn next_seed(&self) -> u64 {
         self.next_seed
     }
 
@@ -293,7 +293,7 @@ impl Supervisor {
     /// Start slots that have no running child, as many as `max_starting` and
     /// the back-off allow. A failed start is an [`ActorEvent::StartFailed`]; the
     /// [`MAX_START_FAILURES`]-th in a row is the error.
-    pub fn start_missing(&mut self) -> Result<Vec<ActorEvent>, String> {
+    pub(crate) fn start_missing(&mut self) -> Result<Vec<ActorEvent>, String> {
         let mut ev = Vec::new();
         let now = Instant::now();
         let mut room = self.max_starting.saturating_sub(self.starting());
@@ -341,7 +341,7 @@ impl Supervisor {
     /// Replace the hung child `pid` at once and start killing it: SIGTERM now, SIGKILL
     /// from [`Supervisor::poll`] once [`KILL_GRACE`] has passed. Returns the events
     /// (killing, started), none when `pid` is not a running child.
-    pub fn kill_hung(&mut self, pid: u32) -> Result<Vec<ActorEvent>, String> {
+    pub(crate) fn kill_hung(&mut self, pid: u32) -> Result<Vec<ActorEvent>, String> {
         let Some(i) = self
             .slots
             .iter()
@@ -366,7 +366,7 @@ impl Supervisor {
 
     /// Reap children that exited and start their replacements (and children not yet
     /// started); SIGKILL hung children whose grace has passed. Never blocks.
-    pub fn poll(&mut self) -> Result<Vec<ActorEvent>, String> {
+    pub(crate) fn poll(&mut self) -> Result<Vec<ActorEvent>, String> {
         let mut ev = Vec::new();
         let mut k = 0;
         while k < self.dying.len() {
@@ -428,7 +428,7 @@ impl Supervisor {
     /// Ask every child to stop (SIGTERM), wait up to `grace`, then SIGKILL the rest.
     /// Hung children still being killed are SIGKILLed and reaped at once; returns their
     /// [`ActorEvent::Reaped`] events.
-    pub fn stop_all(&mut self, grace: Duration) -> Vec<ActorEvent> {
+    pub(crate) fn stop_all(&mut self, grace: Duration) -> Vec<ActorEvent> {
         let mut ev = Vec::new();
         for mut d in self.dying.drain(..) {
             let _ = d.child.kill();

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 /// Default of `--actor-timeout`: an actor silent this long is lost (see `supervise::judge`).
-pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(2);
+pub(crate) const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// Arguments of `learner train`.
 #[derive(Debug, Clone, clap::Args)]
@@ -50,4 +50,4 @@ pub struct TrainArgs {
 }
 
 /// Default of `--min-share`.
-pub const MIN_SHARE: usize = 32;
+pub(crate) const MIN_SHARE: usize = 32;

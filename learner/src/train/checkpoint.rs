@@ -26,7 +26,7 @@ pub struct TrainCheckpoint {
 
 impl TrainCheckpoint {
     /// The checkpoint of a run of `cfg` at `progress`.
-    pub fn of(cfg: &Config, learner: &Learner, progress: &Progress) -> Self {
+    pub(crate) fn of(cfg: &Config, learner: &Learner, progress: &Progress) -> Self {
         Self {
             policy: PolicySnapshot {
                 config: cfg.clone(),
@@ -42,7 +42,7 @@ impl TrainCheckpoint {
 }
 
 /// The "save" step: write the checkpoint atomically (temporary file, fsync, rename).
-pub fn save(
+pub(crate) fn save(
     path: &Path,
     cfg: &Config,
     learner: &Learner,
@@ -63,7 +63,7 @@ struct TrainCheckpointV3 {
 
 /// Load a training checkpoint (of the current format, or of format 3, read with
 /// `actor.envs = 1`) and validate its content ([`validate`]).
-pub fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
+pub(crate) fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
     let ck: TrainCheckpoint = match checkpoint::load(path) {
         Err(checkpoint::CheckpointError::WrongVersion { found: 3, .. }) => {
             checkpoint::load_with_version::<TrainCheckpointV3>(path, 3).map(|v| TrainCheckpoint {

@@ -15,11 +15,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// A batch that has not grown for this long is asked for again (top-up).
-pub const STALL_TOP_UP: Duration = Duration::from_secs(10);
+pub(crate) const STALL_TOP_UP: Duration = Duration::from_secs(10);
 
 /// How a collection ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Collected {
+pub(crate) enum Collected {
     /// The buffer holds a full batch.
     Batch,
     /// SIGINT/SIGTERM arrived first: the iteration is abandoned.
@@ -27,7 +27,7 @@ pub enum Collected {
 }
 
 /// Steps asked of each of `live` actors for `need` steps (at least one actor counted).
-pub fn steps_per_actor(need: usize, live: usize) -> usize {
+pub(crate) fn steps_per_actor(need: usize, live: usize) -> usize {
     need.div_ceil(live.max(1))
 }
 
@@ -35,7 +35,7 @@ pub fn steps_per_actor(need: usize, live: usize) -> usize {
 /// published for this batch (`current`: from its first publication to the latest top-up)
 /// has the current parameters, so such a chunk is on-policy; any other is held against
 /// the latest version and turns out stale.
-pub fn expected_version(current: RangeInclusive<u64>, got: u64) -> u64 {
+pub(crate) fn expected_version(current: RangeInclusive<u64>, got: u64) -> u64 {
     if current.contains(&got) {
         got
     } else {
@@ -45,7 +45,7 @@ pub fn expected_version(current: RangeInclusive<u64>, got: u64) -> u64 {
 
 /// What the collect step reads and writes: the run's ports and actors, the parameters
 /// to publish (`state`), the run's counters and the buffer the batch goes into.
-pub struct Collector<'a> {
+pub(crate) struct Collector<'a> {
     pub ports: &'a LearnerPorts,
     pub crew: &'a mut Crew,
     pub cfg: &'a Config,
@@ -65,7 +65,7 @@ impl Collector<'_> {
     /// many actors there are. The statistics go out exactly (count, mean, M2), so an actor
     /// holds the learner's bits; with no actor known yet (only actors started by hand, none
     /// joined), whoever comes takes the whole need. Returns the version.
-    pub fn publish(&mut self, need: usize) -> Result<u64, String> {
+    pub(crate) fn publish(&mut self, need: usize) -> Result<u64, String> {
         self.progress.policy_version += 1;
         let version = self.progress.policy_version;
         let norm = &self.state.obs_norm;
@@ -90,7 +90,7 @@ impl Collector<'_> {
     /// Gather one batch of `cfg.trpo.batch_steps` steps of the parameters in `state` into
     /// `buffer` (cleared first), asked for by the [`Collector::publish`] of version
     /// `first_version`. Every top-up publication takes a new version of the same parameters.
-    pub fn gather(&mut self, first_version: u64) -> Result<Collected, String> {
+    pub(crate) fn gather(&mut self, first_version: u64) -> Result<Collected, String> {
         let (obs_dim, act_dim) = (self.cfg.obs_dim(), self.cfg.act_dim());
         let batch_steps = self.cfg.trpo.batch_steps;
         let mut last_progress = Instant::now();

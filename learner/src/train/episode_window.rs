@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
 /// Episodes in the window.
-pub const EPISODE_WINDOW: usize = 20;
+pub(crate) const EPISODE_WINDOW: usize = 20;
 
 /// Window statistics: mean return, mean forward velocity, share of falls.
 #[derive(Debug, Clone, Copy, PartialEq)]

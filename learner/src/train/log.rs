@@ -9,7 +9,7 @@ use common::metrics::Row;
 
 /// Time spent in one iteration.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Timings {
+pub(crate) struct Timings {
     /// Seconds gathering the batch.
     pub collect_s: f64,
     /// Seconds in the update.
@@ -20,7 +20,7 @@ pub struct Timings {
 
 /// Return, forward velocity and fall rate of the window of recent episodes (none before
 /// the first finished episode).
-pub fn window_stats(p: &Progress) -> (Option<f64>, Option<f64>, Option<f64>) {
+pub(crate) fn window_stats(p: &Progress) -> (Option<f64>, Option<f64>, Option<f64>) {
     match p.recent_episodes.stats() {
         Some(s) => (
             Some(s.mean_return),
@@ -32,7 +32,7 @@ pub fn window_stats(p: &Progress) -> (Option<f64>, Option<f64>, Option<f64>) {
 }
 
 /// The metrics.csv row of the iteration that `progress` has just counted, on `batch`.
-pub fn metrics_row(
+pub(crate) fn metrics_row(
     progress: &Progress,
     batch: &RolloutBuffer,
     stats: &UpdateStats,

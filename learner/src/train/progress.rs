@@ -30,7 +30,7 @@ pub struct Progress {
 
 impl Progress {
     /// The counters of a fresh run of `cfg`.
-    pub fn fresh(cfg: &Config) -> Self {
+    pub(crate) fn fresh(cfg: &Config) -> Self {
         Self {
             actor_seed_next: cfg.run.seed.wrapping_mul(1000).wrapping_add(1),
             ..Default::default()
@@ -38,7 +38,7 @@ impl Progress {
     }
 
     /// Count what a round of supervision of the actors saw.
-    pub fn count_supervision(&mut self, t: &Tended) {
+    pub(crate) fn count_supervision(&mut self, t: &Tended) {
         self.actor_restarts += t.actor_restarts;
         self.actors_lost += t.actors_lost;
         self.actors_killed += t.actors_killed;
@@ -46,7 +46,7 @@ impl Progress {
 
     /// One more iteration done on `batch`: its steps counted, its finished episodes added
     /// to the window of the training curve.
-    pub fn record_iteration(&mut self, batch: &RolloutBuffer) {
+    pub(crate) fn record_iteration(&mut self, batch: &RolloutBuffer) {
         self.iteration += 1;
         self.env_steps += batch.len() as u64;
         for e in &batch.episodes {

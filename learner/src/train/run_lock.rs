@@ -11,18 +11,18 @@ use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::Path;
 
 /// Name of the lock file inside the run directory.
-pub const LOCK_FILE: &str = "learner.lock";
+pub(crate) const LOCK_FILE: &str = "learner.lock";
 
 /// The held lock; dropping it (or the process ending) releases it.
 #[derive(Debug)]
-pub struct RunLock {
+pub(crate) struct RunLock {
     _file: Flock<File>,
 }
 
 impl RunLock {
     /// Takes the lock of run directory `dir` (which must exist) without waiting. Refuses,
     /// naming the directory and the holder's pid, when another process holds it.
-    pub fn acquire(dir: &Path) -> Result<Self, String> {
+    pub(crate) fn acquire(dir: &Path) -> Result<Self, String> {
         let path = dir.join(LOCK_FILE);
         let err = |what: &str, e: std::io::Error| format!("{}: {what}: {e}", path.display());
         let file = OpenOptions::new()

@@ -45,7 +45,7 @@ pub fn run_name(run_dir: &Path) -> String {
 /// A throw-away run for the benchmarks: a temporary directory `go1trpo-<tag>-<pid>` holding
 /// `cfg` as config.toml, the run name `<tag>-<pid>` with dead nodes of it cleaned up, and
 /// its learner ports. Returns (directory, config path, run name, ports).
-pub fn scratch_run(
+pub(crate) fn scratch_run(
     tag: &str,
     cfg: &Config,
     n_params: usize,
@@ -65,7 +65,7 @@ pub fn scratch_run(
 
 /// The learner's iceoryx2 ports of run `run`, sized for `cfg`, a policy of `n_params`
 /// parameters and the actors of `cap`.
-pub fn open_ports(
+pub(crate) fn open_ports(
     run: &str,
     cfg: &Config,
     n_params: usize,
@@ -90,7 +90,7 @@ pub fn open_ports(
 
 /// The process plumbing of a run, set up before the first iteration and taken down
 /// after the last.
-pub struct Session {
+pub(crate) struct Session {
     pub run: String,
     /// Held until the process ends (the kernel releases it on any death).
     _lock: RunLock,
@@ -105,7 +105,7 @@ impl Session {
     /// Lock the run directory, publish the config for the actors, clean up after dead
     /// processes of this run, open the ports and the metrics files (a resume drops the
     /// rows past its checkpoint), then start `actors` supervised actors.
-    pub fn open(
+    pub(crate) fn open(
         args: &TrainArgs,
         cfg: &Config,
         learner: &Learner,
@@ -181,7 +181,7 @@ impl Session {
 
     /// Publish the stop flag with the final parameters, stop the actors and remove the
     /// shared config file.
-    pub fn close(mut self, learner: &Learner, progress: &Progress) {
+    pub(crate) fn close(mut self, learner: &Learner, progress: &Progress) {
         let norm = &learner.state.obs_norm;
         let _ = self.ports.publish_weights_with(
             WeightsHeader {

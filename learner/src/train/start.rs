@@ -12,7 +12,7 @@ use std::path::Path;
 /// policy versions continue from a new block, see [`resumed_version`]), else a fresh
 /// learner for the config at `config` with `seed` as its run seed. Refuses a resume
 /// without a checkpoint and a fresh run over one, before anything is written.
-pub fn start(
+pub(crate) fn start(
     ckpt_path: &Path,
     resume: bool,
     config: Option<&Path>,
@@ -53,7 +53,7 @@ pub fn start(
 /// versions. A learner killed with -9 may have published versions past its last
 /// checkpoint, with parameters the resumed one never had; their chunks (from an actor
 /// that was stopped meanwhile, say) then fall below the new versions and are stale.
-pub fn resumed_version(checkpointed: u64) -> u64 {
+pub(crate) fn resumed_version(checkpointed: u64) -> u64 {
     ((checkpointed >> 32) + 1) << 32
 }
 

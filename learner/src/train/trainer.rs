@@ -229,7 +229,11 @@ impl Trainer {
     /// next [`Trainer::collect`] once the next batch has been asked for (the last one by
     /// [`Trainer::finish`]).
     fn save(&mut self) {
-        if self.progress.iteration % self.checkpoint_every == 0 {
+        if self
+            .progress
+            .iteration
+            .is_multiple_of(self.checkpoint_every)
+        {
             self.checkpoint_due = Some(self.progress.clone());
         }
     }

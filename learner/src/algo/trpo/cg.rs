@@ -6,7 +6,7 @@
 
 /// Outcome of a CG solve.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CgStats {
+pub(crate) struct CgStats {
     pub iterations: usize,
     /// ‖g − F x‖² at exit (tracked by the recursion).
     pub residual_sq: f64,
@@ -17,7 +17,7 @@ pub struct CgStats {
 use common::stats::dot;
 
 /// Solve F x = b; `apply(v, out)` writes F v into `out`. `x` is overwritten.
-pub fn conjugate_gradient(
+pub(crate) fn conjugate_gradient(
     mut apply: impl FnMut(&[f64], &mut [f64]),
     b: &[f64],
     x: &mut [f64],

@@ -23,14 +23,14 @@ use common::mlp::Tape;
 use faer::{Mat, MatRef};
 
 /// Rows 0, k, 2k, … of `x` (⌈N/k⌉ of them).
-pub fn every_kth_row(x: MatRef<'_, f64>, k: usize) -> Mat<f64> {
+pub(crate) fn every_kth_row(x: MatRef<'_, f64>, k: usize) -> Mat<f64> {
     assert!(k >= 1);
     let rows = x.nrows().div_ceil(k);
     Mat::from_fn(rows, x.ncols(), |i, j| x[(i * k, j)])
 }
 
 /// F (plus damping) at fixed parameters on a fixed batch of observations.
-pub struct Fisher<'a> {
+pub(crate) struct Fisher<'a> {
     policy: &'a GaussianPolicy,
     params: &'a [f64],
     tape: Tape,
@@ -42,7 +42,7 @@ pub struct Fisher<'a> {
 
 impl<'a> Fisher<'a> {
     /// Runs the forward pass at `params` on `obs`.
-    pub fn new(
+    pub(crate) fn new(
         policy: &'a GaussianPolicy,
         params: &'a [f64],
         obs: MatRef<'_, f64>,
@@ -54,7 +54,7 @@ impl<'a> Fisher<'a> {
     }
 
     /// F on the rows 0, k, 2k, … of `obs` (see the module docs); k = 1 is [`Fisher::new`].
-    pub fn subsampled(
+    pub(crate) fn subsampled(
         policy: &'a GaussianPolicy,
         params: &'a [f64],
         obs: MatRef<'_, f64>,
@@ -70,7 +70,7 @@ impl<'a> Fisher<'a> {
     }
 
     /// Reuses `tape`, which must hold the forward pass of the mean network at `params`.
-    pub fn from_forward(
+    pub(crate) fn from_forward(
         policy: &'a GaussianPolicy,
         params: &'a [f64],
         tape: Tape,
@@ -84,7 +84,7 @@ impl<'a> Fisher<'a> {
     /// `n_total` rows: the network part of [`Fisher::apply`] is that block's sum divided by
     /// `n_total` (summing the blocks' products gives the batch's); the log σ part and the
     /// damping are the whole's.
-    pub fn for_shard(
+    pub(crate) fn for_shard(
         policy: &'a GaussianPolicy,
         params: &'a [f64],
         tape: Tape,
@@ -118,7 +118,7 @@ impl<'a> Fisher<'a> {
     }
 
     /// (F + damping I) v into `out`.
-    pub fn apply(&mut self, v: &[f64], out: &mut [f64]) {
+    pub(crate) fn apply(&mut self, v: &[f64], out: &mut [f64]) {
         let mlp = self.policy.mlp();
         let k = mlp.num_params();
         assert_eq!(v.len(), self.policy.num_params());

@@ -6,7 +6,7 @@ use faer::MatRef;
 
 /// Mean over the batch of KL(N(μ_old, σ_old²) ‖ N(μ_new, σ_new²)), diagonal Gaussians.
 #[cfg(test)]
-pub fn mean_kl(
+pub(crate) fn mean_kl(
     mean_old: MatRef<'_, f64>,
     log_std_old: &[f64],
     mean_new: MatRef<'_, f64>,
@@ -18,7 +18,11 @@ pub fn mean_kl(
 }
 
 /// Σ_i (μ_old,ij − μ_new,ij)² for every action dimension j, into `sq`.
-pub fn squared_mean_gaps(mean_old: MatRef<'_, f64>, mean_new: MatRef<'_, f64>, sq: &mut [f64]) {
+pub(crate) fn squared_mean_gaps(
+    mean_old: MatRef<'_, f64>,
+    mean_new: MatRef<'_, f64>,
+    sq: &mut [f64],
+) {
     let n = mean_old.nrows();
     for (j, s) in sq.iter_mut().enumerate() {
         let (mo, mn) = (mean_old.col(j), mean_new.col(j));
@@ -33,7 +37,12 @@ pub fn squared_mean_gaps(mean_old: MatRef<'_, f64>, mean_new: MatRef<'_, f64>, s
 
 /// The mean KL over `n` samples from their summed squared mean gaps (closed form of the
 /// Gaussian KL, eq. 3's constraint).
-pub fn mean_kl_from_gaps(n: usize, sq: &[f64], log_std_old: &[f64], log_std_new: &[f64]) -> f64 {
+pub(crate) fn mean_kl_from_gaps(
+    n: usize,
+    sq: &[f64],
+    log_std_old: &[f64],
+    log_std_new: &[f64],
+) -> f64 {
     let mut s = 0.0;
     for j in 0..log_std_old.len() {
         let (vo, vn) = ((2.0 * log_std_old[j]).exp(), (2.0 * log_std_new[j]).exp());

@@ -20,14 +20,14 @@ use std::sync::Arc;
 /// every operation would each warm up their matrix-product buffers again). One thread:
 /// everything runs on the caller.
 #[derive(Debug, Clone)]
-pub struct Pool {
+pub(crate) struct Pool {
     threads: usize,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
 
 impl Pool {
     /// A pool of `threads` threads (at least 1).
-    pub fn new(threads: usize) -> Result<Self, String> {
+    pub(crate) fn new(threads: usize) -> Result<Self, String> {
         let threads = threads.max(1);
         let pool = if threads == 1 {
             None
@@ -44,19 +44,19 @@ impl Pool {
     }
 
     /// No extra thread.
-    pub fn single() -> Self {
+    pub(crate) fn single() -> Self {
         Self {
             threads: 1,
             pool: None,
         }
     }
 
-    pub fn threads(&self) -> usize {
+    pub(crate) fn threads(&self) -> usize {
         self.threads
     }
 
     /// Runs `f` on every element of `parts`, each as one task of the pool.
-    pub fn run_parts<P: Send, F: Fn(&mut P) + Sync>(&self, parts: &mut [P], f: F) {
+    pub(crate) fn run_parts<P: Send, F: Fn(&mut P) + Sync>(&self, parts: &mut [P], f: F) {
         match (&self.pool, parts.len()) {
             (_, 0) => {}
             (None, _) | (_, 1) => parts.iter_mut().for_each(f),
@@ -68,7 +68,7 @@ impl Pool {
 }
 
 /// Row ranges of `n` rows in `t` contiguous blocks (t clamped to 1..=n).
-pub fn row_blocks(n: usize, t: usize) -> Vec<std::ops::Range<usize>> {
+pub(crate) fn row_blocks(n: usize, t: usize) -> Vec<std::ops::Range<usize>> {
     let t = t.clamp(1, n.max(1));
     (0..t).map(|s| s * n / t..(s + 1) * n / t).collect()
 }
@@ -89,7 +89,7 @@ struct Part<'a> {
 }
 
 /// The batch of one TRPO step, split over `threads` shards.
-pub struct Shards<'a> {
+pub(crate) struct Shards<'a> {
     pool: &'a Pool,
     policy: &'a GaussianPolicy,
     n: usize,
@@ -98,7 +98,7 @@ pub struct Shards<'a> {
 }
 
 impl<'a> Shards<'a> {
-    pub fn new(pool: &'a Pool, policy: &'a GaussianPolicy, batch: &PolicyBatch<'a>) -> Self {
+    pub(crate) fn new(pool: &'a Pool, policy: &'a GaussianPolicy, batch: &PolicyBatch<'a>) -> Self {
         let n = batch.len();
         let parts = row_blocks(n, pool.threads())
             .into_iter()
@@ -128,7 +128,7 @@ impl<'a> Shards<'a> {
 
     /// L(θ_old) of eq. 2 and its gradient into `grad`, at θ_old = `old`; keeps π_old's means
     /// for [`Shards::candidate`].
-    pub fn surrogate_and_grad(&mut self, old: &[f64], grad: &mut [f64]) -> f64 {
+    pub(crate) fn surrogate_and_grad(&mut self, old: &[f64], grad: &mut [f64]) -> f64 {
         let (policy, n) = (self.policy, self.n);
         self.pool.run_parts(&mut self.parts, |p| {
             p.ratio_sum = crate::algo::trpo::surrogate::surrogate_and_grad_part(
@@ -159,7 +159,7 @@ impl<'a> Shards<'a> {
     /// The undamped Fisher of the mean KL at `old` (eq. 4), on every `k`-th state of the
     /// batch (k = 1: on the tapes of the last [`Shards::surrogate_and_grad`], which must
     /// have been at `old`).
-    pub fn fisher<'b>(&mut self, old: &'b [f64], k: usize) -> ShardedFisher<'b>
+    pub(crate) fn fisher<'b>(&mut self, old: &'b [f64], k: usize) -> ShardedFisher<'b>
     where
         'a: 'b,
     {
@@ -192,7 +192,7 @@ impl<'a> Shards<'a> {
     }
 
     /// Surrogate L(θ) and mean KL(π_old ‖ π_θ) of eq. 3 at `params`.
-    pub fn candidate(&mut self, params: &[f64], old_log_std: &[f64]) -> (f64, f64) {
+    pub(crate) fn candidate(&mut self, params: &[f64], old_log_std: &[f64]) -> (f64, f64) {
         let (policy, n) = (self.policy, self.n);
         self.pool.run_parts(&mut self.parts, |p| {
             let (net, log_std) = policy.split(params);
@@ -212,7 +212,7 @@ impl<'a> Shards<'a> {
 }
 
 /// F v summed over shards (network part) plus the log σ block, undamped.
-pub struct ShardedFisher<'a> {
+pub(crate) struct ShardedFisher<'a> {
     pool: &'a Pool,
     parts: Vec<Fisher<'a>>,
     net: usize,
@@ -221,7 +221,7 @@ pub struct ShardedFisher<'a> {
 
 impl ShardedFisher<'_> {
     /// F v into `out` (no damping).
-    pub fn apply(&mut self, v: &[f64], out: &mut [f64]) {
+    pub(crate) fn apply(&mut self, v: &[f64], out: &mut [f64]) {
         let k = self.net;
         if self.parts.len() == 1 {
             self.parts[0].apply(v, out);

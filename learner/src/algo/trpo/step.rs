@@ -54,7 +54,7 @@ pub struct TrpoStats {
 
 /// One TRPO step on `params` (updated in place: every entry, log σ included), on one thread.
 #[cfg(test)]
-pub fn trpo_step(
+pub(crate) fn trpo_step(
     policy: &GaussianPolicy,
     params: &mut [f64],
     batch: &PolicyBatch<'_>,
@@ -65,7 +65,7 @@ pub fn trpo_step(
 
 /// [`trpo_step`] with the batch's sums over the threads of `pool` (see `shards`): the same
 /// step for any thread count up to rounding, and bit for bit the same for the same count.
-pub fn trpo_step_in(
+pub(crate) fn trpo_step_in(
     pool: &Pool,
     policy: &GaussianPolicy,
     params: &mut [f64],

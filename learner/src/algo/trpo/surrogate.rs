@@ -7,7 +7,7 @@ use faer::{Mat, MatRef};
 
 /// What the policy update needs from a batch. Rows of `obs` and `actions` are samples.
 #[derive(Debug, Clone, Copy)]
-pub struct PolicyBatch<'a> {
+pub(crate) struct PolicyBatch<'a> {
     /// Normalized observations, N × obs_dim.
     pub obs: MatRef<'a, f64>,
     /// The raw Gaussian samples Δa, N × act_dim.
@@ -19,11 +19,11 @@ pub struct PolicyBatch<'a> {
 }
 
 impl PolicyBatch<'_> {
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.obs.nrows()
     }
 
-    pub fn is_empty(&self) -> bool {
+    pub(crate) fn is_empty(&self) -> bool {
         self.len() == 0
     }
 
@@ -41,7 +41,7 @@ impl PolicyBatch<'_> {
 }
 
 /// Per-sample log N(a_i; μ_i, diag σ²) for a batch of means (N × act_dim), into `out`.
-pub fn log_probs(
+pub(crate) fn log_probs(
     mean: MatRef<'_, f64>,
     log_std: &[f64],
     actions: MatRef<'_, f64>,
@@ -63,7 +63,7 @@ pub fn log_probs(
 
 /// L(θ) of eq. 2. Leaves the forward pass at `params` on `tape`.
 #[cfg(test)]
-pub fn surrogate(
+pub(crate) fn surrogate(
     policy: &GaussianPolicy,
     params: &[f64],
     batch: &PolicyBatch<'_>,
@@ -80,12 +80,12 @@ pub fn surrogate(
 /// The mean over the batch of ratio_i Â_i, ratio_i = exp(log π(a_i) − log π_old(a_i)):
 /// L of eq. 2 from the log-probabilities `lp` of the batch's actions.
 #[cfg(test)]
-pub fn ratio_weighted_mean(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
+pub(crate) fn ratio_weighted_mean(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
     ratio_sum(lp, batch) / batch.len() as f64
 }
 
 /// Σ_i exp(log π(a_i|s_i) − log π_old(a_i|s_i)) · Â_i, the numerator of eq. 2.
-pub fn ratio_sum(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
+pub(crate) fn ratio_sum(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
     lp.iter()
         .zip(batch.old_logp)
         .zip(batch.advantages)
@@ -97,7 +97,7 @@ pub fn ratio_sum(lp: &[f64], batch: &PolicyBatch<'_>) -> f64 {
 /// With w_i = ratio_i Â_i / N: ∂L/∂μ_ij = w_i (a_ij − μ_ij)/σ_j², backpropagated through the
 /// MLP; ∂L/∂log σ_j = Σ_i w_i ((a_ij − μ_ij)²/σ_j² − 1). Leaves the forward pass on `tape`.
 #[cfg(test)]
-pub fn surrogate_and_grad(
+pub(crate) fn surrogate_and_grad(
     policy: &GaussianPolicy,
     params: &[f64],
     batch: &PolicyBatch<'_>,
@@ -110,7 +110,7 @@ pub fn surrogate_and_grad(
 /// The rows of `batch` as one part of a batch of `n` rows: returns their share of the
 /// numerator of eq. 2 (Σ ratio · Â over these rows) and writes their share of ∇L (each row
 /// weighted 1/n).
-pub fn surrogate_and_grad_part(
+pub(crate) fn surrogate_and_grad_part(
     policy: &GaussianPolicy,
     params: &[f64],
     batch: &PolicyBatch<'_>,
@@ -190,7 +190,7 @@ pub(crate) mod tests {
     }
 
     impl Fixture {
-        pub fn batch(&self) -> PolicyBatch<'_> {
+        pub(crate) fn batch(&self) -> PolicyBatch<'_> {
             PolicyBatch {
                 obs: self.obs.as_ref(),
                 actions: self.actions.as_ref(),
