@@ -1,6 +1,6 @@
 //! The batch one update reads: the transitions of one iteration as matrices and vectors,
-//! built by the [`RolloutBuffer`](crate::algo::rollout_buffer::RolloutBuffer) and checked
-//! against the networks' sizes before the update.
+//! built by the rollout buffer from its chunks and checked against the networks' sizes
+//! before the update.
 
 use crate::algo::gae::Transitions;
 use faer::Mat;
