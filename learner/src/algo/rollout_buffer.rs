@@ -1,0 +1,314 @@
+//! Storage of one iteration's on-policy batch: chunks of the current version are copied
+//! out of shared memory as they arrive (so their samples go back to the actors at once)
+//! and turned into a normalized [`Batch`] for the update.
+
+use crate::algo::batch::Batch;
+use common::config::NormUpdate;
+use common::msg::{ChunkView, EpisodeRecord};
+use common::normalizer::RunningNorm;
+use faer::Mat;
+
+#[derive(Debug)]
+pub(crate) struct RolloutBuffer {
+    obs_dim: usize,
+    act_dim: usize,
+    obs: Vec<f64>,
+    next_obs: Vec<f64>,
+    actions: Vec<f64>,
+    logp: Vec<f64>,
+    rewards: Vec<f64>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    chunk_end: Vec<bool>,
+    pub chunks: usize,
+    /// The episodes that finished in the stored chunks, in arrival order.
+    pub episodes: Vec<EpisodeRecord>,
+}
+
+impl RolloutBuffer {
+    pub(crate) fn new(obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            obs_dim,
+            act_dim,
+            obs: Vec::new(),
+            next_obs: Vec::new(),
+            actions: Vec::new(),
+            logp: Vec::new(),
+            rewards: Vec::new(),
+            terminated: Vec::new(),
+            truncated: Vec::new(),
+            chunk_end: Vec::new(),
+            chunks: 0,
+            episodes: Vec::new(),
+        }
+    }
+
+    /// Steps stored.
+    pub(crate) fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Forget everything (keeps the allocations).
+    pub(crate) fn clear(&mut self) {
+        self.obs.clear();
+        self.next_obs.clear();
+        self.actions.clear();
+        self.logp.clear();
+        self.rewards.clear();
+        self.terminated.clear();
+        self.truncated.clear();
+        self.chunk_end.clear();
+        self.chunks = 0;
+        self.episodes.clear();
+    }
+
+    /// Append a validated chunk. The last step of each of its segments (one environment's
+    /// steps; the chunk's last step among them) is a chunk end: GAE bootstraps there and the
+    /// per-step normalizer replay restarts, as for separate chunks.
+    pub(crate) fn push(&mut self, c: &ChunkView<'_>) {
+        self.obs.extend_from_slice(c.obs);
+        self.next_obs.extend_from_slice(c.next_obs);
+        self.actions.extend_from_slice(c.actions);
+        self.logp.extend_from_slice(c.logp);
+        self.rewards.extend_from_slice(c.rewards);
+        self.terminated
+            .extend(c.terminated.iter().map(|&x| x == 1.0));
+        self.truncated.extend(c.truncated.iter().map(|&x| x == 1.0));
+        self.chunk_end
+            .extend(c.segment_end.iter().map(|&x| x == 1.0));
+        self.chunks += 1;
+        self.episodes.extend(c.episodes());
+    }
+
+    /// Raw observations, row-major (for the normalizer update).
+    pub(crate) fn raw_obs(&self) -> &[f64] {
+        &self.obs
+    }
+
+    /// The update's batch, observations normalized as the actors normalized them: with
+    /// `norm` (the statistics shipped with the weights that collected it), and with
+    /// [`NormUpdate::PerStep`] each chunk replayed from those statistics, taking in every
+    /// observation before normalizing it (as the actor did). s'_t is normalized with the
+    /// statistics that have taken it in as well (those s_{t+1} gets when no reset follows).
+    pub(crate) fn to_batch(&self, norm: &RunningNorm, update: NormUpdate) -> Batch {
+        let (n, d, a) = (self.len(), self.obs_dim, self.act_dim);
+        let mut obs = Mat::<f64>::zeros(n, d);
+        let mut next_obs = Mat::<f64>::zeros(n, d);
+        let mut row = vec![0.0; d];
+        let mut local = norm.clone();
+        let mut ahead = norm.clone();
+        for i in 0..n {
+            if i == 0 || self.chunk_end[i - 1] {
+                local.clone_from(norm);
+            }
+            local.observe_and_normalize(update, &self.obs[i * d..(i + 1) * d], &mut row);
+            for j in 0..d {
+                obs[(i, j)] = row[j];
+            }
+            ahead.clone_from(&local);
+            ahead.observe_and_normalize(update, &self.next_obs[i * d..(i + 1) * d], &mut row);
+            for j in 0..d {
+                next_obs[(i, j)] = row[j];
+            }
+        }
+        Batch {
+            obs,
+            next_obs,
+            actions: Mat::from_fn(n, a, |i, j| self.actions[i * a + j]),
+            behaviour_logp: self.logp.clone(),
+            rewards: self.rewards.clone(),
+            terminated: self.terminated.clone(),
+            truncated: self.truncated.clone(),
+            chunk_end: self.chunk_end.clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::msg::ChunkLayout;
+
+    /// A chunk of `t` steps whose observations are `base + step` in every feature.
+    fn chunk_body(layout: &ChunkLayout, base: f64) -> Vec<f64> {
+        let mut body = vec![0.0; layout.len()];
+        let mut v = layout.view_mut(&mut body);
+        for s in 0..layout.steps {
+            v.obs_row(s).fill(base + s as f64);
+            v.next_obs_row(s).fill(base + s as f64 + 1.0);
+        }
+        common::msg::mark_segments(v.segment_end, &[layout.steps]);
+        body
+    }
+
+    /// A chunk of one environment's `steps` steps, made up from `seed`: episodes end by a
+    /// fall or the time limit at some steps, and their statistics sit there.
+    fn env_chunk(layout: &ChunkLayout, seed: u64) -> Vec<f64> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut body = vec![0.0; layout.len()];
+        for x in body.iter_mut() {
+            *x = rng.random_range(-1.0..1.0);
+        }
+        let mut v = layout.view_mut(&mut body);
+        for t in 0..layout.steps {
+            let (fall, limit) = (t % 7 == 3, t % 11 == 8);
+            v.terminated[t] = f64::from(u8::from(fall));
+            v.truncated[t] = f64::from(u8::from(limit && !fall));
+            if fall || limit {
+                v.end_episode(t, 1.5 * t as f64, 0.5, t as u64 + 1);
+            } else {
+                v.end_episode(t, 0.0, 0.0, 0);
+            }
+        }
+        common::msg::mark_segments(v.segment_end, &[layout.steps]);
+        body
+    }
+
+    /// The GAE and normalized observations of `buf`'s batch, with a made-up value function.
+    fn gae_of(buf: &RolloutBuffer, norm: &RunningNorm) -> (Vec<f64>, Mat<f64>) {
+        let batch = buf.to_batch(norm, NormUpdate::PerStep);
+        let n = batch.rewards.len();
+        let value = |m: &Mat<f64>, i: usize| (0..m.ncols()).map(|j| m[(i, j)]).sum::<f64>() * 0.1;
+        let values: Vec<f64> = (0..n).map(|i| value(&batch.obs, i)).collect();
+        let next_values: Vec<f64> = (0..n).map(|i| value(&batch.next_obs, i)).collect();
+        let g = crate::algo::gae::gae(&batch.transitions(&values, &next_values), 0.99, 0.95);
+        (g.advantages, batch.obs)
+    }
+
+    #[test]
+    fn segments_of_one_chunk_give_the_gae_of_separate_chunks() {
+        // three environments of one actor (5, 4 and 4 steps: a share of 13 split over 3)
+        // in one chunk of three segments, against the same steps as three chunks
+        let (d, a) = (3, 2);
+        let lens = [5, 4, 4];
+        let parts: Vec<(ChunkLayout, Vec<f64>)> = lens
+            .iter()
+            .enumerate()
+            .map(|(k, &steps)| {
+                let l = ChunkLayout {
+                    steps,
+                    obs_dim: d,
+                    act_dim: a,
+                };
+                (l, env_chunk(&l, 40 + k as u64))
+            })
+            .collect();
+        let whole = ChunkLayout {
+            steps: lens.iter().sum(),
+            obs_dim: d,
+            act_dim: a,
+        };
+        let mut body = vec![0.0; whole.len()];
+        {
+            let w = whole.view_mut(&mut body);
+            let mut at = 0;
+            for (l, b) in &parts {
+                let p = l.view(b);
+                let rows = at..at + l.steps;
+                w.obs[rows.start * d..rows.end * d].copy_from_slice(p.obs);
+                w.next_obs[rows.start * d..rows.end * d].copy_from_slice(p.next_obs);
+                w.actions[rows.start * a..rows.end * a].copy_from_slice(p.actions);
+                for (dst, src) in [
+                    (&mut *w.logp, p.logp),
+                    (&mut *w.rewards, p.rewards),
+                    (&mut *w.terminated, p.terminated),
+                    (&mut *w.truncated, p.truncated),
+                    (&mut *w.episode_return, p.episode_return),
+                    (&mut *w.episode_velocity, p.episode_velocity),
+                    (&mut *w.episode_length, p.episode_length),
+                ] {
+                    dst[rows.clone()].copy_from_slice(src);
+                }
+                at = rows.end;
+            }
+            common::msg::mark_segments(w.segment_end, &lens);
+        }
+        let header = common::msg::ChunkHeader {
+            policy_version: 1,
+            steps: whole.steps as u32,
+            obs_dim: d as u32,
+            act_dim: a as u32,
+            segments: 3,
+            episodes_finished: (0..whole.steps)
+                .filter(|&t| whole.view(&body).episode_length[t] > 0.0)
+                .count() as u32,
+            falls: (0..whole.steps)
+                .filter(|&t| whole.view(&body).terminated[t] == 1.0)
+                .count() as u32,
+            truncations: (0..whole.steps)
+                .filter(|&t| whole.view(&body).truncated[t] == 1.0)
+                .count() as u32,
+            ..Default::default()
+        };
+        let expect = common::msg::ChunkExpect {
+            policy_version: 1,
+            obs_dim: d,
+            act_dim: a,
+            max_steps: 100,
+        };
+        let view = common::msg::validate_chunk(&header, &body, &expect).unwrap();
+        assert_eq!(view.segments().collect::<Vec<_>>(), [0..5, 5..9, 9..13]);
+        let mut one = RolloutBuffer::new(d, a);
+        one.push(&view);
+        let mut three = RolloutBuffer::new(d, a);
+        for (l, b) in &parts {
+            three.push(&l.view(b));
+        }
+        assert_eq!(one.chunk_end, three.chunk_end);
+        assert_eq!(one.episodes, three.episodes);
+        let mut shipped = RunningNorm::new(d, 5.0);
+        shipped.update(&[0.5, -0.2, 0.1, -0.5, 0.4, 0.3]);
+        let (adv1, obs1) = gae_of(&one, &shipped);
+        let (adv3, obs3) = gae_of(&three, &shipped);
+        assert_eq!(adv1, adv3);
+        assert_eq!(obs1, obs3);
+        // and not what one unsegmented run of 13 steps would give
+        let mut joined = RolloutBuffer::new(d, a);
+        joined.push(&view);
+        joined.chunk_end = (0..13).map(|t| t == 12).collect();
+        assert_ne!(gae_of(&joined, &shipped).0, adv1);
+    }
+
+    #[test]
+    fn per_step_replay_restarts_each_chunk_from_the_shipped_statistics() {
+        let layout = ChunkLayout {
+            steps: 3,
+            obs_dim: 2,
+            act_dim: 1,
+        };
+        let (a, b) = (chunk_body(&layout, 0.0), chunk_body(&layout, 10.0));
+        let mut buf = RolloutBuffer::new(2, 1);
+        buf.push(&layout.view(&a));
+        buf.push(&layout.view(&b));
+        let mut shipped = RunningNorm::new(2, 5.0);
+        shipped.update(&[1.0, 1.0, 3.0, 3.0]); // mean 2, var 1
+        // what an actor computes, chunk by chunk, from the shipped statistics
+        let mut expect = Vec::new();
+        for body in [&a, &b] {
+            let view = layout.view(body);
+            let mut local = shipped.clone();
+            for s in 0..3 {
+                let mut z = [0.0; 2];
+                local.observe_and_normalize(NormUpdate::PerStep, view.obs_row(s), &mut z);
+                expect.push(z[0]);
+            }
+        }
+        let batch = buf.to_batch(&shipped, NormUpdate::PerStep);
+        let got: Vec<f64> = (0..6).map(|i| batch.obs[(i, 0)]).collect();
+        assert_eq!(got, expect);
+        // step 0 of chunk b: mean (2·2 + 10)/3, M2 2 + (8² · 2/3) → z = (10 − μ)/σ
+        let (m, var) = (14.0 / 3.0, (2.0 + 64.0 * 2.0 / 3.0) / 3.0);
+        assert!((got[3] - ((10.0 - m) / (var + 1e-8f64).sqrt()).min(5.0)).abs() < 1e-12);
+        // s'_t is normalized with the statistics s_{t+1} gets: equal rows when no reset
+        for i in [0, 1, 3, 4] {
+            assert_eq!(batch.next_obs[(i, 1)], batch.obs[(i + 1, 1)], "row {i}");
+        }
+        // per batch: every row with the shipped statistics
+        let frozen = buf.to_batch(&shipped, NormUpdate::PerBatch);
+        let mut z = [0.0; 2];
+        shipped.normalize_into(&[11.0, 11.0], &mut z);
+        assert_eq!(frozen.obs[(4, 0)], z[0]);
+        assert_eq!(frozen.next_obs[(3, 0)], z[0]);
+    }
+}

@@ -1,0 +1,175 @@
+//! `learner bench`: wall-clock cost of one full update (GAE + value fit + TRPO step) and of
+//! one Fisher-vector product on a synthetic batch with the configured (paper) networks.
+
+use crate::algo::Learner;
+use crate::algo::synthetic::synthetic_batch;
+use crate::algo::trpo::fvp::Fisher;
+use crate::algo::trpo::step::trpo_step_in;
+use crate::algo::value_fit::fit_value;
+use common::config::Config;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Samples in the synthetic batch.
+    #[arg(long, default_value_t = 800)]
+    pub batch: usize,
+    /// Timed repetitions (the median is reported).
+    #[arg(long, default_value_t = 7)]
+    pub repeats: usize,
+    /// Config file for network sizes and hyperparameters (default: the paper's values).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Threads of the TRPO step (default: as `learner train`, the cores but one).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Float type of the value fit, f64 or f32 (default: the config's
+    /// learner.value_fit_precision).
+    #[arg(long, value_parser = ["f64", "f32"])]
+    pub value_precision: Option<String>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn time<T>(f: impl FnOnce() -> T) -> (f64, T) {
+    let t = Instant::now();
+    let r = f();
+    (t.elapsed().as_secs_f64(), r)
+}
+
+pub fn run(args: &BenchArgs) -> Result<(), String> {
+    let cfg = match &args.config {
+        Some(p) => Config::load(p).map_err(|e| e.to_string())?,
+        None => Config::default(),
+    };
+    if args.batch == 0 || args.repeats == 0 {
+        return Err("--batch and --repeats must be at least 1".into());
+    }
+    let threads = args
+        .threads
+        .unwrap_or_else(crate::algo::learner::default_trpo_threads);
+    if threads == 0 {
+        return Err("--threads must be at least 1".into());
+    }
+    let batch = synthetic_batch(&cfg, args.batch, 1);
+    let mut fresh = Learner::new(&cfg);
+    fresh.trpo_pool = crate::algo::trpo::shards::Pool::new(threads)?;
+    let pool = fresh.trpo_pool.clone();
+    match args.value_precision.as_deref() {
+        Some("f32") => fresh.value_precision = crate::algo::value_fit::Precision::F32,
+        Some(_) => fresh.value_precision = crate::algo::value_fit::Precision::F64,
+        None => {}
+    }
+    let sched = crate::algo::value_fit::Schedule {
+        epochs: cfg.value.epochs,
+        minibatch: cfg.value.minibatch,
+        precision: fresh.value_precision,
+    };
+    let n_params = fresh.policy.num_params();
+
+    // Full update, each repetition from the same fresh state (identical work).
+    let mut t_update = Vec::new();
+    let mut last = None;
+    for _ in 0..args.repeats {
+        let mut l = fresh.clone();
+        let (dt, st) = time(|| l.update(&batch));
+        t_update.push(dt);
+        last = Some(st);
+    }
+    let st = last.expect("repeats >= 1");
+
+    // Pieces, for the breakdown.
+    let mut t_value = Vec::new();
+    let mut t_trpo = Vec::new();
+    let targets: Vec<f64> = batch.rewards.iter().map(|r| 50.0 * r).collect();
+    let adv: Vec<f64> = batch.rewards.iter().map(|r| r - 1.5).collect();
+    let mut tape = common::mlp::Tape::default();
+    let (net, ls) = fresh.policy.split(&fresh.state.policy_params);
+    let mean = fresh
+        .policy
+        .mlp()
+        .forward(net, batch.obs.as_ref(), &mut tape);
+    let mut old_logp = vec![0.0; batch.len()];
+    crate::algo::trpo::surrogate::log_probs(mean, ls, batch.actions.as_ref(), &mut old_logp);
+    for _ in 0..args.repeats {
+        let mut l = fresh.clone();
+        let s = &mut l.state;
+        let (dt, _) = time(|| {
+            fit_value(
+                &l.value,
+                &mut s.value_params,
+                &mut s.value_adam,
+                batch.obs.as_ref(),
+                &targets,
+                sched,
+                &mut s.rng,
+            )
+        });
+        t_value.push(dt);
+        let pb = crate::algo::trpo::surrogate::PolicyBatch {
+            obs: batch.obs.as_ref(),
+            actions: batch.actions.as_ref(),
+            old_logp: &old_logp,
+            advantages: &adv,
+        };
+        let (dt, _) = time(|| trpo_step_in(&pool, &l.policy, &mut s.policy_params, &pb, &cfg.trpo));
+        t_trpo.push(dt);
+    }
+
+    // One FVP as CG runs it (on every `fisher_subsample`-th state) and on the whole batch;
+    // the forward pass at θ_old is shared by all FVPs of a step, so not timed.
+    let params = &fresh.state.policy_params;
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let v: Vec<f64> = (0..n_params).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let mut out = vec![0.0; n_params];
+    let mut time_fvp = |k: usize| {
+        let obs = batch.obs.as_ref();
+        let mut fisher = Fisher::subsampled(&fresh.policy, params, obs, cfg.trpo.cg_damping, k);
+        let mut t = Vec::new();
+        for _ in 0..args.repeats.max(10) {
+            let (dt, _) = time(|| fisher.apply(&v, &mut out));
+            t.push(dt);
+        }
+        median(t)
+    };
+    let sf = time_fvp(cfg.trpo.fisher_subsample);
+    let sf_full = time_fvp(1);
+
+    let su = median(t_update);
+    let (sv, st_trpo) = (median(t_value), median(t_trpo));
+    println!(
+        "policy {:?} -> {} params (+{} value params), batch {}, TRPO step on {threads} thread(s)",
+        fresh.policy.mlp().sizes(),
+        n_params,
+        fresh.value.num_params(),
+        args.batch
+    );
+    println!(
+        "median over {}: update {:.4} s (value fit {:.4} s, TRPO step {:.4} s), \
+         FVP {:.5} s (fisher_subsample {}; whole batch {:.5} s)",
+        args.repeats, su, sv, st_trpo, sf, cfg.trpo.fisher_subsample, sf_full
+    );
+    println!(
+        "last update: accepted {}, kl {:.5}, line-search steps {}, cg iterations {}",
+        st.trpo.accepted, st.trpo.kl, st.trpo.line_search_steps, st.trpo.cg_iterations
+    );
+    println!(
+        "{}",
+        serde_json::json!({
+            "batch": args.batch,
+            "params": n_params,
+            "threads": threads,
+            "seconds_per_update": su,
+            "seconds_per_value_fit": sv,
+            "seconds_per_trpo_step": st_trpo,
+            "seconds_per_fvp": sf,
+        })
+    );
+    Ok(())
+}
