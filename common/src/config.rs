@@ -207,8 +207,13 @@ pub struct TrpoConfig {
     pub cg_iterations: usize,
     pub cg_damping: f64,
     pub line_search_steps: usize,
-    /// Environment steps per batch (paper: 800).
+    /// Environment steps per batch (paper: 800). Replaced by actors × `steps_per_actor`
+    /// when that is set.
     pub batch_steps: usize,
+    /// Ours: environment steps per actor and batch; the batch is then actors ×
+    /// `steps_per_actor` (so it grows with the cores) and `batch_steps` is ignored. Unset in
+    /// the paper configs.
+    pub steps_per_actor: Option<usize>,
     /// Training iterations (paper: 5000).
     pub iterations: usize,
     pub normalize_advantages: bool,
@@ -216,6 +221,10 @@ pub struct TrpoConfig {
     /// value, 1 = the whole batch); g, the surrogate and the line-search KL always use the
     /// whole batch.
     pub fisher_subsample: usize,
+    /// Ours: at most this many states in the Fisher-vector products: every k-th state with
+    /// k = max(`fisher_subsample`, ⌈batch / this⌉), so large batches are subsampled and
+    /// small ones are not. Unset: `fisher_subsample` alone.
+    pub fisher_max_states: Option<usize>,
     /// How the KL of eq. 3 is averaged. `false`: the KL of the 12-dimensional Gaussians (a
     /// sum over action dimensions), averaged over the batch. `true`: also averaged over the
     /// action dimensions, as sb3-contrib's TRPO does (`kl_divergence(...).mean()` over a
@@ -238,11 +247,47 @@ impl Default for TrpoConfig {
             cg_damping: 0.1,
             line_search_steps: 10,
             batch_steps: 800,
+            steps_per_actor: None,
             iterations: 5000,
             normalize_advantages: true,
             fisher_subsample: 5,
+            fisher_max_states: None,
             kl_mean_over_action_dims: false,
             line_search_shrink: 0.5,
+        }
+    }
+}
+
+impl TrpoConfig {
+    /// The k of the Fisher-vector products of a batch of `n` states: every k-th state.
+    pub fn fisher_stride(&self, n: usize) -> usize {
+        match self.fisher_max_states {
+            None => self.fisher_subsample,
+            Some(max) => self.fisher_subsample.max(n.div_ceil(max.max(1))),
+        }
+    }
+
+    /// The batch of a run with `actors` actors: actors × `steps_per_actor` when that is
+    /// set (at most 2²⁰ steps), else `batch_steps`.
+    pub fn batch_for(&self, actors: usize) -> Result<usize, String> {
+        match self.steps_per_actor {
+            None => Ok(self.batch_steps),
+            Some(_) if actors == 0 => Err(
+                "trpo.steps_per_actor needs actors started by the learner (--actors ≥ 1); \
+                 with actors started by hand set trpo.batch_steps"
+                    .into(),
+            ),
+            Some(s) => {
+                let b = actors.saturating_mul(s);
+                if b > 1 << 20 {
+                    Err(format!(
+                        "{actors} actors × trpo.steps_per_actor {s} = {b} steps is too large a \
+                         batch (max 1048576)"
+                    ))
+                } else {
+                    Ok(b)
+                }
+            }
         }
     }
 }
@@ -253,8 +298,17 @@ impl Default for TrpoConfig {
 pub struct ValueConfig {
     pub hidden: Vec<usize>,
     pub learning_rate: f64,
+    /// Passes over the batch (without `steps`).
     pub epochs: usize,
+    /// Rows of a minibatch; with `steps`, the smallest minibatch.
     pub minibatch: usize,
+    /// Ours: a fixed number of sequential Adam steps per iteration, whatever the batch;
+    /// each on max(`minibatch`, ⌈`minibatch_fraction` · batch⌉) rows (at most the batch),
+    /// so the minibatch grows with the batch. Unset: `epochs` × ⌈batch / `minibatch`⌉
+    /// steps (the paper configs).
+    pub steps: Option<usize>,
+    /// With `steps`: the minibatch as a fraction of the batch (0: always `minibatch`).
+    pub minibatch_fraction: f64,
     /// Weight initialization of the value network (output gain 1).
     pub init: NetInit,
 }
@@ -266,6 +320,8 @@ impl Default for ValueConfig {
             learning_rate: 3e-4,
             epochs: 5,
             minibatch: 64,
+            steps: None,
+            minibatch_fraction: 0.0,
             init: NetInit::HeUniform,
         }
     }
@@ -546,6 +602,9 @@ impl Config {
         }
         count("trpo.iterations", t.iterations)?;
         count("trpo.fisher_subsample", t.fisher_subsample)?;
+        if let Some(m) = t.fisher_max_states {
+            count("trpo.fisher_max_states", m)?;
+        }
         if !(t.line_search_shrink > 0.0 && t.line_search_shrink < 1.0) {
             return Err(bad(
                 "trpo.line_search_shrink",
@@ -568,6 +627,19 @@ impl Config {
         pos("value.learning_rate", v.learning_rate)?;
         count("value.epochs", v.epochs)?;
         count("value.minibatch", v.minibatch)?;
+        if let Some(steps) = v.steps {
+            count("value.steps", steps)?;
+        }
+        unit("value.minibatch_fraction", v.minibatch_fraction)?;
+        if let Some(s) = t.steps_per_actor {
+            count("trpo.steps_per_actor", s)?;
+            if s > 1 << 16 {
+                return Err(bad(
+                    "trpo.steps_per_actor",
+                    format!("{s} is too large (max 65536)"),
+                ));
+            }
+        }
         pos("obs_norm.clip", self.obs_norm.clip)?;
         count("run.checkpoint_every", self.run.checkpoint_every)?;
         if !(1..=MAX_ENVS_PER_ACTOR).contains(&self.actor.envs) {
@@ -703,5 +775,57 @@ mod tests {
             }
         }
         assert!(n >= 10, "only {n} configs found");
+    }
+
+    #[test]
+    fn batch_grows_with_the_actors_when_steps_per_actor_is_set() {
+        let c = parse("").unwrap();
+        assert_eq!(c.trpo.steps_per_actor, None);
+        assert_eq!(c.trpo.batch_for(16).unwrap(), 800);
+        let c = parse("[trpo]\nsteps_per_actor = 400\nbatch_steps = 123\n").unwrap();
+        assert_eq!(c.trpo.batch_for(2).unwrap(), 800);
+        assert_eq!(c.trpo.batch_for(64).unwrap(), 25600);
+        let e = c.trpo.batch_for(0).unwrap_err();
+        assert!(e.contains("--actors"), "{e}");
+        let e = parse("[trpo]\nsteps_per_actor = 65536\n").unwrap();
+        assert!(e.trpo.batch_for(17).unwrap_err().contains("too large"));
+        let e = parse("[trpo]\nsteps_per_actor = 0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("trpo.steps_per_actor"), "{e}");
+        // a config with it survives the round trip the run directory and checkpoints use
+        let text = toml::to_string(&c).unwrap();
+        assert_eq!(Config::from_toml(&text, Path::new("x.toml")).unwrap(), c);
+    }
+
+    #[test]
+    fn fisher_is_subsampled_only_above_its_state_budget() {
+        let mut t = TrpoConfig {
+            fisher_subsample: 1,
+            ..TrpoConfig::default()
+        };
+        assert_eq!(t.fisher_stride(12800), 1);
+        t.fisher_max_states = Some(3200);
+        assert_eq!(t.fisher_stride(800), 1);
+        assert_eq!(t.fisher_stride(3200), 1);
+        assert_eq!(t.fisher_stride(6400), 2);
+        assert_eq!(t.fisher_stride(12801), 5);
+        t.fisher_subsample = 3;
+        assert_eq!(t.fisher_stride(800), 3);
+    }
+
+    #[test]
+    fn value_fit_steps_and_fraction_are_checked() {
+        let c = parse("[value]\nsteps = 375\nminibatch_fraction = 0.02\n").unwrap();
+        assert_eq!(
+            (c.value.steps, c.value.minibatch_fraction),
+            (Some(375), 0.02)
+        );
+        let e = parse("[value]\nminibatch_fraction = 1.5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("value.minibatch_fraction"), "{e}");
+        let e = parse("[value]\nsteps = 0\n").unwrap_err().to_string();
+        assert!(e.contains("value.steps"), "{e}");
     }
 }

@@ -317,11 +317,11 @@ impl Learner {
             obs: batch.obs.clone(),
             returns: std::mem::take(&mut g.returns),
             values,
-            sched: Schedule {
-                epochs: self.value_cfg.epochs,
-                minibatch: self.value_cfg.minibatch,
-                precision: self.value_precision,
-            },
+            sched: Schedule::from_config(
+                &self.value_cfg,
+                self.value_precision,
+                self.trpo_pool.clone(),
+            ),
         };
         let fit = ValueFitInFlight {
             handle: std::thread::spawn(move || job.run()),
@@ -543,11 +543,7 @@ mod tests {
             &mut st.value_adam,
             batch.obs.as_ref(),
             &g.returns,
-            crate::value_fit::Schedule {
-                epochs: cfg.value.epochs,
-                minibatch: cfg.value.minibatch,
-                precision: Precision::F64,
-            },
+            crate::value_fit::Schedule::from_config(&cfg.value, Precision::F64, Pool::single()),
             &mut st.rng,
         );
         let (trpo, _) = policy_step(

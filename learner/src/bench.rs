@@ -55,10 +55,32 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// CPU seconds of this process so far, all threads (the pool's included).
+fn cpu_seconds() -> f64 {
+    use nix::sys::resource::{UsageWho, getrusage};
+    getrusage(UsageWho::RUSAGE_SELF)
+        .map(|u| {
+            let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
+            t(u.user_time()) + t(u.system_time())
+        })
+        .unwrap_or(f64::NAN)
+}
+
+thread_local! {
+    /// CPU seconds of the last [`time`] call.
+    static LAST_CPU: std::cell::Cell<f64> = const { std::cell::Cell::new(f64::NAN) };
+}
+
+/// Wall seconds of `f` (its CPU seconds, all threads, in [`LAST_CPU`]).
 fn time<T>(f: impl FnOnce() -> T) -> (f64, T) {
-    let t = Instant::now();
+    let (t, c) = (Instant::now(), cpu_seconds());
     let r = f();
+    LAST_CPU.with(|l| l.set(cpu_seconds() - c));
     (t.elapsed().as_secs_f64(), r)
+}
+
+fn last_cpu() -> f64 {
+    LAST_CPU.with(|l| l.get())
 }
 
 pub fn run(args: &BenchArgs) -> Result<(), String> {
@@ -84,20 +106,19 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         Some(_) => fresh.value_precision = crate::value_fit::Precision::F64,
         None => {}
     }
-    let sched = crate::value_fit::Schedule {
-        epochs: cfg.value.epochs,
-        minibatch: cfg.value.minibatch,
-        precision: fresh.value_precision,
-    };
+    let sched =
+        crate::value_fit::Schedule::from_config(&cfg.value, fresh.value_precision, pool.clone());
     let n_params = fresh.policy.num_params();
 
     // Full update, each repetition from the same fresh state (identical work).
     let mut t_update = Vec::new();
+    let mut c_update = Vec::new();
     let mut last = None;
     for _ in 0..args.repeats {
         let mut l = fresh.clone();
         let (dt, st) = time(|| l.update(&batch));
         t_update.push(dt);
+        c_update.push(last_cpu());
         last = Some(st);
     }
     let st = last.expect("repeats >= 1");
@@ -105,6 +126,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     // Pieces, for the breakdown.
     let mut t_value = Vec::new();
     let mut t_trpo = Vec::new();
+    let (mut c_value, mut c_trpo) = (Vec::new(), Vec::new());
     let targets: Vec<f64> = batch.rewards.iter().map(|r| 50.0 * r).collect();
     let adv: Vec<f64> = batch.rewards.iter().map(|r| r - 1.5).collect();
     let mut tape = common::mlp::Tape::default();
@@ -125,11 +147,12 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
                 &mut s.value_adam,
                 batch.obs.as_ref(),
                 &targets,
-                sched,
+                sched.clone(),
                 &mut s.rng,
             )
         });
         t_value.push(dt);
+        c_value.push(last_cpu());
         let pb = crate::surrogate::PolicyBatch {
             obs: batch.obs.as_ref(),
             actions: batch.actions.as_ref(),
@@ -138,6 +161,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         };
         let (dt, _) = time(|| trpo_step_in(&pool, &l.policy, &mut s.policy_params, &pb, &cfg.trpo));
         t_trpo.push(dt);
+        c_trpo.push(last_cpu());
     }
 
     // One FVP as CG runs it (on every `fisher_subsample`-th state) and on the whole batch;
@@ -156,7 +180,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         }
         median(t)
     };
-    let sf = time_fvp(cfg.trpo.fisher_subsample);
+    let sf = time_fvp(cfg.trpo.fisher_stride(args.batch));
     let sf_full = time_fvp(1);
 
     let su = median(t_update);
@@ -171,7 +195,13 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     println!(
         "median over {}: update {:.4} s (value fit {:.4} s, TRPO step {:.4} s), \
          FVP {:.5} s (fisher_subsample {}; whole batch {:.5} s)",
-        args.repeats, su, sv, st_trpo, sf, cfg.trpo.fisher_subsample, sf_full
+        args.repeats,
+        su,
+        sv,
+        st_trpo,
+        sf,
+        cfg.trpo.fisher_stride(args.batch),
+        sf_full
     );
     println!(
         "last update: accepted {}, kl {:.5}, line-search steps {}, cg iterations {}",
@@ -187,6 +217,10 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
             "seconds_per_value_fit": sv,
             "seconds_per_trpo_step": st_trpo,
             "seconds_per_fvp": sf,
+            "cpu_us_per_sample_update": median(c_update) / args.batch as f64 * 1e6,
+            "cpu_us_per_sample_value_fit": median(c_value) / args.batch as f64 * 1e6,
+            "cpu_us_per_sample_trpo_step": median(c_trpo) / args.batch as f64 * 1e6,
+            "value_fit_steps": st.value.minibatch_steps,
         })
     );
     Ok(())

@@ -38,6 +38,9 @@ pub struct BenchTrainArgs {
     /// Threads of the TRPO step (default: as `learner train`).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Environment steps per actor and batch (as `learner train --steps-per-actor`).
+    #[arg(long)]
+    pub steps_per_actor: Option<usize>,
 }
 
 #[derive(Debug, Serialize)]
@@ -67,6 +70,8 @@ pub struct BenchTrainResult {
     /// share of the machine (cores × wall time).
     pub learner_cpu_s_per_iteration: f64,
     pub learner_cpu_share: f64,
+    /// The learner's CPU microseconds per collected env step (all its threads).
+    pub learner_cpu_us_per_sample: f64,
 }
 
 fn cpu_seconds() -> f64 {
@@ -134,6 +139,8 @@ pub fn run(args: &BenchTrainArgs) -> Result<(), String> {
         min_share: crate::runner::MIN_SHARE,
         actor_bin: Some(actor.clone()),
         threads: args.threads,
+        steps_per_actor: args.steps_per_actor,
+        snapshot_every: None,
     };
     // The timer ends the training like SIGTERM does, after the warm-up and the window,
     // and reads the learner's CPU time at both ends of the window.
@@ -179,11 +186,17 @@ pub fn run(args: &BenchTrainArgs) -> Result<(), String> {
     let single = 0.5 * (before + after);
     let train_sps = (b[0] - a[0]) / seconds;
     let limit = cores as f64 * single;
+    let mut batch_cfg = cfg.trpo.clone();
+    if args.steps_per_actor.is_some() {
+        batch_cfg.steps_per_actor = args.steps_per_actor;
+    }
+    let batch_steps = batch_cfg.batch_for(actors)?;
+    let cpu_per_window = cpu_s * seconds / cpu_wall_s;
     let r = BenchTrainResult {
         config: args.config.display().to_string(),
         cores,
         actors,
-        batch_steps: cfg.trpo.batch_steps,
+        batch_steps,
         train_env_steps_per_sec: train_sps,
         single_env_steps_per_sec: single,
         single_env_steps_per_sec_before: before,
@@ -194,8 +207,9 @@ pub fn run(args: &BenchTrainArgs) -> Result<(), String> {
         seconds,
         collect_s: mean(2),
         update_s: mean(3),
-        learner_cpu_s_per_iteration: cpu_s * seconds / cpu_wall_s / iterations as f64,
+        learner_cpu_s_per_iteration: cpu_per_window / iterations as f64,
         learner_cpu_share: cpu_s / (cpu_wall_s * cores as f64),
+        learner_cpu_us_per_sample: cpu_per_window / (b[0] - a[0]) * 1e6,
     };
     println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
     Ok(())

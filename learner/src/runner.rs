@@ -73,6 +73,15 @@ pub struct TrainArgs {
     /// A run is deterministic for its seed and this number.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Environment steps per actor and batch: the batch becomes actors × this
+    /// (overrides the config's trpo.steps_per_actor and trpo.batch_steps).
+    #[arg(long)]
+    pub steps_per_actor: Option<usize>,
+    /// Also keep a copy of every checkpoint whose iteration is a multiple of this, as
+    /// DIR/snapshots/iter_NNNNNN.ckpt (a multiple of run.checkpoint_every; to evaluate
+    /// the run's policy along the way).
+    #[arg(long)]
+    pub snapshot_every: Option<u64>,
 }
 
 /// Default of `--min-share`.
@@ -282,6 +291,26 @@ impl Session {
     }
 }
 
+/// With `--snapshot-every k`: a copy of the checkpoint just written at `iteration`, when k
+/// divides it, in DIR/snapshots/ (written to a temporary name, then renamed).
+fn keep_snapshot(
+    run_dir: &Path,
+    ckpt: &Path,
+    every: Option<u64>,
+    iteration: u64,
+) -> Result<(), String> {
+    let Some(k) = every else { return Ok(()) };
+    if iteration == 0 || iteration % k != 0 {
+        return Ok(());
+    }
+    let dir = run_dir.join("snapshots");
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let dst = dir.join(format!("iter_{iteration:06}.ckpt"));
+    let tmp = dst.with_extension("ckpt.tmp");
+    std::fs::copy(ckpt, &tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, &dst).map_err(|e| format!("{}: {e}", dst.display()))
+}
+
 /// Run a training. `term` is set by SIGINT/SIGTERM.
 pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String> {
     // 0 actors: the learner waits for actors started by hand
@@ -294,8 +323,16 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     Capacity::for_children(actors)?;
     let ckpt_path = args.run_dir.join("checkpoint.ckpt");
     // config and state: fresh or resumed; refuse before touching anything
-    let (cfg, mut learner, mut progress) =
+    let (mut cfg, mut learner, mut progress) =
         start(&ckpt_path, args.resume, args.config.as_deref(), args.seed)?;
+    // the batch: trpo.batch_steps, or actors × trpo.steps_per_actor
+    if let Some(s) = args.steps_per_actor {
+        cfg.trpo.steps_per_actor = Some(s);
+        cfg.validate(Path::new("--steps-per-actor"))
+            .map_err(|e| e.to_string())?;
+    }
+    cfg.trpo.batch_steps = cfg.trpo.batch_for(actors)?;
+    learner.trpo = cfg.trpo.clone();
     let total_iterations = args.iterations.unwrap_or(cfg.trpo.iterations) as u64;
     if args.min_share == 0 {
         return Err("--min-share must be at least 1".into());
@@ -326,6 +363,13 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     let mut first_return: Option<f64> = None;
     let mut interrupted = false;
     let checkpoint_every = cfg.run.checkpoint_every as u64;
+    if let Some(k) = args.snapshot_every {
+        if k == 0 || k % checkpoint_every != 0 {
+            return Err(format!(
+                "--snapshot-every {k} must be a positive multiple of run.checkpoint_every ({checkpoint_every})"
+            ));
+        }
+    }
 
     // Iteration k's value fit runs on while the actors collect batch k + 1 (it is needed
     // only for that batch's GAE); its metrics row waits for it. Checkpoints wait for it too.
@@ -362,6 +406,7 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
                 emit(row, value, &mut session)?;
             }
             save(&ckpt_path, &cfg, &learner, &at)?;
+            keep_snapshot(&args.run_dir, &ckpt_path, args.snapshot_every, at.iteration)?;
         }
         let Session { ports, crew, .. } = &mut session;
         let got = gather(
@@ -419,6 +464,12 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String>
     progress.wall_time_s = wall_before + started.elapsed().as_secs_f64();
     progress.actor_seed_next = session.crew.next_seed();
     save(&ckpt_path, &cfg, &learner, &progress)?;
+    keep_snapshot(
+        &args.run_dir,
+        &ckpt_path,
+        args.snapshot_every,
+        progress.iteration,
+    )?;
     session.close(&learner, &progress);
     let (mean_return, mean_forward_velocity, fall_rate) = window_stats(&progress);
     Ok(Summary {

@@ -2,6 +2,8 @@
 //! (1/n) Σ (V_φ(s_i) − R_i)² against the GAE returns R_i = Â_i + V_old(s_i).
 
 use crate::adam::{Adam, Adam32};
+use crate::shards::{Pool, row_blocks};
+use common::config::ValueConfig;
 use common::mlp::{Mlp, Real, Tape};
 use faer::{Mat, MatRef};
 use rand::Rng;
@@ -66,6 +68,24 @@ fn loss_and_grad_into<T: Real>(
     d: &mut Mat<T>,
     grad: &mut [T],
 ) -> T {
+    let n = targets.len();
+    loss_and_grad_part(mlp, params, x, targets, n, tape, d, grad)
+}
+
+/// The part of rows (x, targets) in the MSE of a minibatch of `of` rows and in its
+/// gradient: Σ_rows (V_i − R_i)² / `of` and its gradient into `grad`; the parts of row
+/// blocks add up to [`loss_and_grad_into`] of the whole minibatch.
+#[allow(clippy::too_many_arguments)]
+fn loss_and_grad_part<T: Real>(
+    mlp: &Mlp,
+    params: &[T],
+    x: MatRef<'_, T>,
+    targets: &[T],
+    of: usize,
+    tape: &mut Tape<T>,
+    d: &mut Mat<T>,
+    grad: &mut [T],
+) -> T {
     assert_eq!(mlp.output_dim(), 1);
     let n = targets.len();
     let v = mlp.forward(params, x, tape);
@@ -74,7 +94,7 @@ fn loss_and_grad_into<T: Real>(
         *d = Mat::zeros(n, 1);
     }
     let dcol = d.col_as_slice_mut(0);
-    let (two, nf) = (T::from_f64(2.0), T::from_f64(n as f64));
+    let (two, nf) = (T::from_f64(2.0), T::from_f64(of as f64));
     let mut loss = T::ZERO;
     for i in 0..n {
         let e = col[i] - targets[i];
@@ -173,6 +193,84 @@ fn minibatch_loop<T: Real, R: Rng + ?Sized>(
     steps
 }
 
+/// One row block of a minibatch in the fixed-steps schedule: its gathered rows, targets,
+/// cotangent, tape and partial gradient.
+struct Block<T> {
+    bufs: MinibatchBuffers<T>,
+    grad: Vec<T>,
+}
+
+/// The fixed-steps schedule ([`Schedule::steps`]) in the float type `T`: `steps` Adam steps,
+/// each on `m` rows taken in order from a fresh shuffle of the batch (reshuffled from `rng`
+/// when fewer than `m` rows are left of it). Each step's gradient is the sum, in block
+/// order, of the parts of the pool's row blocks of the minibatch, so the result is
+/// deterministic for a seed and a thread count. Nothing is allocated inside the loop.
+#[allow(clippy::too_many_arguments)]
+fn fixed_steps_loop<T: Real, R: Rng + ?Sized>(
+    mlp: &Mlp,
+    params: &mut [T],
+    adam: &mut impl Step<T>,
+    obs: MatRef<'_, T>,
+    targets: &[T],
+    steps: usize,
+    m: usize,
+    pool: &Pool,
+    rng: &mut R,
+) -> usize {
+    let n = obs.nrows();
+    let d = obs.ncols();
+    let np = mlp.num_params();
+    let m = m.clamp(1, n);
+    let ranges = row_blocks(m, pool.threads());
+    let mut blocks: Vec<Block<T>> = ranges
+        .iter()
+        .map(|r| {
+            let mut bufs = MinibatchBuffers::new();
+            bufs.x = Mat::zeros(r.len(), d);
+            bufs.t = vec![T::ZERO; r.len()];
+            Block {
+                bufs,
+                grad: vec![T::ZERO; np],
+            }
+        })
+        .collect();
+    let mut idx: Vec<usize> = (0..n).collect();
+    let mut pos = n;
+    let mut grad = vec![T::ZERO; np];
+    for _ in 0..steps {
+        if pos + m > n {
+            idx.shuffle(rng);
+            pos = 0;
+        }
+        let rows = &idx[pos..pos + m];
+        pos += m;
+        for (b, r) in blocks.iter_mut().zip(&ranges) {
+            let chunk = &rows[r.clone()];
+            for j in 0..d {
+                let src = obs.col(j);
+                let dst = b.bufs.x.col_as_slice_mut(j);
+                for (k, &i) in chunk.iter().enumerate() {
+                    dst[k] = src[i];
+                }
+            }
+            for (t, &i) in b.bufs.t.iter_mut().zip(chunk) {
+                *t = targets[i];
+            }
+        }
+        let p: &[T] = params;
+        pool.run_parts(&mut blocks, |b| {
+            let MinibatchBuffers { x, t, d, tape } = &mut b.bufs;
+            loss_and_grad_part(mlp, p, x.as_ref(), t, m, tape, d, &mut b.grad);
+        });
+        grad.copy_from_slice(&blocks[0].grad);
+        for b in &blocks[1..] {
+            grad.iter_mut().zip(&b.grad).for_each(|(g, &x)| *g += x);
+        }
+        adam.step(params, &grad);
+    }
+    steps
+}
+
 /// `epochs` passes over a fresh shuffle (from `rng`) in minibatches of `minibatch` rows
 /// (the last one may be smaller), one Adam step each.
 #[allow(clippy::too_many_arguments)]
@@ -196,12 +294,52 @@ pub fn fit_value<R: Rng + ?Sized>(
 /// stored in f64 again (exactly) and the losses computed in f64.
 pub use common::config::Precision;
 
-/// How the fit steps: `epochs` passes of minibatches of `minibatch` rows, in `precision`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How the fit steps, in `precision`: without `steps`, `epochs` passes of minibatches of
+/// `minibatch` rows; with `steps`, that many Adam steps on minibatches of
+/// [`Schedule::minibatch_rows`] rows, whose gradients are summed over the row blocks of
+/// `pool`.
+#[derive(Debug, Clone)]
 pub struct Schedule {
     pub epochs: usize,
     pub minibatch: usize,
     pub precision: Precision,
+    pub steps: Option<usize>,
+    pub minibatch_fraction: f64,
+    pub pool: Pool,
+}
+
+impl Schedule {
+    /// The paper configs' schedule: `epochs` × minibatches of `minibatch` rows, one thread.
+    pub fn epochs(epochs: usize, minibatch: usize, precision: Precision) -> Self {
+        Self {
+            epochs,
+            minibatch,
+            precision,
+            steps: None,
+            minibatch_fraction: 0.0,
+            pool: Pool::single(),
+        }
+    }
+
+    /// The schedule `cfg` gives, with the minibatch gradients of the fixed-steps schedule
+    /// spread over `pool`.
+    pub fn from_config(cfg: &ValueConfig, precision: Precision, pool: Pool) -> Self {
+        Self {
+            epochs: cfg.epochs,
+            minibatch: cfg.minibatch,
+            precision,
+            steps: cfg.steps,
+            minibatch_fraction: cfg.minibatch_fraction,
+            pool,
+        }
+    }
+
+    /// Rows of a minibatch of the fixed-steps schedule for a batch of `n`:
+    /// max(`minibatch`, ⌈`minibatch_fraction` · n⌉), at most n.
+    pub fn minibatch_rows(&self, n: usize) -> usize {
+        let grown = (self.minibatch_fraction * n as f64).ceil() as usize;
+        self.minibatch.max(grown).min(n).max(1)
+    }
 }
 
 /// [`fit_value`] when V_φ(obs) at the current `params` is already known (`values_before`,
@@ -228,14 +366,25 @@ pub fn fit_value_from<R: Rng + ?Sized>(
         .sum::<f64>()
         / n as f64;
     let (epochs, minibatch) = (sched.epochs, sched.minibatch);
-    let steps = match sched.precision {
-        Precision::F64 => minibatch_loop(mlp, params, adam, obs, targets, epochs, minibatch, rng),
-        Precision::F32 => {
+    let m = sched.minibatch_rows(n);
+    let pool = &sched.pool;
+    let steps = match (sched.precision, sched.steps) {
+        (Precision::F64, None) => {
+            minibatch_loop(mlp, params, adam, obs, targets, epochs, minibatch, rng)
+        }
+        (Precision::F64, Some(s)) => {
+            fixed_steps_loop(mlp, params, adam, obs, targets, s, m, pool, rng)
+        }
+        (Precision::F32, _) => {
             let mut p: Vec<f32> = params.iter().map(|&x| x as f32).collect();
             let x = Mat::<f32>::from_fn(n, obs.ncols(), |i, j| obs[(i, j)] as f32);
             let t: Vec<f32> = targets.iter().map(|&x| x as f32).collect();
             let mut a = adam.to_f32();
-            let steps = minibatch_loop(mlp, &mut p, &mut a, x.as_ref(), &t, epochs, minibatch, rng);
+            let (xr, a32) = (x.as_ref(), &mut a);
+            let steps = match sched.steps {
+                None => minibatch_loop(mlp, &mut p, a32, xr, &t, epochs, minibatch, rng),
+                Some(s) => fixed_steps_loop(mlp, &mut p, a32, xr, &t, s, m, pool, rng),
+            };
             params.iter_mut().zip(&p).for_each(|(d, &s)| *d = s as f64);
             adam.set_from_f32(&a);
             steps
@@ -299,11 +448,7 @@ mod tests {
             let mut p = p0.clone();
             let mut adam = Adam::new(p.len(), 3e-3);
             let mut r = ChaCha8Rng::seed_from_u64(5);
-            let sched = Schedule {
-                epochs: 30,
-                minibatch: 32,
-                precision: Precision::F64,
-            };
+            let sched = Schedule::epochs(30, 32, Precision::F64);
             let st = fit_value(&mlp, &mut p, &mut adam, x.as_ref(), &t, sched, &mut r);
             (p, st)
         };
@@ -330,11 +475,7 @@ mod tests {
             let mut p = p0.clone();
             let mut adam = Adam::new(p.len(), 3e-3);
             let mut r = ChaCha8Rng::seed_from_u64(6);
-            let sched = Schedule {
-                epochs: 30,
-                minibatch: 32,
-                precision,
-            };
+            let sched = Schedule::epochs(30, 32, precision);
             let st = fit_value(&mlp, &mut p, &mut adam, x.as_ref(), &t, sched, &mut r);
             (p, adam, st, r)
         };
@@ -358,5 +499,64 @@ mod tests {
             .sqrt();
         let norm = p64.iter().map(|v| v * v).sum::<f64>().sqrt();
         assert!(dist < 1e-3 * norm, "parameters {dist} apart (norm {norm})");
+    }
+
+    fn fixed_steps_fit(
+        threads: usize,
+        precision: Precision,
+    ) -> (Vec<f64>, ValueFitStats, ChaCha8Rng) {
+        let mlp = Mlp::new(2, &[32, 32], 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(24);
+        let p0 = mlp.init(&mut rng, 1.0);
+        let x = Mat::from_fn(300, 2, |_, _| rng.random_range(-1.0..1.0));
+        let t: Vec<f64> = (0..300)
+            .map(|i| 3.0 + x[(i, 0)] - 2.0 * x[(i, 1)] * x[(i, 1)])
+            .collect();
+        let mut p = p0.clone();
+        let mut adam = Adam::new(p.len(), 3e-3);
+        let mut r = ChaCha8Rng::seed_from_u64(7);
+        let mut sched = Schedule::epochs(1, 16, precision);
+        sched.steps = Some(200);
+        sched.minibatch_fraction = 0.1;
+        sched.pool = Pool::new(threads).unwrap();
+        let st = fit_value(&mlp, &mut p, &mut adam, x.as_ref(), &t, sched, &mut r);
+        (p, st, r)
+    }
+
+    /// The fixed-steps schedule takes exactly its steps, on minibatches that grow with the
+    /// batch, fits the target, and sums the blocks' gradients so that the same thread count
+    /// gives the same bits and another thread count the same fit up to rounding.
+    #[test]
+    fn fixed_steps_fit_is_deterministic_per_thread_count_and_fits() {
+        let (p1, s1, r1) = fixed_steps_fit(1, Precision::F64);
+        let (p1b, s1b, _) = fixed_steps_fit(1, Precision::F64);
+        let (p3, s3, r3) = fixed_steps_fit(3, Precision::F64);
+        let (p3b, _, _) = fixed_steps_fit(3, Precision::F64);
+        assert_eq!((&p1, &s1), (&p1b, &s1b));
+        assert_eq!(p3, p3b);
+        assert_eq!(s1.minibatch_steps, 200);
+        assert_eq!(r1, r3, "the same shuffles for any thread count");
+        assert!(s1.loss_after < 0.05 * s1.loss_before, "{s1:?}");
+        let gap = p1
+            .iter()
+            .zip(&p3)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(gap < 1e-9, "1 and 3 threads {gap} apart");
+        assert!((s1.loss_after - s3.loss_after).abs() < 1e-9);
+        let (_, s32, _) = fixed_steps_fit(2, Precision::F32);
+        assert_eq!(s32.minibatch_steps, 200);
+        assert!((s32.loss_after - s1.loss_after).abs() < 0.1 * s1.loss_after + 1e-3);
+    }
+
+    #[test]
+    fn minibatch_grows_with_the_batch_above_its_floor() {
+        let mut s = Schedule::epochs(1, 64, Precision::F64);
+        s.steps = Some(375);
+        s.minibatch_fraction = 0.02;
+        assert_eq!(s.minibatch_rows(800), 64);
+        assert_eq!(s.minibatch_rows(6400), 128);
+        assert_eq!(s.minibatch_rows(12800), 256);
+        assert_eq!(s.minibatch_rows(40), 40, "never more than the batch");
     }
 }
