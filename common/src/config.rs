@@ -225,6 +225,11 @@ pub struct TrpoConfig {
     /// k = max(`fisher_subsample`, ⌈batch / this⌉), so large batches are subsampled and
     /// small ones are not. Unset: `fisher_subsample` alone.
     pub fisher_max_states: Option<usize>,
+    /// Ours: the float type of the Fisher-vector products' network passes (the curvature
+    /// model of CG): "f64", or "f32" (about twice as fast; v and F v stay f64, and the
+    /// gradient, the surrogate and the line search's KL check stay f64 on the whole batch,
+    /// so the accepted step still meets the KL limit as computed in f64).
+    pub fisher_precision: Precision,
     /// How the KL of eq. 3 is averaged. `false`: the KL of the 12-dimensional Gaussians (a
     /// sum over action dimensions), averaged over the batch. `true`: also averaged over the
     /// action dimensions, as sb3-contrib's TRPO does (`kl_divergence(...).mean()` over a
@@ -252,6 +257,7 @@ impl Default for TrpoConfig {
             normalize_advantages: true,
             fisher_subsample: 5,
             fisher_max_states: None,
+            fisher_precision: Precision::F64,
             kl_mean_over_action_dims: false,
             line_search_shrink: 0.5,
         }

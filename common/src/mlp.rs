@@ -478,7 +478,12 @@ impl Mlp {
     /// Forward mode (Jacobian-vector product): the directional derivative of the output of
     /// the last [`Mlp::forward`] on `tape` along the parameter tangent `tangent`.
     /// Returns N × output_dim.
-    pub fn jvp<'t>(&self, params: &[f64], tape: &'t mut Tape, tangent: &[f64]) -> MatRef<'t, f64> {
+    pub fn jvp<'t, T: Real>(
+        &self,
+        params: &[T],
+        tape: &'t mut Tape<T>,
+        tangent: &[T],
+    ) -> MatRef<'t, T> {
         let nl = self.num_layers();
         assert_eq!(tangent.len(), self.num_params());
         assert_eq!(tape.acts.len(), nl + 1, "jvp needs a forward pass first");
@@ -497,7 +502,7 @@ impl Mlp {
                 Accum::Replace,
                 tape.acts[l].as_ref(),
                 dw,
-                1.0,
+                T::ONE,
                 Par::Seq,
             );
             if l > 0 {
@@ -506,7 +511,7 @@ impl Mlp {
                     Accum::Add,
                     prev[l - 1].as_ref(),
                     self.weights(params, l),
-                    1.0,
+                    T::ONE,
                     Par::Seq,
                 );
             }

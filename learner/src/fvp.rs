@@ -19,7 +19,7 @@
 //! limit on all states. k = 1 is the exact batch Fisher.
 
 use common::gaussian::GaussianPolicy;
-use common::mlp::Tape;
+use common::mlp::{Real, Tape};
 use faer::{Mat, MatRef};
 
 /// Rows 0, k, 2k, … of `x` (⌈N/k⌉ of them).
@@ -29,18 +29,24 @@ pub fn every_kth_row(x: MatRef<'_, f64>, k: usize) -> Mat<f64> {
     Mat::from_fn(rows, x.ncols(), |i, j| x[(i * k, j)])
 }
 
-/// F (plus damping) at fixed parameters on a fixed batch of observations.
-pub struct Fisher<'a> {
+/// F (plus damping) at fixed parameters on a fixed batch of observations, its passes in the
+/// float type `T` (f64 by default; f32 with `learner.fisher_precision = "f32"`: v and F v
+/// cross in f64, the network passes run in f32).
+pub struct Fisher<'a, T: Real = f64> {
     policy: &'a GaussianPolicy,
-    params: &'a [f64],
-    tape: Tape,
+    /// The mean network's parameters in `T`.
+    net: Vec<T>,
+    tape: Tape<T>,
     /// 1 / (σ_j² N).
-    weight: Vec<f64>,
-    u: Mat<f64>,
+    weight: Vec<T>,
+    u: Mat<T>,
     damping: f64,
+    /// v's network part and F v's in `T`.
+    v_t: Vec<T>,
+    out_t: Vec<T>,
 }
 
-impl<'a> Fisher<'a> {
+impl<'a> Fisher<'a, f64> {
     /// Runs the forward pass at `params` on `obs`.
     pub fn new(
         policy: &'a GaussianPolicy,
@@ -79,41 +85,65 @@ impl<'a> Fisher<'a> {
         let n = policy.mlp().output(&tape).nrows();
         Self::with_mean_over(policy, params, tape, n, damping)
     }
+}
 
-    /// The share of one block of rows (forward pass on `tape`) of the Fisher of a batch of
-    /// `n_total` rows: the network part of [`Fisher::apply`] is that block's sum divided by
-    /// `n_total` (summing the blocks' products gives the batch's); the log σ part and the
-    /// damping are the whole's.
+impl<'a, T: Real> Fisher<'a, T> {
+    /// The share of one block of rows (forward pass on `tape`, at `params` converted to
+    /// `T`) of the Fisher of a batch of `n_total` rows: the network part of
+    /// [`Fisher::apply`] is that block's sum divided by `n_total` (summing the blocks'
+    /// products gives the batch's); the log σ part and the damping are the whole's.
     pub fn for_shard(
         policy: &'a GaussianPolicy,
-        params: &'a [f64],
-        tape: Tape,
+        params: &[f64],
+        tape: Tape<T>,
         n_total: usize,
     ) -> Self {
         Self::with_mean_over(policy, params, tape, n_total, 0.0)
     }
 
+    /// A block of rows `obs` (in f64) of a batch of `n_total` rows, its forward pass run
+    /// here in `T`.
+    pub fn for_rows(
+        policy: &'a GaussianPolicy,
+        params: &[f64],
+        obs: MatRef<'_, f64>,
+        n_total: usize,
+    ) -> Self {
+        let net: Vec<T> = policy
+            .split(params)
+            .0
+            .iter()
+            .map(|&x| T::from_f64(x))
+            .collect();
+        let x = Mat::<T>::from_fn(obs.nrows(), obs.ncols(), |i, j| T::from_f64(obs[(i, j)]));
+        let mut tape = Tape::default();
+        policy.mlp().forward(&net, x.as_ref(), &mut tape);
+        Self::with_mean_over(policy, params, tape, n_total, 0.0)
+    }
+
     fn with_mean_over(
         policy: &'a GaussianPolicy,
-        params: &'a [f64],
-        tape: Tape,
+        params: &[f64],
+        tape: Tape<T>,
         n: usize,
         damping: f64,
     ) -> Self {
-        let (_, log_std) = policy.split(params);
+        let (net, log_std) = policy.split(params);
         let rows = policy.mlp().output(&tape).nrows();
         assert!(n > 0 && rows > 0);
         let weight = log_std
             .iter()
-            .map(|ls| (-2.0 * ls).exp() / n as f64)
+            .map(|ls| T::from_f64((-2.0 * ls).exp() / n as f64))
             .collect();
         Self {
             policy,
-            params,
+            net: net.iter().map(|&x| T::from_f64(x)).collect(),
             u: Mat::zeros(rows, policy.act_dim()),
             tape,
             weight,
             damping,
+            v_t: vec![T::ZERO; net.len()],
+            out_t: vec![T::ZERO; net.len()],
         }
     }
 
@@ -123,16 +153,21 @@ impl<'a> Fisher<'a> {
         let k = mlp.num_params();
         assert_eq!(v.len(), self.policy.num_params());
         assert_eq!(out.len(), v.len());
-        let (net, _) = self.policy.split(self.params);
-        let jv = mlp.jvp(net, &mut self.tape, &v[..k]);
+        for (t, &x) in self.v_t.iter_mut().zip(&v[..k]) {
+            *t = T::from_f64(x);
+        }
+        let jv = mlp.jvp(&self.net, &mut self.tape, &self.v_t);
         for (j, &w) in self.weight.iter().enumerate() {
             let src = jv.col(j);
             for (d, s) in self.u.col_as_slice_mut(j).iter_mut().zip(src.iter()) {
-                *d = w * s;
+                *d = w * *s;
             }
         }
         let (o_net, o_ls) = out.split_at_mut(k);
-        mlp.backward(net, &mut self.tape, self.u.as_ref(), o_net);
+        mlp.backward(&self.net, &mut self.tape, self.u.as_ref(), &mut self.out_t);
+        for (o, &t) in o_net.iter_mut().zip(&self.out_t) {
+            *o = t.to_f64();
+        }
         for (o, vi) in o_ls.iter_mut().zip(&v[k..]) {
             *o = 2.0 * vi;
         }
@@ -141,11 +176,6 @@ impl<'a> Fisher<'a> {
                 .zip(v)
                 .for_each(|(o, vi)| *o += self.damping * vi);
         }
-    }
-
-    /// Give the tape back (it still holds the forward pass at `params`).
-    pub fn into_tape(self) -> Tape {
-        self.tape
     }
 }
 

@@ -10,8 +10,9 @@
 
 use crate::fvp::{Fisher, every_kth_row};
 use crate::surrogate::{PolicyBatch, log_probs, ratio_sum};
+use common::config::Precision;
 use common::gaussian::GaussianPolicy;
-use common::mlp::Tape;
+use common::mlp::{Real, Tape};
 use faer::{Mat, MatRef};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -157,13 +158,44 @@ impl<'a> Shards<'a> {
     }
 
     /// The undamped Fisher of the mean KL at `old` (eq. 4), on every `k`-th state of the
-    /// batch (k = 1: on the tapes of the last [`Shards::surrogate_and_grad`], which must
-    /// have been at `old`).
-    pub fn fisher<'b>(&mut self, old: &'b [f64], k: usize) -> ShardedFisher<'b>
+    /// batch, its passes in `precision` (f64 with k = 1: on the tapes of the last
+    /// [`Shards::surrogate_and_grad`], which must have been at `old`).
+    pub fn fisher<'b>(
+        &mut self,
+        old: &'b [f64],
+        k: usize,
+        precision: Precision,
+    ) -> ShardedFisher<'b>
     where
         'a: 'b,
     {
         let policy: &'b GaussianPolicy = self.policy;
+        let net = policy.mlp().num_params();
+        let pool = self.pool;
+        if precision == Precision::F32 {
+            let sub;
+            let rows = if k == 1 {
+                self.obs
+            } else {
+                sub = every_kth_row(self.obs, k);
+                sub.as_ref()
+            };
+            let total = rows.nrows();
+            let blocks = row_blocks(total, self.parts.len());
+            let mut fishers: Vec<Option<Fisher<'b, f32>>> = blocks.iter().map(|_| None).collect();
+            let mut jobs: Vec<_> = blocks.into_iter().zip(fishers.iter_mut()).collect();
+            pool.run_parts(&mut jobs, |(r, slot)| {
+                let x = rows.subrows(r.start, r.len());
+                **slot = Some(Fisher::for_rows(policy, old, x, total));
+            });
+            let parts = fishers.into_iter().map(|f| f.expect("filled")).collect();
+            return ShardedFisher::F32(Summed {
+                pool,
+                parts,
+                net,
+                out: Vec::new(),
+            });
+        }
         let parts = if k == 1 {
             self.parts
                 .iter_mut()
@@ -175,7 +207,7 @@ impl<'a> Shards<'a> {
             let total = sub.nrows();
             let mut fishers: Vec<Option<Fisher<'b>>> = blocks.iter().map(|_| None).collect();
             let mut jobs: Vec<_> = blocks.into_iter().zip(fishers.iter_mut()).collect();
-            self.pool.run_parts(&mut jobs, |(r, slot)| {
+            pool.run_parts(&mut jobs, |(r, slot)| {
                 let mut tape = Tape::default();
                 let x = sub.as_ref().subrows(r.start, r.len());
                 policy.mlp().forward(policy.split(old).0, x, &mut tape);
@@ -183,12 +215,12 @@ impl<'a> Shards<'a> {
             });
             fishers.into_iter().map(|f| f.expect("filled")).collect()
         };
-        ShardedFisher {
-            pool: self.pool,
+        ShardedFisher::F64(Summed {
+            pool,
             parts,
-            net: policy.mlp().num_params(),
+            net,
             out: Vec::new(),
-        }
+        })
     }
 
     /// Surrogate L(θ) and mean KL(π_old ‖ π_θ) of eq. 3 at `params`.
@@ -211,17 +243,32 @@ impl<'a> Shards<'a> {
     }
 }
 
-/// F v summed over shards (network part) plus the log σ block, undamped.
-pub struct ShardedFisher<'a> {
-    pool: &'a Pool,
-    parts: Vec<Fisher<'a>>,
-    net: usize,
-    out: Vec<Vec<f64>>,
+/// F v summed over shards (network part) plus the log σ block, undamped, in f64 or f32.
+pub enum ShardedFisher<'a> {
+    F64(Summed<'a, f64>),
+    F32(Summed<'a, f32>),
 }
 
 impl ShardedFisher<'_> {
     /// F v into `out` (no damping).
     pub fn apply(&mut self, v: &[f64], out: &mut [f64]) {
+        match self {
+            Self::F64(f) => f.apply(v, out),
+            Self::F32(f) => f.apply(v, out),
+        }
+    }
+}
+
+/// The shards' Fishers of one precision, their products summed in shard order.
+pub struct Summed<'a, T: Real> {
+    pool: &'a Pool,
+    parts: Vec<Fisher<'a, T>>,
+    net: usize,
+    out: Vec<Vec<f64>>,
+}
+
+impl<T: Real> Summed<'_, T> {
+    fn apply(&mut self, v: &[f64], out: &mut [f64]) {
         let k = self.net;
         if self.parts.len() == 1 {
             self.parts[0].apply(v, out);
@@ -281,7 +328,7 @@ mod tests {
             let (_, ls) = pol.split(&f.params);
             let mut fv = vec![0.0; v.len()];
             {
-                let mut fisher = s.fisher(&f.params, k);
+                let mut fisher = s.fisher(&f.params, k, Precision::F64);
                 fisher.apply(&v, &mut fv);
             }
             let (c, kl) = s.candidate(&cand, ls);
@@ -294,6 +341,46 @@ mod tests {
                 close(&[l, c, kl], &[l1, c1, kl1]);
                 close(&g, &g1);
                 close(&fv, &fv1);
+            }
+        }
+    }
+
+    /// The f32 Fisher's products agree with the f64 one's to f32 rounding, on any thread
+    /// count and subsample, and are deterministic for a thread count.
+    #[test]
+    fn f32_fisher_follows_the_f64_fisher() {
+        let f = fixture(11, 41);
+        let pol = &f.policy;
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let v: Vec<f64> = (0..pol.num_params())
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let fv = |threads: usize, k: usize, precision: Precision| {
+            let batch = f.batch();
+            let pool = Pool::new(threads).unwrap();
+            let mut s = Shards::new(&pool, pol, &batch);
+            let mut g = vec![0.0; pol.num_params()];
+            s.surrogate_and_grad(&f.params, &mut g);
+            let mut out = vec![0.0; v.len()];
+            s.fisher(&f.params, k, precision).apply(&v, &mut out);
+            out
+        };
+        for k in [1, 3] {
+            let exact = fv(1, k, Precision::F64);
+            let norm = exact.iter().map(|x| x * x).sum::<f64>().sqrt();
+            for t in [1, 2, 5] {
+                let a = fv(t, k, Precision::F32);
+                assert_eq!(a, fv(t, k, Precision::F32), "deterministic for {t} threads");
+                let err = a
+                    .iter()
+                    .zip(&exact)
+                    .map(|(x, y)| (x - y).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                assert!(
+                    err < 1e-5 * norm,
+                    "k {k}, {t} threads: {err} vs norm {norm}"
+                );
             }
         }
     }

@@ -150,7 +150,7 @@ pub fn trpo_step_in(
     let mut x = vec![0.0; n_params];
     let mut fx = vec![0.0; n_params];
     let x_f_x = {
-        let mut fisher = shards.fisher(&old, cfg.fisher_stride(batch.len()));
+        let mut fisher = shards.fisher(&old, cfg.fisher_stride(batch.len()), cfg.fisher_precision);
         let mut damped = |v: &[f64], o: &mut [f64]| {
             fisher.apply(v, o);
             for (oi, vi) in o.iter_mut().zip(v) {

@@ -127,6 +127,35 @@ fn trpo_with_the_shipped_update_settings_reaches_the_lqr_optimum() {
     }
 }
 
+/// The learner settings of `configs/residual_trpo_scale.toml` (a fixed number of value-fit
+/// steps on a minibatch that grows with the batch, the fit in f32, the Fisher capped and in
+/// f32) on the same LQR problem: the fast learner solves it too.
+#[test]
+fn trpo_with_the_scale_learner_settings_reaches_the_lqr_optimum() {
+    let scale =
+        Config::load(&common::config::workspace_root().join("configs/residual_trpo_scale.toml"))
+            .unwrap();
+    assert_eq!(
+        scale.learner.value_fit_precision,
+        common::config::Precision::F32
+    );
+    for seed in 0..4 {
+        let mut cfg = lqr_config(seed);
+        cfg.trpo.fisher_subsample = scale.trpo.fisher_subsample;
+        cfg.trpo.fisher_max_states = Some(250); // every 4th of the 1000-step batch
+        cfg.trpo.fisher_precision = scale.trpo.fisher_precision;
+        cfg.trpo.line_search_shrink = scale.trpo.line_search_shrink;
+        cfg.trpo.kl_mean_over_action_dims = scale.trpo.kl_mean_over_action_dims;
+        cfg.value.steps = Some(160); // the 10 epochs of 64 rows of lqr_config
+        cfg.value.minibatch = scale.value.minibatch;
+        cfg.value.minibatch_fraction = scale.value.minibatch_fraction;
+        cfg.learner.value_fit_precision = scale.learner.value_fit_precision;
+        cfg.policy.init = scale.policy.init;
+        cfg.value.init = scale.value.init;
+        learn(seed, &cfg);
+    }
+}
+
 /// The LQR problem's own settings on top of the code defaults.
 fn lqr_config(seed: u64) -> Config {
     let mut cfg = Config::default();
