@@ -47,6 +47,15 @@ pub struct TrainArgs {
     /// A run is deterministic for its seed and this number.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Environment steps per actor and batch: the batch becomes actors × this
+    /// (overrides the config's trpo.steps_per_actor and trpo.batch_steps).
+    #[arg(long)]
+    pub steps_per_actor: Option<usize>,
+    /// Also keep a copy of every checkpoint whose iteration is a multiple of this, as
+    /// DIR/snapshots/iter_NNNNNN.ckpt (a multiple of run.checkpoint_every; to evaluate
+    /// the run's policy along the way).
+    #[arg(long)]
+    pub snapshot_every: Option<u64>,
 }
 
 /// Default of `--min-share`.

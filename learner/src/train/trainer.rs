@@ -80,6 +80,28 @@ pub struct Trainer {
     /// A checkpoint due at the end of iteration k is written once batch k + 1 has been
     /// asked for (the actors collect meanwhile), from the progress of iteration k.
     checkpoint_due: Option<Progress>,
+    /// `--snapshot-every`.
+    snapshot_every: Option<u64>,
+}
+
+/// With `--snapshot-every k`: a copy of the checkpoint just written at `iteration`, when k
+/// divides it, in DIR/snapshots/ (written to a temporary name, then renamed).
+fn keep_snapshot(
+    run_dir: &std::path::Path,
+    ckpt: &std::path::Path,
+    every: Option<u64>,
+    iteration: u64,
+) -> Result<(), String> {
+    let Some(k) = every else { return Ok(()) };
+    if iteration == 0 || !iteration.is_multiple_of(k) {
+        return Ok(());
+    }
+    let dir = run_dir.join("snapshots");
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let dst = dir.join(format!("iter_{iteration:06}.ckpt"));
+    let tmp = dst.with_extension("ckpt.tmp");
+    std::fs::copy(ckpt, &tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, &dst).map_err(|e| format!("{}: {e}", dst.display()))
 }
 
 impl Trainer {
@@ -97,8 +119,24 @@ impl Trainer {
         Capacity::for_children(actors)?;
         let ckpt_path = args.run_dir.join("checkpoint.ckpt");
         // config and state: fresh or resumed; refuse before touching anything
-        let (cfg, mut learner, progress) =
+        let (mut cfg, mut learner, progress) =
             start(&ckpt_path, args.resume, args.config.as_deref(), args.seed)?;
+        // the batch: trpo.batch_steps, or actors × trpo.steps_per_actor
+        if let Some(s) = args.steps_per_actor {
+            cfg.trpo.steps_per_actor = Some(s);
+            cfg.validate(std::path::Path::new("--steps-per-actor"))
+                .map_err(|e| e.to_string())?;
+        }
+        cfg.trpo.batch_steps = cfg.trpo.batch_for(actors)?;
+        learner.trpo = cfg.trpo.clone();
+        if let Some(k) = args.snapshot_every {
+            let every = cfg.run.checkpoint_every as u64;
+            if k == 0 || !k.is_multiple_of(every) {
+                return Err(format!(
+                    "--snapshot-every {k} must be a positive multiple of run.checkpoint_every ({every})"
+                ));
+            }
+        }
         let total_iterations = args.iterations.unwrap_or(cfg.trpo.iterations) as u64;
         if args.min_share == 0 {
             return Err("--min-share must be at least 1".into());
@@ -130,6 +168,7 @@ impl Trainer {
             checkpoint_every: cfg.run.checkpoint_every as u64,
             in_flight: None,
             checkpoint_due: None,
+            snapshot_every: args.snapshot_every,
             term,
             run_dir: args.run_dir.clone(),
             ckpt_path,
@@ -184,6 +223,7 @@ impl Trainer {
         if let Some(at) = self.checkpoint_due.take() {
             self.land_value_fit()?;
             save(&self.ckpt_path, &self.cfg, &self.learner, &at)?;
+            keep_snapshot(&self.run_dir, &self.ckpt_path, self.snapshot_every, at.iteration)?;
         }
         self.collector().gather(first_version)
     }
@@ -266,6 +306,7 @@ impl Trainer {
         progress.wall_time_s = self.wall_before + self.started.elapsed().as_secs_f64();
         progress.actor_seed_next = self.session.crew.next_seed();
         save(&self.ckpt_path, &self.cfg, &self.learner, progress)?;
+        keep_snapshot(&self.run_dir, &self.ckpt_path, self.snapshot_every, progress.iteration)?;
         let run = self.session.run.clone();
         self.session.close(&self.learner, progress);
         let (mean_return, mean_forward_velocity, fall_rate) = window_stats(progress);
