@@ -10,6 +10,10 @@
 //! | 4 | CRC-32 (IEEE) of the payload (u32) |
 //! | n | payload: bincode 2 (serde API, `config::standard()`) of the value |
 //!
+//! Since format 5 the experiment config inside a checkpoint's policy snapshot is the TOML
+//! text of a config file (`policy_snapshot`), so a new config key changes neither the format
+//! nor the reader; older formats are converted by `policy_snapshot`'s `legacy` module.
+//!
 //! Writes are atomic: a temporary file in the same directory is written and fsynced, renamed over
 //! the target, then the directory is fsynced. Loading refuses, with an error naming the file, any
 //! file that is truncated, has trailing bytes, a wrong magic, another format version, a checksum
@@ -23,15 +27,17 @@ use std::path::{Path, PathBuf};
 
 /// Magic bytes at the start of every checkpoint.
 pub const MAGIC: [u8; 8] = *b"GO1TRPO\0";
-/// Current format version; bump it whenever the checkpointed types change shape.
+/// Current format version; bump it whenever the checkpointed types change shape (a new
+/// config key does not: the config is TOML text).
 /// Version 2 added supervision counters to the training progress and, in the embedded
 /// config, the KL convention, the line-search shrink and the network initialization;
 /// version 3 the normalizer's update timing (`obs_norm.update`); version 4 the config's
-/// `actor` section (`actor.envs`) and `learner` section (`learner.value_fit_precision`).
-pub const FORMAT_VERSION: u32 = 4;
+/// `actor` section (`actor.envs`) and `learner` section (`learner.value_fit_precision`);
+/// version 5 stores the config as TOML text instead of bincode of its structs.
+pub const FORMAT_VERSION: u32 = 5;
 /// Older versions whose leading policy snapshot has the shape of the current one, so
-/// that [`load_prefix`] (`actor eval`) still reads them. None: version 1's and 2's configs
-/// differ (`policy_snapshot::PolicySnapshot::load` reads version 2's snapshot itself).
+/// that [`load_prefix`] (`actor eval`) still reads them. None: versions 2 to 4 stored the
+/// config as bincode (`policy_snapshot::PolicySnapshot::load` converts them itself).
 pub const PREFIX_COMPATIBLE_VERSIONS: [u32; 0] = [];
 /// Size of the fixed header in bytes.
 pub const HEADER_LEN: usize = 8 + 4 + 8 + 4;
@@ -133,7 +139,10 @@ pub fn save_atomic_with_version<T: Serialize>(
         bincode::serde::encode_to_vec(value, bincode::config::standard()).map_err(|e| {
             CheckpointError::Encode {
                 path: path.to_owned(),
-                reason: e.to_string(),
+                reason: match e {
+                    bincode::error::EncodeError::OtherString(m) => m,
+                    e => e.to_string(),
+                },
             }
         })?;
     let mut bytes = Vec::with_capacity(HEADER_LEN + payload.len());
@@ -284,7 +293,11 @@ fn load_impl<T: DeserializeOwned>(
         bincode::serde::decode_from_slice::<T, _>(payload, bincode::config::standard()).map_err(
             |e| CheckpointError::Decode {
                 path: p(),
-                reason: e.to_string(),
+                reason: match e {
+                    // a message of the value's own reader (e.g. of the embedded config)
+                    bincode::error::DecodeError::OtherString(m) => m,
+                    e => e.to_string(),
+                },
             },
         )?;
     if used != payload.len() && !allow_trailing {

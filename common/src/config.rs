@@ -388,12 +388,19 @@ impl Config {
 
     /// Parse and validate TOML text; `file` names the source in errors.
     pub fn from_toml(text: &str, file: &Path) -> Result<Self, ConfigError> {
-        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            file: file.to_path_buf(),
-            message: e.to_string().trim().replace('\n', " "),
-        })?;
+        let cfg = Self::parse_toml(text, file)?;
         cfg.validate(file)?;
         Ok(cfg)
+    }
+
+    /// Parse TOML text by the rules of a config file (unknown keys and wrong types refused,
+    /// missing keys at their defaults) without [`Config::validate`]; `file` names the source
+    /// in errors.
+    pub fn parse_toml(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_path_buf(),
+            message: e.to_string().trim().replace('\n', " "),
+        })
     }
 
     /// Observation size: 34 (Sec. IV-B), plus 2 with the phase option.

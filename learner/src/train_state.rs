@@ -8,7 +8,7 @@ use crate::episode_window::EpisodeWindow;
 use crate::rollout_buffer::RolloutBuffer;
 use common::checkpoint;
 use common::config::Config;
-use common::policy_snapshot::{PolicySnapshot, PolicySnapshotV3};
+use common::policy_snapshot::PolicySnapshot;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -89,29 +89,17 @@ pub fn save(
         .map_err(|e| e.to_string())
 }
 
-/// Format 3's training checkpoint: its config had no `actor` section (one environment per
-/// actor); the rest is the current shape.
-#[derive(Deserialize)]
-struct TrainCheckpointV3 {
-    policy: PolicySnapshotV3,
-    learner: LearnerState,
-    progress: Progress,
-}
-
-/// Load a training checkpoint (of the current format, or of format 3, read with
-/// `actor.envs = 1`) and validate its content (see `checkpoint_check`).
+/// Load a training checkpoint (of the current format, or of formats 3 and 4, their config
+/// converted: see `PolicySnapshot::load_with`) and validate its content (see
+/// `checkpoint_check`).
 pub fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
-    let ck: TrainCheckpoint = match checkpoint::load(path) {
-        Err(checkpoint::CheckpointError::WrongVersion { found: 3, .. }) => {
-            checkpoint::load_with_version::<TrainCheckpointV3>(path, 3).map(|v| TrainCheckpoint {
-                policy: v.policy.into(),
-                learner: v.learner,
-                progress: v.progress,
-            })
-        }
-        other => other,
-    }
-    .map_err(|e| e.to_string())?;
+    let (policy, (learner, progress)) =
+        PolicySnapshot::load_with::<(LearnerState, Progress)>(path).map_err(|e| e.to_string())?;
+    let ck = TrainCheckpoint {
+        policy,
+        learner,
+        progress,
+    };
     crate::checkpoint_check::validate(path, &ck)?;
     Ok(ck)
 }

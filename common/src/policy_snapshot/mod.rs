@@ -2,20 +2,30 @@
 //! parameters and the observation normalizer. It stands at the front of every training
 //! checkpoint, so `actor eval` reads a training checkpoint without knowing the learner's
 //! state (see [`crate::checkpoint::load_prefix`]).
+//!
+//! Modules: `config_text` (the config as TOML text, how format 5 stores it), `legacy` (the
+//! config of formats 2 to 4, stored as bincode, and its conversion).
 
-use crate::checkpoint::{CheckpointError, load_prefix, load_prefix_of_version};
-use crate::config::{
-    ActorConfig, Config, ConfigError, LearnerConfig, NormConfig, NormUpdate, PolicyConfig,
-    PriorConfig, RewardConfig, RunConfig, SimConfig, TrpoConfig, ValueConfig,
+use crate::checkpoint::{
+    self, CheckpointError, load_prefix, load_prefix_of_version, load_with_version,
 };
+use crate::config::{Config, ConfigError};
 use crate::gaussian::GaussianPolicy;
 use crate::msg::mlp_param_count;
 use crate::normalizer::RunningNorm;
+use legacy::LegacySnapshot;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+mod config_text;
+mod legacy;
+
+/// The config, stored as the TOML text of a config file (see `config_text`), and what it
+/// takes to act with the policy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicySnapshot {
+    #[serde(with = "config_text")]
     pub config: Config,
     /// Completed TRPO iterations when the snapshot was taken.
     pub iteration: u64,
@@ -26,124 +36,38 @@ pub struct PolicySnapshot {
     pub obs_norm: RunningNorm,
 }
 
-/// Format 3's snapshot: the same but for the config's `actor` section, which it did not
-/// have (one environment per actor). Public so that a format-3 training checkpoint can be
-/// resumed.
-#[derive(Debug, Deserialize)]
-pub struct PolicySnapshotV3 {
-    config: ConfigV3,
-    iteration: u64,
-    env_steps: u64,
-    policy_params: Vec<f64>,
-    obs_norm: RunningNorm,
-}
-
-#[derive(Debug, Deserialize)]
-struct ConfigV3 {
-    sim: SimConfig,
-    prior: PriorConfig,
-    policy: PolicyConfig,
-    reward: RewardConfig,
-    trpo: TrpoConfig,
-    value: ValueConfig,
-    obs_norm: NormConfig,
-    run: RunConfig,
-}
-
-impl From<PolicySnapshotV3> for PolicySnapshot {
-    fn from(s: PolicySnapshotV3) -> Self {
-        let c = s.config;
-        Self {
-            config: Config {
-                sim: c.sim,
-                prior: c.prior,
-                policy: c.policy,
-                reward: c.reward,
-                trpo: c.trpo,
-                value: c.value,
-                obs_norm: c.obs_norm,
-                run: c.run,
-                actor: ActorConfig::default(),
-                learner: LearnerConfig::default(),
-            },
-            iteration: s.iteration,
-            env_steps: s.env_steps,
-            policy_params: s.policy_params,
-            obs_norm: s.obs_norm,
-        }
-    }
-}
-
-/// Format 2's snapshot: the same but for the config's `obs_norm`, which had no `update`
-/// (its statistics changed once per batch).
-#[derive(Deserialize)]
-struct SnapshotV2 {
-    config: ConfigV2,
-    iteration: u64,
-    env_steps: u64,
-    policy_params: Vec<f64>,
-    obs_norm: RunningNorm,
-}
-
-#[derive(Deserialize)]
-struct ConfigV2 {
-    sim: SimConfig,
-    prior: PriorConfig,
-    policy: PolicyConfig,
-    reward: RewardConfig,
-    trpo: TrpoConfig,
-    value: ValueConfig,
-    obs_norm: NormConfigV2,
-    run: RunConfig,
-}
-
-#[derive(Deserialize)]
-struct NormConfigV2 {
-    enabled: bool,
-    clip: f64,
-}
-
-/// Format 2 read as format 3 (its normalizer changed once per batch), then as today's.
-impl From<SnapshotV2> for PolicySnapshot {
-    fn from(s: SnapshotV2) -> Self {
-        let c = s.config;
-        PolicySnapshotV3 {
-            config: ConfigV3 {
-                sim: c.sim,
-                prior: c.prior,
-                policy: c.policy,
-                reward: c.reward,
-                trpo: c.trpo,
-                value: c.value,
-                obs_norm: NormConfig {
-                    enabled: c.obs_norm.enabled,
-                    clip: c.obs_norm.clip,
-                    update: NormUpdate::PerBatch,
-                },
-                run: c.run,
-            },
-            iteration: s.iteration,
-            env_steps: s.env_steps,
-            policy_params: s.policy_params,
-            obs_norm: s.obs_norm,
-        }
-        .into()
-    }
-}
-
 impl PolicySnapshot {
-    /// The snapshot at the front of a training checkpoint of the current format, of format 3
-    /// (whose config is read with `actor.envs = 1`) or of format 2 (read with
-    /// `obs_norm.update = "per_batch"` as well, what it did). Not validated: see
-    /// [`PolicySnapshot::validate`].
+    /// The snapshot at the front of a checkpoint of the current format or of formats 2 to 4
+    /// (their config converted by the `legacy` module: format 3 is read with
+    /// `actor.envs = 1`, format 2 with `obs_norm.update = "per_batch"` as well, what they
+    /// did). Not validated: see [`PolicySnapshot::validate`].
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
         match load_prefix::<Self>(path) {
+            Err(CheckpointError::WrongVersion { found: 4, .. }) => {
+                load_prefix_of_version::<LegacySnapshot<4>>(path, 4).map(Self::from)
+            }
             Err(CheckpointError::WrongVersion { found: 3, .. }) => {
-                load_prefix_of_version::<PolicySnapshotV3>(path, 3).map(Self::from)
+                load_prefix_of_version::<LegacySnapshot<3>>(path, 3).map(Self::from)
             }
             Err(CheckpointError::WrongVersion { found: 2, .. }) => {
-                load_prefix_of_version::<SnapshotV2>(path, 2).map(Self::from)
+                load_prefix_of_version::<LegacySnapshot<2>>(path, 2).map(Self::from)
             }
+            other => other,
+        }
+    }
+
+    /// A whole checkpoint whose payload is a snapshot followed by an `R` (a training
+    /// checkpoint: the learner's state and counters), of the current format or of formats
+    /// 3 and 4, their config converted as in [`PolicySnapshot::load`]. Not validated.
+    pub fn load_with<R: DeserializeOwned>(path: &Path) -> Result<(Self, R), CheckpointError> {
+        fn old<const V: u32, R: DeserializeOwned>(
+            path: &Path,
+        ) -> Result<(PolicySnapshot, R), CheckpointError> {
+            load_with_version::<(LegacySnapshot<V>, R)>(path, V).map(|(s, r)| (s.into(), r))
+        }
+        match checkpoint::load::<(Self, R)>(path) {
+            Err(CheckpointError::WrongVersion { found: 4, .. }) => old::<4, R>(path),
+            Err(CheckpointError::WrongVersion { found: 3, .. }) => old::<3, R>(path),
             other => other,
         }
     }
@@ -231,9 +155,219 @@ pub fn load_policy(checkpoint: &Path) -> Result<(Config, TrainedPolicy), String>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::checkpoint::save_atomic_with_version;
-    use serde::Serialize;
+    use crate::checkpoint::{FORMAT_VERSION, save_atomic, save_atomic_with_version};
+    use crate::config::{
+        ActionMode, ContactModel, NetInit, NormConfig, NormUpdate, PolicyConfig, Precision,
+        PriorConfig, RewardConfig, RunConfig, SimConfig, TrpoConfig, ValueConfig, workspace_root,
+    };
 
+    fn scratch(tag: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("go1trpo-snap-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// A config with every value away from its default (and floats that print long).
+    fn unusual() -> Config {
+        let mut c = Config::default();
+        c.sim.model = "assets/go1/other scene \"x\".xml".into();
+        c.sim.timestep = 0.0025;
+        c.sim.frame_skip = 20;
+        c.sim.episode_steps = 777;
+        c.sim.kp = 21.5;
+        c.sim.kd = 0.1 + 0.2;
+        c.sim.gravity = 9.80665;
+        c.sim.friction = 1.0 / 3.0;
+        c.sim.contact = ContactModel::EllipticHighImpratio;
+        c.sim.solver_iterations = 7;
+        c.sim.reset_noise = 1e-300;
+        c.prior.frequency = 1.25;
+        c.prior.a_hip = -0.0;
+        c.prior.psi_calf = std::f64::consts::E;
+        c.prior.neutral = [0.1, -0.2, 1e-17];
+        c.prior.abduction_sign = [1.0, -1.0, 1.0, -1.0];
+        c.policy.mode = ActionMode::VanillaTanh;
+        c.policy.alpha = 0.35;
+        c.policy.hidden = vec![64, 32, 16];
+        c.policy.init_log_std = (0.3f64).ln();
+        c.policy.phase_in_state = true;
+        c.policy.init = NetInit::Orthogonal;
+        c.reward.velocity_weight = 2.5;
+        c.reward.target_velocity = 0.9;
+        c.reward.velocity_sigma = 0.25;
+        c.reward.alive_bonus = 0.0;
+        c.trpo.max_kl = 0.02;
+        c.trpo.gamma = 0.995;
+        c.trpo.lambda = 0.97;
+        c.trpo.cg_iterations = 15;
+        c.trpo.cg_damping = 0.05;
+        c.trpo.line_search_steps = 12;
+        c.trpo.batch_steps = 1600;
+        c.trpo.iterations = 123;
+        c.trpo.normalize_advantages = false;
+        c.trpo.fisher_subsample = 1;
+        c.trpo.kl_mean_over_action_dims = true;
+        c.trpo.line_search_shrink = 0.8;
+        c.value.hidden = vec![30, 30];
+        c.value.learning_rate = 1e-3;
+        c.value.epochs = 3;
+        c.value.minibatch = 128;
+        c.value.init = NetInit::Orthogonal;
+        c.obs_norm.enabled = false;
+        c.obs_norm.clip = 10.0;
+        c.obs_norm.update = NormUpdate::PerStep;
+        c.run.seed = i64::MAX as u64;
+        c.run.checkpoint_every = 3;
+        c.actor.envs = 8;
+        c.learner.value_fit_precision = Precision::F32;
+        c
+    }
+
+    fn snapshot(config: Config) -> PolicySnapshot {
+        let mut obs_norm = RunningNorm::from_config(config.obs_dim(), &config.obs_norm);
+        obs_norm.update(&vec![0.5; config.obs_dim() * 3]);
+        PolicySnapshot {
+            config,
+            iteration: 12,
+            env_steps: 9600,
+            policy_params: vec![0.25, -1e-310, 3.5],
+            obs_norm,
+        }
+    }
+
+    #[test]
+    fn a_snapshot_written_and_read_back_is_the_same() {
+        let dir = scratch("rt");
+        let path = dir.join("rt.ckpt");
+        for cfg in [Config::default(), unusual()] {
+            let snap = snapshot(cfg);
+            save_atomic(&path, &snap).unwrap();
+            assert_eq!(PolicySnapshot::load(&path).unwrap(), snap);
+            let (back, rest) = PolicySnapshot::load_with::<()>(&path).unwrap();
+            assert_eq!((back, rest), (snap, ()));
+        }
+        // the config is stored as the text of a config file
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(bytes[8..12], FORMAT_VERSION.to_le_bytes());
+        let text = config_text::to_text(&unusual()).unwrap();
+        assert!(
+            text.contains("[trpo]") && text.contains("line_search_shrink = 0.8"),
+            "{text}"
+        );
+        assert!(bytes.windows(text.len()).any(|w| w == text.as_bytes()));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A format-5 snapshot with the config text `text`.
+    fn with_config_text(path: &Path, text: &str) {
+        #[derive(Serialize)]
+        struct Raw<'a> {
+            config: &'a str,
+            iteration: u64,
+            env_steps: u64,
+            policy_params: Vec<f64>,
+            obs_norm: RunningNorm,
+        }
+        let s = snapshot(Config::default());
+        let raw = Raw {
+            config: text,
+            iteration: s.iteration,
+            env_steps: s.env_steps,
+            policy_params: s.policy_params,
+            obs_norm: s.obs_norm,
+        };
+        save_atomic(path, &raw).unwrap();
+    }
+
+    #[test]
+    fn a_corrupt_config_text_is_refused_with_the_file_and_the_problem() {
+        let dir = scratch("bad-toml");
+        let path = dir.join("bad.ckpt");
+        for (text, problem) in [
+            ("[trpo\nmax_kl = 0.01\n", "TOML parse error"),
+            ("[trpo]\nmax_kl = \"small\"\n", "max_kl"),
+            ("[trpo]\nmax_kll = 0.01\n", "max_kll"),
+            ("[nonsense]\n", "nonsense"),
+        ] {
+            with_config_text(&path, text);
+            let e = PolicySnapshot::load(&path).unwrap_err().to_string();
+            assert!(
+                e.contains("bad.ckpt") && e.contains("embedded config") && e.contains(problem),
+                "{text:?}: {e}"
+            );
+            let e = load_policy(&path).err().unwrap();
+            assert!(e.contains("bad.ckpt") && e.contains(problem), "{e}");
+        }
+        // keys left out take their defaults, as in a config file
+        with_config_text(&path, "[trpo]\nmax_kl = 0.02\n");
+        let snap = PolicySnapshot::load(&path).unwrap();
+        let mut c = Config::default();
+        c.trpo.max_kl = 0.02;
+        assert_eq!(snap.config, c);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_format_4_snapshot_converts_every_key() {
+        // format 4 stored today's config structs as bincode
+        #[derive(Serialize)]
+        struct WriteV4<'a> {
+            config: &'a Config,
+            iteration: u64,
+            env_steps: u64,
+            policy_params: &'a [f64],
+            obs_norm: &'a RunningNorm,
+            learner: (u64, String),
+        }
+        let dir = scratch("v4");
+        let path = dir.join("v4.ckpt");
+        for cfg in [Config::default(), unusual()] {
+            let s = snapshot(cfg);
+            let v4 = WriteV4 {
+                config: &s.config,
+                iteration: s.iteration,
+                env_steps: s.env_steps,
+                policy_params: &s.policy_params,
+                obs_norm: &s.obs_norm,
+                learner: (7, "rest".into()),
+            };
+            save_atomic_with_version(&path, &v4, 4).unwrap();
+            assert_eq!(PolicySnapshot::load(&path).unwrap(), s);
+            let (back, rest) = PolicySnapshot::load_with::<(u64, String)>(&path).unwrap();
+            assert_eq!((back, rest), (s, (7, "rest".into())));
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_committed_checkpoints_load_and_validate() {
+        let mut found = Vec::new();
+        let mut dirs = vec![workspace_root().join("results")];
+        while let Some(d) = dirs.pop() {
+            for e in std::fs::read_dir(&d).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    dirs.push(p);
+                } else if p.extension().is_some_and(|x| x == "ckpt") {
+                    found.push(p);
+                }
+            }
+        }
+        assert!(!found.is_empty());
+        for p in found {
+            let snap = PolicySnapshot::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            snap.validate(&p).unwrap_or_else(|e| panic!("{e}"));
+            // and they convert to a config that a format-5 checkpoint keeps as it is
+            let text = config_text::to_text(&snap.config).unwrap();
+            assert_eq!(
+                config_text::from_text(&text).unwrap(),
+                snap.config,
+                "{}",
+                p.display()
+            );
+        }
+    }
     /// Format 2's layout, written the way format-2 builds wrote it.
     #[derive(Serialize)]
     struct WriteV2<'a> {
