@@ -262,6 +262,14 @@ mod tests {
     }
 
     #[test]
+    fn a_committed_format_3_checkpoint_loads_for_a_resume() {
+        let ck = workspace_root().join("results/checkpoints/residual_trpo.ckpt");
+        let back = load_checkpoint(&ck).unwrap();
+        assert_eq!(back.policy.config.actor.envs, 1);
+        assert!(back.progress.iteration > 0);
+    }
+
+    #[test]
     fn resumed_versions_start_a_new_block() {
         assert_eq!(resumed_version(0), 1 << 32);
         assert_eq!(resumed_version(12), 1 << 32);
