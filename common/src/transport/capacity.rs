@@ -12,7 +12,7 @@ pub const BY_HAND_SPARE: usize = 16;
 /// an actor sends one chunk per weights version it is asked for, a few per batch at most.
 pub(super) const CHUNK_BUFFER: usize = 8;
 pub(super) const CHUNK_BORROWED: usize = MAX_HELD_CHUNKS;
-/// How many [`ReceivedChunk`]s the learner may hold at once.
+/// How many [`ReceivedChunk`](super::ReceivedChunk)s the learner may hold at once.
 pub const MAX_HELD_CHUNKS: usize = 4;
 pub(super) const CHUNK_SUBSCRIBERS: usize = 2;
 /// Heartbeats queued per actor at the learner (per connection, as chunks): an actor beats at
@@ -22,7 +22,7 @@ pub(super) const CHUNK_SUBSCRIBERS: usize = 2;
 pub(super) const HEARTBEAT_BUFFER: usize = 16;
 
 /// The size of a run's services, fixed by the learner that creates them. Actors open the
-/// existing services as they are ([`ActorPorts::open`] makes no capacity demands), so an actor
+/// existing services as they are ([`ActorPorts::open`](super::ActorPorts::open) makes no capacity demands), so an actor
 /// started by hand gets the capacity of the run it joins.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Capacity {

@@ -4,9 +4,9 @@
 //!
 //! | service | pattern | direction | content |
 //! | --- | --- | --- | --- |
-//! | `weights` | pub-sub `[f64]` + [`WeightsHeader`] | learner → actors | history 1: a late subscriber gets the latest |
-//! | `chunks` | pub-sub `[f64]` + [`ChunkHeader`] | actors → learner | one trajectory chunk per sample |
-//! | `heartbeats` | pub-sub [`Heartbeat`] | actors → learner | liveness of actors the learner did not start |
+//! | `weights` | pub-sub `[f64]` + [`WeightsHeader`](crate::msg::WeightsHeader) | learner → actors | history 1: a late subscriber gets the latest |
+//! | `chunks` | pub-sub `[f64]` + [`ChunkHeader`](crate::msg::ChunkHeader) | actors → learner | one trajectory chunk per sample |
+//! | `heartbeats` | pub-sub [`Heartbeat`](crate::msg::Heartbeat) | actors → learner | liveness of actors the learner did not start |
 //! | `to_learner` | event | actors → learner | [`EVENT_CHUNK`], [`EVENT_JOIN`] |
 //! | `to_actors` | event | learner → actors | [`EVENT_WEIGHTS`] |
 //!
