@@ -1,6 +1,6 @@
 //! A training checkpoint ([`TrainCheckpoint`]): the policy snapshot, the learner's state
 //! and the run's counters, written atomically by the "save" step and read back (current
-//! format or format 3) for a resume. Its content is validated on load: the file format
+//! format, or formats 3 and 4 converted) for a resume. Its content is validated on load: the file format
 //! (magic, version, length, CRC) only proves that the bytes are the ones written; a
 //! checkpoint written by another build, or edited and re-checksummed, can still carry a
 //! config that a config file would be refused for, or state vectors that do not fit the
@@ -11,7 +11,7 @@ use crate::train::progress::Progress;
 use common::checkpoint;
 use common::config::Config;
 use common::msg::mlp_param_count;
-use common::policy_snapshot::{PolicySnapshot, PolicySnapshotV3};
+use common::policy_snapshot::PolicySnapshot;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -52,29 +52,16 @@ pub(crate) fn save(
         .map_err(|e| e.to_string())
 }
 
-/// Format 3's training checkpoint: its config had no `actor` section (one environment per
-/// actor); the rest is the current shape.
-#[derive(Deserialize)]
-struct TrainCheckpointV3 {
-    policy: PolicySnapshotV3,
-    learner: LearnerState,
-    progress: Progress,
-}
-
-/// Load a training checkpoint (of the current format, or of format 3, read with
-/// `actor.envs = 1`) and validate its content ([`validate`]).
+/// Load a training checkpoint (of the current format, or of formats 3 and 4, their config
+/// converted: see `PolicySnapshot::load_with`) and validate its content ([`validate`]).
 pub(crate) fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
-    let ck: TrainCheckpoint = match checkpoint::load(path) {
-        Err(checkpoint::CheckpointError::WrongVersion { found: 3, .. }) => {
-            checkpoint::load_with_version::<TrainCheckpointV3>(path, 3).map(|v| TrainCheckpoint {
-                policy: v.policy.into(),
-                learner: v.learner,
-                progress: v.progress,
-            })
-        }
-        other => other,
-    }
-    .map_err(|e| e.to_string())?;
+    let (policy, (learner, progress)) =
+        PolicySnapshot::load_with::<(LearnerState, Progress)>(path).map_err(|e| e.to_string())?;
+    let ck = TrainCheckpoint {
+        policy,
+        learner,
+        progress,
+    };
     validate(path, &ck)?;
     Ok(ck)
 }

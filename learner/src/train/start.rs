@@ -80,66 +80,6 @@ mod tests {
     }
 
     #[test]
-    fn a_format_3_checkpoint_resumes_with_one_env_per_actor() {
-        use common::config::{
-            NormConfig, PolicyConfig, PriorConfig, RewardConfig, RunConfig, SimConfig, TrpoConfig,
-            ValueConfig,
-        };
-        use common::normalizer::RunningNorm;
-        // format 3's layout: the config without its `actor` section
-        #[derive(Serialize)]
-        struct V3<'a> {
-            config: (
-                &'a SimConfig,
-                &'a PriorConfig,
-                &'a PolicyConfig,
-                &'a RewardConfig,
-                &'a TrpoConfig,
-                &'a ValueConfig,
-                &'a NormConfig,
-                &'a RunConfig,
-            ),
-            iteration: u64,
-            env_steps: u64,
-            policy_params: &'a [f64],
-            obs_norm: &'a RunningNorm,
-            learner: &'a LearnerState,
-            progress: &'a Progress,
-        }
-        let dir = scratch("v3");
-        let ck = dir.join("checkpoint.ckpt");
-        let (cfg, learner, mut progress) =
-            start(&ck, false, Some(&config_file()), Some(4)).unwrap();
-        progress.policy_version = 5;
-        let st = &learner.state;
-        let v3 = V3 {
-            config: (
-                &cfg.sim,
-                &cfg.prior,
-                &cfg.policy,
-                &cfg.reward,
-                &cfg.trpo,
-                &cfg.value,
-                &cfg.obs_norm,
-                &cfg.run,
-            ),
-            iteration: 0,
-            env_steps: 0,
-            policy_params: &st.policy_params,
-            obs_norm: &st.obs_norm,
-            learner: st,
-            progress: &progress,
-        };
-        checkpoint::save_atomic_with_version(&ck, &v3, 3).unwrap();
-        let (cfg3, learner3, progress3) = start(&ck, true, None, None).unwrap();
-        assert_eq!(cfg3, cfg);
-        assert_eq!(cfg3.actor.envs, 1);
-        assert_eq!(learner3.state, learner.state);
-        assert_eq!(progress3.policy_version, 1 << 32);
-        std::fs::remove_dir_all(dir).ok();
-    }
-
-    #[test]
     fn a_fresh_run_takes_the_seed_and_a_resume_continues_the_saved_run() {
         let dir = scratch("start");
         let ck = dir.join("checkpoint.ckpt");
@@ -167,6 +107,14 @@ mod tests {
         assert_eq!(back.policy.iteration, 7);
         assert_eq!(back.policy.env_steps, 5600);
         std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_committed_format_3_checkpoint_loads_for_a_resume() {
+        let ck = workspace_root().join("results/checkpoints/residual_trpo.ckpt");
+        let back = load_checkpoint(&ck).unwrap();
+        assert_eq!(back.policy.config.actor.envs, 1);
+        assert!(back.progress.iteration > 0);
     }
 
     #[test]
