@@ -258,3 +258,81 @@ impl<const V: u32> From<LegacySnapshot<V>> for PolicySnapshot {
         }
     }
 }
+
+/// Test support: `config` written as format `version` wrote its config, by [`layout`]
+/// (keys added since then are left out), so that tests can make old checkpoints from
+/// today's config.
+#[cfg(test)]
+pub(super) struct WriteLegacy<'a>(pub u32, pub &'a crate::config::Config);
+
+#[cfg(test)]
+impl serde::Serialize for WriteLegacy<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::{Error, SerializeTuple};
+        let table: Table = toml::Table::try_from(self.1).map_err(S::Error::custom)?;
+        let keys = layout(self.0);
+        let mut t = s.serialize_tuple(keys.len())?;
+        for (key, kind) in keys {
+            let (section, field) = key.split_once('.').expect("section.field");
+            let v = &table[section][field];
+            match kind {
+                Kind::F64 => t.serialize_element(&v.as_float().expect(key))?,
+                Kind::Int => t.serialize_element(&(v.as_integer().expect(key) as u64))?,
+                Kind::Bool => t.serialize_element(&v.as_bool().expect(key))?,
+                Kind::Str => t.serialize_element(v.as_str().expect(key))?,
+                Kind::Ints => {
+                    let xs: Vec<u64> = v
+                        .as_array()
+                        .expect(key)
+                        .iter()
+                        .map(|x| x.as_integer().expect(key) as u64)
+                        .collect();
+                    t.serialize_element(&xs)?
+                }
+                Kind::F64s(n) => {
+                    let xs: Vec<f64> = v
+                        .as_array()
+                        .expect(key)
+                        .iter()
+                        .map(|x| x.as_float().expect(key))
+                        .collect();
+                    assert_eq!(xs.len(), n, "{key}");
+                    t.serialize_element(&FixedF64s(&xs))?
+                }
+                Kind::Enum(names) => {
+                    let name = v.as_str().expect(key);
+                    let i = names.iter().position(|&n| n == name).expect(key);
+                    t.serialize_element(&Variant(i as u32, names[i]))?
+                }
+            }
+        }
+        t.end()
+    }
+}
+
+/// `[f64; N]` as serde writes it: a tuple, no length.
+#[cfg(test)]
+struct FixedF64s<'a>(&'a [f64]);
+
+#[cfg(test)]
+impl serde::Serialize for FixedF64s<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeTuple;
+        let mut t = s.serialize_tuple(self.0.len())?;
+        for x in self.0 {
+            t.serialize_element(x)?;
+        }
+        t.end()
+    }
+}
+
+/// A unit variant by its index, as bincode stores it.
+#[cfg(test)]
+struct Variant(u32, &'static str);
+
+#[cfg(test)]
+impl serde::Serialize for Variant {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_unit_variant("", self.0, self.1)
+    }
+}

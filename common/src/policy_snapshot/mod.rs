@@ -156,10 +156,7 @@ pub fn load_policy(checkpoint: &Path) -> Result<(Config, TrainedPolicy), String>
 mod tests {
     use super::*;
     use crate::checkpoint::{FORMAT_VERSION, save_atomic, save_atomic_with_version};
-    use crate::config::{
-        ActionMode, ContactModel, NetInit, NormConfig, NormUpdate, PolicyConfig, Precision,
-        PriorConfig, RewardConfig, RunConfig, SimConfig, TrpoConfig, ValueConfig, workspace_root,
-    };
+    use crate::config::{ActionMode, ContactModel, NetInit, NormUpdate, Precision, workspace_root};
 
     fn scratch(tag: &str) -> std::path::PathBuf {
         let d = std::env::temp_dir().join(format!("go1trpo-snap-{tag}-{}", std::process::id()));
@@ -310,10 +307,10 @@ mod tests {
 
     #[test]
     fn a_format_4_snapshot_converts_every_key() {
-        // format 4 stored today's config structs as bincode
+        // format 4 stored the config structs of its day as bincode
         #[derive(Serialize)]
         struct WriteV4<'a> {
-            config: &'a Config,
+            config: legacy::WriteLegacy<'a>,
             iteration: u64,
             env_steps: u64,
             policy_params: &'a [f64],
@@ -325,7 +322,7 @@ mod tests {
         for cfg in [Config::default(), unusual()] {
             let s = snapshot(cfg);
             let v4 = WriteV4 {
-                config: &s.config,
+                config: legacy::WriteLegacy(4, &s.config),
                 iteration: s.iteration,
                 env_steps: s.env_steps,
                 policy_params: &s.policy_params,
@@ -371,45 +368,22 @@ mod tests {
     /// Format 2's layout, written the way format-2 builds wrote it.
     #[derive(Serialize)]
     struct WriteV2<'a> {
-        config: WriteConfigV2<'a>,
+        config: legacy::WriteLegacy<'a>,
         iteration: u64,
         env_steps: u64,
         policy_params: &'a [f64],
         obs_norm: &'a RunningNorm,
     }
 
-    #[derive(Serialize)]
-    struct WriteConfigV2<'a> {
-        sim: &'a SimConfig,
-        prior: &'a PriorConfig,
-        policy: &'a PolicyConfig,
-        reward: &'a RewardConfig,
-        trpo: &'a TrpoConfig,
-        value: &'a ValueConfig,
-        obs_norm: (bool, f64),
-        run: &'a RunConfig,
-    }
-
     #[test]
     fn a_format_3_snapshot_loads_with_one_env_per_actor() {
         #[derive(Serialize)]
         struct WriteV3<'a> {
-            config: WriteConfigV3<'a>,
+            config: legacy::WriteLegacy<'a>,
             iteration: u64,
             env_steps: u64,
             policy_params: &'a [f64],
             obs_norm: &'a RunningNorm,
-        }
-        #[derive(Serialize)]
-        struct WriteConfigV3<'a> {
-            sim: &'a SimConfig,
-            prior: &'a PriorConfig,
-            policy: &'a PolicyConfig,
-            reward: &'a RewardConfig,
-            trpo: &'a TrpoConfig,
-            value: &'a ValueConfig,
-            obs_norm: &'a NormConfig,
-            run: &'a RunConfig,
         }
         let dir = std::env::temp_dir().join(format!("go1trpo-snap-v3-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -418,16 +392,7 @@ mod tests {
         let norm = RunningNorm::from_config(c.obs_dim(), &c.obs_norm);
         let params = vec![0.5; 5];
         let v3 = WriteV3 {
-            config: WriteConfigV3 {
-                sim: &c.sim,
-                prior: &c.prior,
-                policy: &c.policy,
-                reward: &c.reward,
-                trpo: &c.trpo,
-                value: &c.value,
-                obs_norm: &c.obs_norm,
-                run: &c.run,
-            },
+            config: legacy::WriteLegacy(3, &c),
             iteration: 3,
             env_steps: 2400,
             policy_params: &params,
@@ -446,21 +411,13 @@ mod tests {
     fn a_format_2_snapshot_loads_with_per_batch_updates_and_format_1_is_refused() {
         let dir = std::env::temp_dir().join(format!("go1trpo-snap-v2-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let c = Config::default();
+        let mut c = Config::default();
+        c.obs_norm.clip = 4.0;
         let mut norm = RunningNorm::from_config(c.obs_dim(), &c.obs_norm);
         norm.update(&vec![0.5; c.obs_dim() * 3]);
         let params = vec![0.25; 7];
         let v2 = WriteV2 {
-            config: WriteConfigV2 {
-                sim: &c.sim,
-                prior: &c.prior,
-                policy: &c.policy,
-                reward: &c.reward,
-                trpo: &c.trpo,
-                value: &c.value,
-                obs_norm: (c.obs_norm.enabled, 4.0),
-                run: &c.run,
-            },
+            config: legacy::WriteLegacy(2, &c),
             iteration: 12,
             env_steps: 9600,
             policy_params: &params,

@@ -467,7 +467,11 @@ mod tests {
             &mut st.value_adam,
             batch.obs.as_ref(),
             &g.returns,
-            crate::algo::value_fit::Schedule::from_config(&cfg.value, Precision::F64, Pool::single()),
+            crate::algo::value_fit::Schedule::from_config(
+                &cfg.value,
+                Precision::F64,
+                Pool::single(),
+            ),
             &mut st.rng,
         );
         let (trpo, _) = policy_step(

@@ -88,8 +88,11 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         Some(_) => fresh.value_precision = crate::algo::value_fit::Precision::F64,
         None => {}
     }
-    let sched =
-        crate::algo::value_fit::Schedule::from_config(&cfg.value, fresh.value_precision, pool.clone());
+    let sched = crate::algo::value_fit::Schedule::from_config(
+        &cfg.value,
+        fresh.value_precision,
+        pool.clone(),
+    );
     let n_params = fresh.policy.num_params();
 
     // Full update, each repetition from the same fresh state (identical work).

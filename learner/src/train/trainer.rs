@@ -223,7 +223,12 @@ impl Trainer {
         if let Some(at) = self.checkpoint_due.take() {
             self.land_value_fit()?;
             save(&self.ckpt_path, &self.cfg, &self.learner, &at)?;
-            keep_snapshot(&self.run_dir, &self.ckpt_path, self.snapshot_every, at.iteration)?;
+            keep_snapshot(
+                &self.run_dir,
+                &self.ckpt_path,
+                self.snapshot_every,
+                at.iteration,
+            )?;
         }
         self.collector().gather(first_version)
     }
@@ -306,7 +311,12 @@ impl Trainer {
         progress.wall_time_s = self.wall_before + self.started.elapsed().as_secs_f64();
         progress.actor_seed_next = self.session.crew.next_seed();
         save(&self.ckpt_path, &self.cfg, &self.learner, progress)?;
-        keep_snapshot(&self.run_dir, &self.ckpt_path, self.snapshot_every, progress.iteration)?;
+        keep_snapshot(
+            &self.run_dir,
+            &self.ckpt_path,
+            self.snapshot_every,
+            progress.iteration,
+        )?;
         let run = self.session.run.clone();
         self.session.close(&self.learner, progress);
         let (mean_return, mean_forward_velocity, fall_rate) = window_stats(progress);
