@@ -40,7 +40,7 @@ pub enum ActionMode {
     Vanilla,
     /// target = mid + half · tanh(Δa): an absolute target squashed into each joint's range
     /// (mid and half its centre and half-width), the reading `configs/vanilla_trpo.toml`
-    /// uses (Sec. III-B; README, issue 13).
+    /// uses (Sec. III-B; both readings in docs/deviations.md).
     VanillaTanh,
     /// target = prior(t), Δa ignored.
     PriorOnly,
@@ -57,7 +57,8 @@ pub enum NetInit {
     Orthogonal,
 }
 
-/// Contact model candidates (see README for the measured trade-off).
+/// Contact model candidates (see docs/deviations.md, contact settings, for the measured
+/// trade-off).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ContactModel {
@@ -235,7 +236,7 @@ pub struct TrpoConfig {
     /// action dimensions, as sb3-contrib's TRPO does (`kl_divergence(...).mean()` over a
     /// batch × action-dimension array): then δ = 0.01 bounds the per-dimension KL, the summed
     /// KL may reach act_dim · δ, and the Fisher and the CG damping are in the same per-
-    /// dimension units (see README, "where we differ").
+    /// dimension units (see docs/deviations.md).
     pub kl_mean_over_action_dims: bool,
     /// Factor by which the line search shrinks the step after a rejected candidate (the
     /// classic TRPO halving 0.5; sb3-contrib uses 0.8).
