@@ -328,7 +328,7 @@ def markdown(r):
         "",
         "## Every controller, with gait metrics",
         "",
-        "Gait metrics are means over episodes (see the README for their definitions). "
+        "Gait metrics are means over episodes (see docs/evaluation.md for their definitions). "
         "Push survival is measured on the best seed, with the mean action. Rows marked "
         "'sampled actions' are the same episodes with actions drawn from the policy.",
         "",
