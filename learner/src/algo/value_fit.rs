@@ -561,4 +561,63 @@ mod tests {
         assert_eq!(s.minibatch_rows(12800), 256);
         assert_eq!(s.minibatch_rows(40), 40, "never more than the batch");
     }
+
+    /// The fixed-steps loop allocates nothing per step: 120 steps allocate as often as 30,
+    /// in f64 and in f32.
+    #[test]
+    fn fixed_steps_loop_allocates_nothing_per_step() {
+        use crate::algo::test_support::allocations_in;
+        let mlp = Mlp::new(34, &[128, 128], 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(25);
+        let p0 = mlp.init(&mut rng, 1.0);
+        let x = Mat::from_fn(800, 34, |_, _| rng.random_range(-1.0..1.0));
+        let t: Vec<f64> = (0..800).map(|i| x[(i, 0)]).collect();
+        let x32 = Mat::<f32>::from_fn(800, 34, |i, j| x[(i, j)] as f32);
+        let t32: Vec<f32> = t.iter().map(|&v| v as f32).collect();
+        let pool = Pool::single();
+        let count64 = |steps: usize| {
+            let mut p = p0.clone();
+            let mut adam = Adam::new(p.len(), 1e-3);
+            let mut r = ChaCha8Rng::seed_from_u64(8);
+            allocations_in(|| {
+                fixed_steps_loop(
+                    &mlp,
+                    &mut p,
+                    &mut adam,
+                    x.as_ref(),
+                    &t,
+                    steps,
+                    64,
+                    &pool,
+                    &mut r,
+                )
+            })
+            .0
+        };
+        let count32 = |steps: usize| {
+            let mut p: Vec<f32> = p0.iter().map(|&v| v as f32).collect();
+            let mut adam = Adam::new(p.len(), 1e-3).to_f32();
+            let mut r = ChaCha8Rng::seed_from_u64(8);
+            allocations_in(|| {
+                fixed_steps_loop(
+                    &mlp,
+                    &mut p,
+                    &mut adam,
+                    x32.as_ref(),
+                    &t32,
+                    steps,
+                    64,
+                    &pool,
+                    &mut r,
+                )
+            })
+            .0
+        };
+        // (the first steps may warm up buffers of the matrix products once)
+        let c64: Vec<usize> = [3, 13, 30, 60, 120].iter().map(|&n| count64(n)).collect();
+        let c32: Vec<usize> = [3, 13, 30, 60, 120].iter().map(|&n| count32(n)).collect();
+        assert_eq!(c64[2], c64[4], "f64: allocations grow with the steps: {c64:?}");
+        assert_eq!(c32[2], c32[4], "f32: allocations grow with the steps: {c32:?}");
+        assert!(c64[4] <= c64[0] + 2 && c32[4] <= c32[0] + 2, "{c64:?} {c32:?}");
+    }
 }

@@ -60,11 +60,8 @@ pub(crate) fn resumed_version(checkpointed: u64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::algo::LearnerState;
     use crate::train::checkpoint::{TrainCheckpoint, save};
-    use common::checkpoint;
     use common::config::workspace_root;
-    use serde::Serialize;
     use std::path::PathBuf;
 
     fn scratch(tag: &str) -> PathBuf {

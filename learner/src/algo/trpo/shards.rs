@@ -384,4 +384,34 @@ mod tests {
             }
         }
     }
+
+    /// A Fisher-vector product allocates nothing once the Fisher is set up, in f64 and f32:
+    /// 20 products allocate as often as one.
+    #[test]
+    fn fisher_products_allocate_nothing_per_product() {
+        use crate::algo::test_support::allocations_in;
+        let f = fixture(11, 41);
+        let pol = &f.policy;
+        let v = vec![0.1; pol.num_params()];
+        for precision in [Precision::F64, Precision::F32] {
+            let count = |products: usize| {
+                let batch = f.batch();
+                let pool = Pool::single();
+                let mut s = Shards::new(&pool, pol, &batch);
+                let mut g = vec![0.0; pol.num_params()];
+                s.surrogate_and_grad(&f.params, &mut g);
+                let mut fisher = s.fisher(&f.params, 1, precision);
+                let mut out = vec![0.0; v.len()];
+                fisher.apply(&v, &mut out);
+                allocations_in(|| {
+                    for _ in 0..products {
+                        fisher.apply(&v, &mut out);
+                    }
+                })
+                .0
+            };
+            assert_eq!(count(20), count(1), "{precision:?}");
+            assert_eq!(count(1), 0, "{precision:?}");
+        }
+    }
 }
