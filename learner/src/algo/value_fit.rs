@@ -616,8 +616,17 @@ mod tests {
         // (the first steps may warm up buffers of the matrix products once)
         let c64: Vec<usize> = [3, 13, 30, 60, 120].iter().map(|&n| count64(n)).collect();
         let c32: Vec<usize> = [3, 13, 30, 60, 120].iter().map(|&n| count32(n)).collect();
-        assert_eq!(c64[2], c64[4], "f64: allocations grow with the steps: {c64:?}");
-        assert_eq!(c32[2], c32[4], "f32: allocations grow with the steps: {c32:?}");
-        assert!(c64[4] <= c64[0] + 2 && c32[4] <= c32[0] + 2, "{c64:?} {c32:?}");
+        assert_eq!(
+            c64[2], c64[4],
+            "f64: allocations grow with the steps: {c64:?}"
+        );
+        assert_eq!(
+            c32[2], c32[4],
+            "f32: allocations grow with the steps: {c32:?}"
+        );
+        assert!(
+            c64[4] <= c64[0] + 2 && c32[4] <= c32[0] + 2,
+            "{c64:?} {c32:?}"
+        );
     }
 }
