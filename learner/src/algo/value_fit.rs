@@ -115,6 +115,24 @@ struct MinibatchBuffers<T> {
 }
 
 impl<T: Real> MinibatchBuffers<T> {
+    /// Copies the rows `rows` of (obs, targets) into `x` and `t` (reshaped only when the row
+    /// count changes).
+    fn gather(&mut self, obs: MatRef<'_, T>, targets: &[T], rows: &[usize]) {
+        let d = obs.ncols();
+        if self.x.nrows() != rows.len() || self.x.ncols() != d {
+            self.x = Mat::zeros(rows.len(), d);
+        }
+        for j in 0..d {
+            let src = obs.col(j);
+            let dst = self.x.col_as_slice_mut(j);
+            for (r, &i) in rows.iter().enumerate() {
+                dst[r] = src[i];
+            }
+        }
+        self.t.clear();
+        self.t.extend(rows.iter().map(|&i| targets[i]));
+    }
+
     fn new() -> Self {
         Self {
             x: Mat::new(),
@@ -158,7 +176,6 @@ fn minibatch_loop<T: Real, R: Rng + ?Sized>(
     let mut idx: Vec<usize> = (0..n).collect();
     let mut grad = vec![T::ZERO; mlp.num_params()];
     let mut steps = 0;
-    let d = obs.ncols();
     // Two sets of buffers, one for the full minibatches and one for the shorter last one,
     // so that no step reallocates (a tape reshapes whenever its row count changes).
     let mut bufs = [MinibatchBuffers::new(), MinibatchBuffers::new()];
@@ -166,18 +183,7 @@ fn minibatch_loop<T: Real, R: Rng + ?Sized>(
         idx.shuffle(rng);
         for chunk in idx.chunks(minibatch) {
             let b = &mut bufs[usize::from(chunk.len() != minibatch)];
-            if b.x.nrows() != chunk.len() || b.x.ncols() != d {
-                b.x = Mat::zeros(chunk.len(), d);
-            }
-            for j in 0..d {
-                let src = obs.col(j);
-                let dst = b.x.col_as_slice_mut(j);
-                for (r, &i) in chunk.iter().enumerate() {
-                    dst[r] = src[i];
-                }
-            }
-            b.t.clear();
-            b.t.extend(chunk.iter().map(|&i| targets[i]));
+            b.gather(obs, targets, chunk);
             loss_and_grad_into(
                 mlp,
                 params,
@@ -246,17 +252,7 @@ fn fixed_steps_loop<T: Real, R: Rng + ?Sized>(
         let rows = &idx[pos..pos + m];
         pos += m;
         for (b, r) in blocks.iter_mut().zip(&ranges) {
-            let chunk = &rows[r.clone()];
-            for j in 0..d {
-                let src = obs.col(j);
-                let dst = b.bufs.x.col_as_slice_mut(j);
-                for (k, &i) in chunk.iter().enumerate() {
-                    dst[k] = src[i];
-                }
-            }
-            for (t, &i) in b.bufs.t.iter_mut().zip(chunk) {
-                *t = targets[i];
-            }
+            b.bufs.gather(obs, targets, &rows[r.clone()]);
         }
         let p: &[T] = params;
         pool.run_parts(&mut blocks, |b| {

@@ -74,7 +74,8 @@ pub struct BenchTrainResult {
     pub learner_cpu_us_per_sample: f64,
 }
 
-fn cpu_seconds() -> f64 {
+/// CPU seconds of this process so far, all threads (user and system).
+pub(crate) fn cpu_seconds() -> f64 {
     getrusage(UsageWho::RUSAGE_SELF)
         .map(|u| {
             let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;

@@ -37,17 +37,6 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// CPU seconds of this process so far, all threads (the pool's included).
-fn cpu_seconds() -> f64 {
-    use nix::sys::resource::{UsageWho, getrusage};
-    getrusage(UsageWho::RUSAGE_SELF)
-        .map(|u| {
-            let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
-            t(u.user_time()) + t(u.system_time())
-        })
-        .unwrap_or(f64::NAN)
-}
-
 thread_local! {
     /// CPU seconds of the last [`time`] call.
     static LAST_CPU: std::cell::Cell<f64> = const { std::cell::Cell::new(f64::NAN) };
@@ -55,9 +44,9 @@ thread_local! {
 
 /// Wall seconds of `f` (its CPU seconds, all threads, in [`LAST_CPU`]).
 fn time<T>(f: impl FnOnce() -> T) -> (f64, T) {
-    let (t, c) = (Instant::now(), cpu_seconds());
+    let (t, c) = (Instant::now(), super::train::cpu_seconds());
     let r = f();
-    LAST_CPU.with(|l| l.set(cpu_seconds() - c));
+    LAST_CPU.with(|l| l.set(super::train::cpu_seconds() - c));
     (t.elapsed().as_secs_f64(), r)
 }
 
