@@ -1,11 +1,13 @@
 //! The actors of a run as the training loop sees them: the children of the
 //! [`Supervisor`] and the actors started by hand, judged by their progress
 //! ([`ProgressJudge`]). One call of [`Crew::tend`] per wake-up of the collection loop
-//! reaps and replaces dead children, reads the heartbeats, judges every actor, kills and
+//! reaps and replaces dead children, reads the heartbeats, judges every actor (by its
+//! heartbeats, its share's deadline and, from `/proc`, the time it waited for a CPU), kills and
 //! replaces hung children, cleans up the shared memory of this run's dead processes, and
 //! counts all of it ([`Tended`]) for the run's counters.
 
 use crate::supervise::judge::{Beat, Origin, ProgressJudge, Timing};
+use crate::supervise::sched::ProcSched;
 use crate::supervise::supervisor::{ActorEvent, Supervisor};
 use common::transport::{LearnerPorts, LossKind, cleanup_dead_nodes};
 use std::time::{Duration, Instant};
@@ -13,6 +15,8 @@ use std::time::{Duration, Instant};
 pub(crate) struct Crew {
     sup: Supervisor,
     judge: ProgressJudge,
+    /// The actors' scheduling, read for the judge.
+    sched: ProcSched,
     run: String,
     /// Chunks and heartbeats lost in transit since [`Crew::take_losses`] was last called.
     losses: MessageLosses,
@@ -48,6 +52,7 @@ impl Crew {
         Self {
             sup,
             judge: ProgressJudge::new(timing),
+            sched: ProcSched::default(),
             run: run.to_string(),
             losses: MessageLosses::default(),
         }
@@ -173,7 +178,7 @@ impl Crew {
             })
             .map_err(|e| e.to_string())?;
         self.note_losses(ports);
-        let lost = self.judge.check(now, policy_version);
+        let lost = self.judge.check(now, policy_version, &mut self.sched);
         for l in &lost {
             counted.actors_lost += 1;
             let who = match l.origin {

@@ -7,8 +7,18 @@
 //! will send for the versions published until then is void (dropped as stale), so a
 //! stopped actor that wakes up later cannot get an old chunk into a batch.
 //!
-//! No clocks are read here: every call takes `now`, which keeps the rules testable.
+//! An actor is judged by what it could do: the time its process spent runnable but
+//! waiting in a run queue for a CPU (a loaded machine, a niced actor beside busy jobs) is
+//! not charged to it. Its silence and its share's deadline are moved on by that wait, read
+//! at each [`ProgressJudge::check`] from a [`SchedSource`]. A stopped actor (SIGSTOP)
+//! waits for no CPU and one spinning without progress is given the CPU it waits for, so
+//! both are still lost after the time-out; where nothing can be read, every actor is
+//! charged its wall time.
+//!
+//! No clocks are read here: every call takes `now`, and [`ProgressJudge::check`] the
+//! readings, which keeps the rules testable.
 
+use crate::supervise::sched::{SchedReading, SchedSource};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
@@ -55,8 +65,8 @@ impl Timing {
 /// Why an actor was judged lost.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum LossReason {
-    /// No heartbeat for this long.
-    Silent(Duration),
+    /// No heartbeat for `silent`, not counting the time it `waited` for a CPU.
+    Silent { silent: Duration, waited: Duration },
     /// Its share of `steps` steps (latest version `version`) was not in after `allowed`.
     MissedDeadline {
         steps: usize,
@@ -69,12 +79,20 @@ pub(crate) enum LossReason {
 impl std::fmt::Display for LossReason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            LossReason::Silent(d) => {
+            LossReason::Silent { silent, waited } => {
                 write!(
                     f,
-                    "missed its heartbeats (silent for {:.1} s)",
-                    d.as_secs_f64()
-                )
+                    "missed its heartbeats (silent for {:.1} s",
+                    silent.as_secs_f64()
+                )?;
+                if *waited > Duration::ZERO {
+                    write!(
+                        f,
+                        ", not counting {:.1} s waiting for a CPU",
+                        waited.as_secs_f64()
+                    )?;
+                }
+                write!(f, ")")
             }
             LossReason::MissedDeadline {
                 steps,
@@ -146,6 +164,26 @@ struct Tracked {
     /// When it was last given a share by [`ProgressJudge::plan_shares`] (ordinal), so the
     /// shares go round.
     last_turn: u64,
+    /// Its process's scheduling at the last check, if it could be read.
+    sched: Option<SchedReading>,
+    /// Time spent waiting for a CPU since its last heartbeat, not charged to it.
+    waited: Duration,
+}
+
+impl Tracked {
+    fn new(id: u32, origin: Origin, now: Instant, beats: u64) -> Self {
+        Self {
+            id,
+            origin,
+            last_beat: now,
+            beats,
+            speed: None,
+            share: None,
+            last_turn: 0,
+            sched: None,
+            waited: Duration::ZERO,
+        }
+    }
 }
 
 /// `need` steps split into shares of at least `min_share` steps (one share when `need` is
@@ -192,18 +230,8 @@ impl ProgressJudge {
 
     /// A child was started; it has `timing.startup` to send its first heartbeat.
     pub(crate) fn child_started(&mut self, pid: u32, id: u32, now: Instant) {
-        self.actors.insert(
-            pid,
-            Tracked {
-                id,
-                origin: Origin::Child,
-                last_beat: now,
-                beats: 0,
-                speed: None,
-                share: None,
-                last_turn: 0,
-            },
-        );
+        self.actors
+            .insert(pid, Tracked::new(id, Origin::Child, now, 0));
     }
 
     /// A child exited (or was reaped after a kill): forget it.
@@ -216,6 +244,7 @@ impl ProgressJudge {
         let unmeasured = self.timing.unmeasured_allowance;
         if let Some(a) = self.actors.get_mut(&pid) {
             a.last_beat = now;
+            a.waited = Duration::ZERO;
             a.beats += 1;
             if a.beats == 1
                 && let Some(sh) = a.share.as_mut()
@@ -231,18 +260,8 @@ impl ProgressJudge {
             Some((Origin::ByHand, _)) => true,
             None => false,
         };
-        self.actors.insert(
-            pid,
-            Tracked {
-                id,
-                origin: Origin::ByHand,
-                last_beat: now,
-                beats: 1,
-                speed: None,
-                share: None,
-                last_turn: 0,
-            },
-        );
+        self.actors
+            .insert(pid, Tracked::new(id, Origin::ByHand, now, 1));
         if back { Beat::Back } else { Beat::Joined }
     }
 
@@ -359,15 +378,29 @@ impl ProgressJudge {
         self.lost.get(&pid).is_some_and(|&(_, v)| version <= v)
     }
 
-    /// Judges every actor at `now`; `newest_version` is the newest version published.
-    /// Returns the actors lost since the last call (no longer counted on). A gap since
-    /// the previous call longer than half the heartbeat time-out is the learner's own
-    /// pause (a long update, the learner stopped or descheduled): it is not charged to
-    /// the actors, whose clocks are moved on by it.
-    pub(crate) fn check(&mut self, now: Instant, newest_version: u64) -> Vec<Lost> {
+    /// Judges every actor at `now`; `newest_version` is the newest version published,
+    /// `sched` tells how long each actor's process has waited for a CPU. Returns the actors
+    /// lost since the last call (no longer counted on). A gap since the previous call
+    /// longer than half the heartbeat time-out is the learner's own pause (a long update,
+    /// the learner stopped or descheduled): it is not charged to the actors, whose clocks
+    /// are moved on by it. Otherwise the run-queue wait of an actor's process since the
+    /// previous call (at most the gap) is not charged to it: its silence and its share's
+    /// deadline are moved on by that wait. An actor whose process cannot be read, is
+    /// stopped, or is another process under the same pid, is charged the whole gap.
+    pub(crate) fn check(
+        &mut self,
+        now: Instant,
+        newest_version: u64,
+        sched: &mut dyn SchedSource,
+    ) -> Vec<Lost> {
+        // the wall time since the previous call that the actors' waits may be set against
+        let mut window = Duration::ZERO;
         if let Some(prev) = self.last_check {
             let gap = now.saturating_duration_since(prev);
+            window = gap;
             if gap > self.timing.heartbeat_timeout / 2 {
+                // moved on whole: a wait in it is not credited twice
+                window = Duration::ZERO;
                 // only what was already running before the pause is moved on: a beat
                 // read, or a share asked for, since then owes the pause nothing
                 for a in self.actors.values_mut() {
@@ -381,6 +414,26 @@ impl ProgressJudge {
             }
         }
         self.last_check = Some(now);
+        for (&pid, a) in &mut self.actors {
+            let reading = sched.read(pid);
+            let waited = match (a.sched, reading) {
+                (Some(old), Some(new)) if old.start_ticks == new.start_ticks && !new.halted => {
+                    new.run_wait.saturating_sub(old.run_wait).min(window)
+                }
+                _ => Duration::ZERO,
+            };
+            a.sched = reading;
+            if waited > Duration::ZERO {
+                // only the part of the wait after the last beat, or after the share was
+                // asked for, moves those on
+                let beat = waited.min(now.saturating_duration_since(a.last_beat));
+                a.last_beat += beat;
+                a.waited += beat;
+                if let Some(sh) = a.share.as_mut() {
+                    sh.deadline += waited.min(now.saturating_duration_since(sh.since));
+                }
+            }
+        }
         let mut out = Vec::new();
         for (&pid, a) in &self.actors {
             let silent = now.saturating_duration_since(a.last_beat);
@@ -390,7 +443,10 @@ impl ProgressJudge {
                 self.timing.heartbeat_timeout
             };
             let reason = if silent > limit {
-                Some(LossReason::Silent(silent))
+                Some(LossReason::Silent {
+                    silent,
+                    waited: a.waited,
+                })
             } else {
                 a.share.as_ref().filter(|sh| now > sh.deadline).map(|sh| {
                     LossReason::MissedDeadline {
@@ -423,6 +479,7 @@ impl ProgressJudge {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::supervise::sched::NoSched;
 
     impl ProgressJudge {
         /// Weights of `version` were published asking every actor for `steps` steps. An
@@ -458,7 +515,7 @@ mod tests {
             for &p in pids {
                 j.heartbeat(p, p, t);
             }
-            lost.extend(j.check(t, 1));
+            lost.extend(j.check(t, 1, &mut NoSched));
         }
         lost
     }
@@ -548,13 +605,13 @@ mod tests {
         j.child_started(11, 1, t0);
         j.heartbeat(10, 0, t0);
         j.heartbeat(11, 1, t0);
-        assert!(j.check(t0, 1).is_empty());
+        assert!(j.check(t0, 1, &mut NoSched).is_empty());
         // pid 11 keeps beating, pid 10 stops (SIGSTOP)
         let mut lost = Vec::new();
         for k in 1..=25 {
             let t = t0 + ms(100 * k);
             j.heartbeat(11, 1, t);
-            lost.extend(j.check(t, 7));
+            lost.extend(j.check(t, 7, &mut NoSched));
         }
         assert_eq!(lost.len(), 1, "{lost:?}");
         let l = &lost[0];
@@ -562,7 +619,8 @@ mod tests {
             (l.pid, l.id, l.origin, l.void_through),
             (10, 0, Origin::Child, 7)
         );
-        assert!(matches!(l.reason, LossReason::Silent(d) if d > ms(2000) && d <= ms(2100)));
+        assert!(matches!(l.reason, LossReason::Silent { silent, waited }
+            if silent > ms(2000) && silent <= ms(2100) && waited.is_zero()));
         assert_eq!(j.live(), 1);
         // its chunks up to version 7 are void, later ones are not; others' never
         assert!(j.is_void(10, 7) && j.is_void(10, 3) && !j.is_void(10, 8));
@@ -580,7 +638,7 @@ mod tests {
         let mut lost = Vec::new();
         while t < t0 + ms(21_000) {
             t += ms(500);
-            lost.extend(j.check(t, 1));
+            lost.extend(j.check(t, 1, &mut NoSched));
             if !lost.is_empty() {
                 break;
             }
@@ -657,7 +715,7 @@ mod tests {
         assert_eq!(j.heartbeat(50, 9, t0), Beat::Joined);
         assert_eq!(j.heartbeat(50, 9, t0 + ms(100)), Beat::Known);
         j.assign(4, 200, t0 + ms(100));
-        let lost = j.check(t0 + ms(2200), 5);
+        let lost = j.check(t0 + ms(2200), 5, &mut NoSched);
         assert_eq!(lost.len(), 1);
         assert_eq!(lost[0].origin, Origin::ByHand);
         assert!(j.is_void(50, 4) && j.is_void(50, 5) && !j.is_void(50, 6));
@@ -675,15 +733,15 @@ mod tests {
         let (mut j, t0) = judge();
         j.child_started(10, 0, t0);
         j.heartbeat(10, 0, t0);
-        assert!(j.check(t0 + ms(500), 1).is_empty());
+        assert!(j.check(t0 + ms(500), 1, &mut NoSched).is_empty());
         // the learner itself stood still for 5 s (the actor's beats queue up meanwhile)
-        assert!(j.check(t0 + ms(5500), 1).is_empty());
+        assert!(j.check(t0 + ms(5500), 1, &mut NoSched).is_empty());
         j.heartbeat(10, 0, t0 + ms(5500));
         // a share asked for after the pause gets no extra time from it
         j.assign(2, 100, t0 + ms(5500));
         // without beats after that, it is lost once the time-out passes again
         let mut t = t0 + ms(5500);
-        while j.check(t, 1).is_empty() {
+        while j.check(t, 1, &mut NoSched).is_empty() {
             t += ms(100);
             assert!(t < t0 + ms(9000));
         }
@@ -697,7 +755,7 @@ mod tests {
         j.heartbeat(10, 0, t0);
         j.assign(1, 100, t0);
         j.chunk(10, 1, 100, t0 + ms(10));
-        assert!(j.check(t0 + ms(10), 1).is_empty());
+        assert!(j.check(t0 + ms(10), 1, &mut NoSched).is_empty());
         // the learner's update takes 3 s, then it asks for the next share (2 s minimum)
         let t1 = t0 + ms(3010);
         j.heartbeat(10, 0, t1);
@@ -708,5 +766,234 @@ mod tests {
             lost[0].reason,
             LossReason::MissedDeadline { version: 2, .. }
         ));
+    }
+
+    /// Made-up scheduling readings: each process's run-queue wait and CPU time are moved
+    /// on by the test.
+    #[derive(Default)]
+    struct FakeSched {
+        procs: HashMap<u32, SchedReading>,
+    }
+
+    impl SchedSource for FakeSched {
+        fn read(&mut self, pid: u32) -> Option<SchedReading> {
+            self.procs.get(&pid).copied()
+        }
+    }
+
+    impl FakeSched {
+        fn with(pids: &[u32]) -> Self {
+            let mut f = Self::default();
+            for &p in pids {
+                f.procs.insert(
+                    p,
+                    SchedReading {
+                        start_ticks: 1000 + u64::from(p),
+                        halted: false,
+                        cpu: Duration::ZERO,
+                        run_wait: Duration::ZERO,
+                    },
+                );
+            }
+            f
+        }
+
+        /// `pid` spent `wait_ms` waiting for a CPU and `cpu_ms` running.
+        fn spend(&mut self, pid: u32, wait_ms: u64, cpu_ms: u64) {
+            let r = self.procs.get_mut(&pid).expect("fake process");
+            r.run_wait += ms(wait_ms);
+            r.cpu += ms(cpu_ms);
+        }
+    }
+
+    /// Checks every 100 ms for `for_ms` from `from`, `pid` sending nothing and spending
+    /// each 100 ms as `wait_ms` waiting for a CPU and `cpu_ms` running. Returns the time of
+    /// the loss, if it was lost.
+    fn silent_along(
+        j: &mut ProgressJudge,
+        f: &mut FakeSched,
+        pid: u32,
+        from: Instant,
+        for_ms: u64,
+        (wait_ms, cpu_ms): (u64, u64),
+    ) -> Option<(Instant, Lost)> {
+        for k in 1..=for_ms / 100 {
+            f.spend(pid, wait_ms, cpu_ms);
+            let t = from + ms(100 * k);
+            if let Some(l) = j.check(t, 1, f).pop() {
+                return Some((t, l));
+            }
+        }
+        None
+    }
+
+    /// One child, pid 10, that has reported at `t0` (its first reading taken then).
+    fn one_actor(f: &mut FakeSched) -> (ProgressJudge, Instant) {
+        let (mut j, t0) = judge();
+        j.child_started(10, 0, t0);
+        j.heartbeat(10, 0, t0);
+        assert!(j.check(t0, 1, f).is_empty());
+        (j, t0)
+    }
+
+    #[test]
+    fn a_starved_actor_is_not_charged_its_wait_for_a_cpu() {
+        let mut f = FakeSched::with(&[10]);
+        let (mut j, t0) = one_actor(&mut f);
+        // silent for 2 s, 1.8 s of it waiting in the run queue: not silent
+        assert!(silent_along(&mut j, &mut f, 10, t0, 2000, (90, 10)).is_none());
+        // 10 s like that: 1 s of its own time, still within the time-out
+        assert!(silent_along(&mut j, &mut f, 10, t0 + ms(2000), 8000, (90, 10)).is_none());
+        assert_eq!(j.live(), 1);
+        // it beats again: its silence starts over
+        let t1 = t0 + ms(10_000);
+        j.heartbeat(10, 0, t1);
+        // then it gets the CPU and stays silent: lost after the time-out of its own time,
+        // and the message says what it waited
+        let (t, l) = silent_along(&mut j, &mut f, 10, t1, 5000, (0, 100)).expect("lost");
+        assert_eq!(t, t1 + ms(2100));
+        assert!(matches!(l.reason, LossReason::Silent { waited, .. } if waited.is_zero()));
+
+        // the wait is credited against wall time only: a reading that claims more wait
+        // than time passed moves the clock on by the time that passed
+        let mut f = FakeSched::with(&[10]);
+        let (mut j, t0) = one_actor(&mut f);
+        let (t, l) = silent_along(&mut j, &mut f, 10, t0, 60_000, (95, 5)).expect("lost");
+        // 5 ms of its own time per 100 ms: 2 s of it after 40 s
+        assert!(t > t0 + ms(40_000) && t <= t0 + ms(40_200), "{:?}", t - t0);
+        let text = l.reason.to_string();
+        assert!(
+            text.contains("silent for 2.0 s, not counting 38.")
+                && text.contains("waiting for a CPU"),
+            "{text}"
+        );
+
+        // a reading of more wait than wall time (threads, clock skew) is capped at the gap
+        let mut f = FakeSched::with(&[10]);
+        let (mut j, t0) = one_actor(&mut f);
+        f.spend(10, 5000, 0);
+        assert!(j.check(t0 + ms(100), 1, &mut f).is_empty());
+        let (t, _) = silent_along(&mut j, &mut f, 10, t0 + ms(100), 5000, (0, 100)).unwrap();
+        assert_eq!(t, t0 + ms(2200), "only 100 ms credited");
+    }
+
+    #[test]
+    fn a_starved_actor_gets_its_wait_on_top_of_its_shares_deadline() {
+        let mut f = FakeSched::with(&[10]);
+        let (mut j, t0) = one_actor(&mut f);
+        // 1000 steps in 0.5 s: 2000 steps/s; then 4000 steps, an allowance of 8 s
+        j.assign(1, 1000, t0);
+        j.chunk(10, 1, 1000, t0 + ms(500));
+        let t1 = t0 + ms(500);
+        assert!(j.check(t1, 1, &mut f).is_empty());
+        j.assign(2, 4000, t1);
+        // it beats along but spends half its time waiting for a CPU: 16 s of wall time
+        let mut lost = None;
+        for k in 1..=200 {
+            let t = t1 + ms(100 * k);
+            f.spend(10, 50, 50);
+            j.heartbeat(10, 0, t);
+            if let Some(l) = j.check(t, 2, &mut f).pop() {
+                lost = Some((t, l));
+                break;
+            }
+        }
+        let (t, l) = lost.expect("lost at its deadline");
+        assert!(t > t1 + ms(15_900) && t <= t1 + ms(16_100), "{:?}", t - t1);
+        match l.reason {
+            LossReason::MissedDeadline { allowed, .. } => {
+                assert!((allowed.as_secs_f64() - 16.0).abs() < 0.11, "{allowed:?}")
+            }
+            r => panic!("{r:?}"),
+        }
+    }
+
+    #[test]
+    fn a_stopped_actor_waits_for_no_cpu_and_is_lost_after_the_time_out() {
+        let mut f = FakeSched::with(&[10, 11]);
+        let (mut j, t0) = judge();
+        j.child_started(10, 0, t0);
+        j.child_started(11, 1, t0);
+        j.heartbeat(10, 0, t0);
+        j.heartbeat(11, 1, t0);
+        assert!(j.check(t0, 1, &mut f).is_empty());
+        // pid 10 is SIGSTOPped: state T, no run-queue wait; pid 11 beats along, starved
+        f.procs.get_mut(&10).unwrap().halted = true;
+        let mut lost = Vec::new();
+        let mut at = None;
+        for k in 1..=40 {
+            let t = t0 + ms(100 * k);
+            f.spend(11, 90, 10);
+            if k % 5 == 0 {
+                j.heartbeat(11, 1, t);
+            }
+            let l = j.check(t, 1, &mut f);
+            if !l.is_empty() && at.is_none() {
+                at = Some(t);
+            }
+            lost.extend(l);
+        }
+        assert_eq!(lost.len(), 1, "{lost:?}");
+        assert_eq!(lost[0].pid, 10);
+        assert_eq!(at, Some(t0 + ms(2100)));
+        // a stopped process that still reports a growing wait (a race with the reading)
+        // is not credited either
+        let mut f = FakeSched::with(&[10]);
+        let (mut j, t0) = one_actor(&mut f);
+        f.procs.get_mut(&10).unwrap().halted = true;
+        let (t, _) = silent_along(&mut j, &mut f, 10, t0, 5000, (100, 0)).expect("lost");
+        assert_eq!(t, t0 + ms(2100));
+    }
+
+    #[test]
+    fn a_spinning_actor_is_given_the_cpu_and_is_lost_after_the_time_out() {
+        // it runs all the time and sends nothing
+        let mut f = FakeSched::with(&[10]);
+        let (mut j, t0) = one_actor(&mut f);
+        let (t, l) = silent_along(&mut j, &mut f, 10, t0, 5000, (0, 100)).expect("lost");
+        assert_eq!(t, t0 + ms(2100));
+        assert_eq!(
+            l.reason.to_string(),
+            "missed its heartbeats (silent for 2.1 s)"
+        );
+        // on a loaded machine it waits half the time: lost after 2 s of the CPU time it
+        // could have had
+        let mut f = FakeSched::with(&[10]);
+        let (mut j, t0) = one_actor(&mut f);
+        let (t, _) = silent_along(&mut j, &mut f, 10, t0, 10_000, (50, 50)).expect("lost");
+        assert!(t > t0 + ms(4000) && t <= t0 + ms(4200), "{:?}", t - t0);
+    }
+
+    #[test]
+    fn an_unreadable_or_reused_process_is_charged_its_wall_time() {
+        // no /proc readings: the plain time-out
+        let mut f = FakeSched::default();
+        let (mut j, t0) = one_actor(&mut f);
+        let mut t = t0;
+        while j.check(t, 1, &mut f).is_empty() {
+            t += ms(100);
+        }
+        assert_eq!(t, t0 + ms(2100));
+        // the pid now belongs to another process (another start time): its wait is not
+        // the actor's
+        let mut f = FakeSched::with(&[10]);
+        let (mut j, t0) = one_actor(&mut f);
+        f.procs.get_mut(&10).unwrap().start_ticks += 1;
+        f.spend(10, 100, 0);
+        assert!(j.check(t0 + ms(100), 1, &mut f).is_empty());
+        let (t, _) = silent_along(&mut j, &mut f, 10, t0 + ms(100), 5000, (0, 100)).unwrap();
+        assert_eq!(t, t0 + ms(2100));
+    }
+
+    #[test]
+    fn the_learners_own_pause_is_not_credited_again_as_the_actors_wait() {
+        let mut f = FakeSched::with(&[10]);
+        let (mut j, t0) = one_actor(&mut f);
+        // the learner and the actor were both descheduled for 1.5 s: the pause moves the
+        // actor's clock on once
+        f.spend(10, 1500, 0);
+        assert!(j.check(t0 + ms(1500), 1, &mut f).is_empty());
+        let (t, _) = silent_along(&mut j, &mut f, 10, t0 + ms(1500), 5000, (0, 100)).unwrap();
+        assert_eq!(t, t0 + ms(3600));
     }
 }
