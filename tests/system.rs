@@ -66,6 +66,73 @@ fn two_envs_per_actor_give_segmented_chunks_the_learner_takes_on_policy() {
     assert_logp_gap_below(&run, 1e-12);
 }
 
+/// The cells of every metrics.csv row of `run` but its times, by column name.
+fn rows_without_times(run: &std::path::Path) -> Vec<Vec<(String, String)>> {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let names: Vec<String> = text
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .map(String::from)
+        .collect();
+    let times = ["wall_time_s", "steps_per_sec", "collect_s", "update_s"];
+    metrics_rows(run)
+        .into_iter()
+        .map(|r| {
+            names
+                .iter()
+                .cloned()
+                .zip(r)
+                .filter(|(n, _)| !times.contains(&n.as_str()))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn two_runs_of_one_seed_with_two_actors_are_identical() {
+    // the two actors' chunks arrive in any order; the batch is put in actor order
+    let (dir, cfg, _) = fresh_run("same-seed", 400);
+    let runs: Vec<_> = ["a", "b"].iter().map(|k| dir.join(k)).collect();
+    for run in &runs {
+        let mut p = Proc::learner(&[
+            "train",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--actors",
+            "2",
+            "--iterations",
+            "15",
+            "--seed",
+            "5",
+            "--threads",
+            "1",
+            "--run-dir",
+            run.to_str().unwrap(),
+        ]);
+        assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+        assert!(!p.stderr_text().contains("no longer reproducible"));
+    }
+    let (a, b) = (rows_without_times(&runs[0]), rows_without_times(&runs[1]));
+    assert_eq!(a.len(), 15);
+    for col in ["mean_return", "kl", "entropy", "value_loss"] {
+        let of = |rows: &[Vec<(String, String)>]| -> Vec<String> {
+            rows.iter()
+                .map(|r| r.iter().find(|(n, _)| n == col).unwrap().1.clone())
+                .collect()
+        };
+        assert_eq!(of(&a), of(&b), "{col}");
+    }
+    // and every other column but the times, the reproducible flag 1 throughout
+    assert_eq!(a, b);
+    assert!(
+        a.iter()
+            .all(|r| r.contains(&("reproducible".into(), "1".into()))),
+        "{a:?}"
+    );
+}
+
 #[test]
 fn kill_9_of_an_actor_never_stops_the_run() {
     let (_dir, cfg, run) = fresh_run("kill-actor", 400);
@@ -80,6 +147,11 @@ fn kill_9_of_an_actor_never_stops_the_run() {
     assert!(s["actor_restarts"].as_u64().unwrap() >= 1, "{s}");
     let err = p.stderr_text();
     assert!(err.contains(&format!("(pid {victim}) died")), "{err}");
+    // a replaced actor ends the run's reproducibility: said once, and in metrics.csv
+    assert_eq!(err.matches("no longer reproducible").count(), 1, "{err}");
+    let repro = column(&run, "reproducible");
+    assert_eq!(metrics_rows(&run)[0][repro], "1");
+    assert_eq!(metrics_rows(&run).last().unwrap()[repro], "0");
     // a replacement appeared: three actors were started in all
     assert!(p.actor_pids().len() >= 3, "{:?}", p.actor_pids());
     assert_eq!(metrics_rows(&run).len(), iterations);

@@ -62,6 +62,12 @@ pub struct Row {
     pub chunks_lost: u64,
     /// Heartbeats that never reached the learner in this iteration (same test).
     pub heartbeats_lost: u64,
+    /// 1 while the run (since its start, or the checkpoint it resumed from) had no actor
+    /// lost, replaced or started by hand and no share asked again: the same seed, actor
+    /// count and thread count give the same row (its times aside). 0 from the iteration
+    /// where that stopped holding on; 0 in files written before the column existed.
+    #[serde(serialize_with = "flag", deserialize_with = "read_flag")]
+    pub reproducible: bool,
 }
 
 fn shortest<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -145,7 +151,7 @@ mod tests {
              step_accepted,value_loss,entropy,explained_variance,batch_steps,chunks,\
              stale_chunks_dropped,malformed_chunks_dropped,actor_restarts,actors_lost,\
              logp_gap,collect_s,update_s,actors_killed,shares_reassigned,chunks_lost,\
-             heartbeats_lost"
+             heartbeats_lost,reproducible"
         );
         let row = Row {
             iteration: 3,
@@ -176,12 +182,13 @@ mod tests {
             shares_reassigned: 4,
             chunks_lost: 5,
             heartbeats_lost: 6,
+            reproducible: true,
         };
         assert_eq!(
             row.cells().join(","),
             "3,2400,11.235,224.0,2,121.36640791927339,,1,0.0035764644089754986,\
              0.000000000000001,1,1,10,-2.5,NaN,800,1,0,0,0,0,\
-             0.00000000000001709743457922741,1.2346,0.0200,0,4,5,6"
+             0.00000000000001709743457922741,1.2346,0.0200,0,4,5,6,1"
         );
     }
 

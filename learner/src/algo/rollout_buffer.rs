@@ -1,6 +1,8 @@
 //! Storage of one iteration's on-policy batch: chunks of the current version are copied
-//! out of shared memory as they arrive (so their samples go back to the actors at once)
-//! and turned into a normalized [`Batch`] for the update.
+//! out of shared memory as they arrive (so their samples go back to the actors at once),
+//! put in a fixed order once the batch is complete ([`RolloutBuffer::arrange`]: by actor
+//! id, each actor's chunks in the order it sent them), whatever order they arrived in, and
+//! turned into a normalized [`Batch`] for the update.
 
 use crate::algo::batch::Batch;
 use common::config::NormUpdate;
@@ -21,8 +23,31 @@ pub(crate) struct RolloutBuffer {
     truncated: Vec<bool>,
     chunk_end: Vec<bool>,
     pub chunks: usize,
-    /// The episodes that finished in the stored chunks, in arrival order.
+    /// The episodes that finished in the stored chunks, in the order of the chunks.
     pub episodes: Vec<EpisodeRecord>,
+    /// Each stored chunk, in the order it was pushed: its actor and where its steps and
+    /// episodes are.
+    spans: Vec<Span>,
+}
+
+/// Where one chunk's rows are in a [`RolloutBuffer`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Span {
+    actor: u32,
+    first_step: usize,
+    steps: usize,
+    first_episode: usize,
+    episodes: usize,
+}
+
+/// `v` (rows of `width` values) with its rows in the order of `spans`, given as
+/// `(first row, rows)`.
+fn reordered<T: Copy>(v: &[T], width: usize, spans: &[(usize, usize)]) -> Vec<T> {
+    let mut out = Vec::with_capacity(v.len());
+    for &(first, n) in spans {
+        out.extend_from_slice(&v[first * width..(first + n) * width]);
+    }
+    out
 }
 
 impl RolloutBuffer {
@@ -40,6 +65,7 @@ impl RolloutBuffer {
             chunk_end: Vec::new(),
             chunks: 0,
             episodes: Vec::new(),
+            spans: Vec::new(),
         }
     }
 
@@ -60,12 +86,25 @@ impl RolloutBuffer {
         self.chunk_end.clear();
         self.chunks = 0;
         self.episodes.clear();
+        self.spans.clear();
     }
 
-    /// Append a validated chunk. The last step of each of its segments (one environment's
-    /// steps; the chunk's last step among them) is a chunk end: GAE bootstraps there and the
-    /// per-step normalizer replay restarts, as for separate chunks.
+    /// Append a validated chunk (of actor 0: see [`RolloutBuffer::push_from`]).
     pub(crate) fn push(&mut self, c: &ChunkView<'_>) {
+        self.push_from(0, c);
+    }
+
+    /// Append a validated chunk of actor `actor`. The last step of each of its segments
+    /// (one environment's steps; the chunk's last step among them) is a chunk end: GAE
+    /// bootstraps there and the per-step normalizer replay restarts, as for separate chunks.
+    pub(crate) fn push_from(&mut self, actor: u32, c: &ChunkView<'_>) {
+        self.spans.push(Span {
+            actor,
+            first_step: self.len(),
+            steps: c.rewards.len(),
+            first_episode: self.episodes.len(),
+            episodes: 0,
+        });
         self.obs.extend_from_slice(c.obs);
         self.next_obs.extend_from_slice(c.next_obs);
         self.actions.extend_from_slice(c.actions);
@@ -78,6 +117,44 @@ impl RolloutBuffer {
             .extend(c.segment_end.iter().map(|&x| x == 1.0));
         self.chunks += 1;
         self.episodes.extend(c.episodes());
+        let last = self.spans.last_mut().expect("just pushed");
+        last.episodes = self.episodes.len() - last.first_episode;
+    }
+
+    /// Puts the chunks in a fixed order, whatever order they arrived in: by actor id, each
+    /// actor's chunks in the order they were pushed (the order it sent them in), each
+    /// chunk's segments as they are. The batch, the normalizer statistics taken from it
+    /// and the episodes of the training curve then depend on what the actors sent, not on
+    /// when it arrived. Chunks already in that order (one actor) are left as they are.
+    pub(crate) fn arrange(&mut self) {
+        if self.spans.is_sorted_by_key(|s| s.actor) {
+            return;
+        }
+        // a stable sort: each actor's chunks keep their order
+        self.spans.sort_by_key(|s| s.actor);
+        let steps: Vec<(usize, usize)> =
+            self.spans.iter().map(|s| (s.first_step, s.steps)).collect();
+        let eps: Vec<(usize, usize)> = self
+            .spans
+            .iter()
+            .map(|s| (s.first_episode, s.episodes))
+            .collect();
+        let (d, a) = (self.obs_dim, self.act_dim);
+        self.obs = reordered(&self.obs, d, &steps);
+        self.next_obs = reordered(&self.next_obs, d, &steps);
+        self.actions = reordered(&self.actions, a, &steps);
+        self.logp = reordered(&self.logp, 1, &steps);
+        self.rewards = reordered(&self.rewards, 1, &steps);
+        self.terminated = reordered(&self.terminated, 1, &steps);
+        self.truncated = reordered(&self.truncated, 1, &steps);
+        self.chunk_end = reordered(&self.chunk_end, 1, &steps);
+        self.episodes = reordered(&self.episodes, 1, &eps);
+        let (mut step, mut ep) = (0, 0);
+        for s in &mut self.spans {
+            (s.first_step, s.first_episode) = (step, ep);
+            step += s.steps;
+            ep += s.episodes;
+        }
     }
 
     /// Raw observations, row-major (for the normalizer update).
@@ -268,6 +345,58 @@ mod tests {
         joined.push(&view);
         joined.chunk_end = (0..13).map(|t| t == 12).collect();
         assert_ne!(gae_of(&joined, &shipped).0, adv1);
+    }
+
+    #[test]
+    fn the_batch_is_in_actor_order_whatever_the_arrival_order() {
+        let (d, a) = (3, 2);
+        let layout = |steps| ChunkLayout {
+            steps,
+            obs_dim: d,
+            act_dim: a,
+        };
+        // actor 0 sent two chunks (a top-up), actor 1 and actor 2 one each
+        let chunks = [
+            (0u32, layout(9), env_chunk(&layout(9), 1)),
+            (1, layout(12), env_chunk(&layout(12), 2)),
+            (0, layout(5), env_chunk(&layout(5), 3)),
+            (2, layout(8), env_chunk(&layout(8), 4)),
+        ];
+        let fill = |order: &[usize]| {
+            let mut b = RolloutBuffer::new(d, a);
+            for &k in order {
+                let (actor, l, body) = &chunks[k];
+                b.push_from(*actor, &l.view(body));
+            }
+            b.arrange();
+            b
+        };
+        let want = fill(&[0, 2, 1, 3]);
+        let mut shipped = RunningNorm::new(d, 5.0);
+        shipped.update(&[0.5, -0.2, 0.1, -0.5, 0.4, 0.3]);
+        // every arrival order that keeps each actor's own order gives the same batch
+        for order in [[1, 0, 3, 2], [3, 1, 0, 2], [0, 1, 2, 3], [3, 0, 2, 1]] {
+            let got = fill(&order);
+            assert_eq!(got.raw_obs(), want.raw_obs(), "{order:?}");
+            assert_eq!(got.episodes, want.episodes, "{order:?}");
+            assert_eq!(got.chunk_end, want.chunk_end, "{order:?}");
+            assert_eq!(got.spans, want.spans, "{order:?}");
+            let (ga, go) = gae_of(&got, &shipped);
+            let (wa, wo) = gae_of(&want, &shipped);
+            assert_eq!((ga, go), (wa, wo), "{order:?}");
+        }
+        // the fixed order is actor 0's chunks as it sent them, then actor 1's, then 2's
+        let obs_of = |k: usize| chunks[k].1.view(&chunks[k].2).obs.to_vec();
+        let expect: Vec<f64> = [0, 2, 1, 3].iter().flat_map(|&k| obs_of(k)).collect();
+        assert_eq!(want.raw_obs(), expect.as_slice());
+        // one actor's chunks are already in order: arranged, nothing moves
+        let mut one = RolloutBuffer::new(d, a);
+        for (_, l, body) in &chunks {
+            one.push(&l.view(body));
+        }
+        let before = one.raw_obs().to_vec();
+        one.arrange();
+        assert_eq!(one.raw_obs(), before.as_slice());
     }
 
     #[test]

@@ -38,6 +38,8 @@ pub(crate) struct Tended {
     pub actors_lost: u64,
     /// Lost children that were killed and replaced (part of `actors_lost`).
     pub actors_killed: u64,
+    /// Actors started by hand that joined or came back.
+    pub actors_joined: u64,
 }
 
 impl Tended {
@@ -166,14 +168,20 @@ impl Crew {
         ports
             .drain_heartbeats(|hb| match judge.heartbeat(hb.pid, hb.actor_id, now) {
                 Beat::Known => sup.mark_up(hb.pid),
-                Beat::Joined => eprintln!(
-                    "learner: actor {} (pid {}, started by hand) joined",
-                    hb.actor_id, hb.pid
-                ),
-                Beat::Back => eprintln!(
-                    "learner: actor {} (pid {}, started by hand) is back; its chunks of the versions before its loss stay void",
-                    hb.actor_id, hb.pid
-                ),
+                Beat::Joined => {
+                    counted.actors_joined += 1;
+                    eprintln!(
+                        "learner: actor {} (pid {}, started by hand) joined",
+                        hb.actor_id, hb.pid
+                    )
+                }
+                Beat::Back => {
+                    counted.actors_joined += 1;
+                    eprintln!(
+                        "learner: actor {} (pid {}, started by hand) is back; its chunks of the versions before its loss stay void",
+                        hb.actor_id, hb.pid
+                    )
+                }
                 Beat::Ignored => {}
             })
             .map_err(|e| e.to_string())?;

@@ -287,18 +287,20 @@ impl ProgressJudge {
     ) -> Vec<(u32, usize)> {
         // actors still starting only when none has reported: a share waits for its actor
         let any_reported = self.actors.values().any(|a| a.beats > 0);
-        let mut order: Vec<(u64, u32)> = self
+        // ties (actors that never had a turn) by actor id, not by process id, so the same
+        // actor gets the same share in every run of a seed
+        let mut order: Vec<(u64, u32, u32)> = self
             .actors
             .iter()
             .filter(|(_, a)| a.beats > 0 || !any_reported)
-            .map(|(&pid, a)| (a.last_turn, pid))
+            .map(|(&pid, a)| (a.last_turn, a.id, pid))
             .collect();
         order.sort_unstable();
         let shares = split_shares(need, order.len(), min_share);
         let plan: Vec<(u32, usize)> = order
             .iter()
             .zip(&shares)
-            .map(|(&(_, pid), &steps)| (pid, steps))
+            .map(|(&(_, _, pid), &steps)| (pid, steps))
             .collect();
         self.assign_shares(version, &plan, now);
         plan
@@ -995,5 +997,13 @@ mod tests {
         assert!(j.check(t0 + ms(1500), 1, &mut f).is_empty());
         let (t, _) = silent_along(&mut j, &mut f, 10, t0 + ms(1500), 5000, (0, 100)).unwrap();
         assert_eq!(t, t0 + ms(3600));
+    }
+
+    #[test]
+    fn ties_for_a_turn_go_by_actor_id_not_process_id() {
+        let (mut j, t0) = judge();
+        j.child_started(30, 0, t0);
+        j.child_started(20, 1, t0);
+        assert_eq!(j.plan_shares(1, 201, 100, t0), vec![(30, 101), (20, 100)]);
     }
 }

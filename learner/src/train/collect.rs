@@ -1,7 +1,9 @@
 //! The "collect" step of the loop (Algorithm 1, line 4): publish the current parameters,
 //! gather one batch of the current policy version from the actors into the rollout
 //! buffer, ask again for the share of a lost actor or of a batch that stopped growing, and
-//! drop stale and malformed chunks.
+//! drop stale and malformed chunks. The batch is put in actor order at the end
+//! ([`RolloutBuffer::arrange`]), so the same seed gives the same batches as long as every
+//! share came from the actor first asked (see `Progress::not_reproducible`).
 
 use crate::algo::LearnerState;
 use crate::algo::rollout_buffer::RolloutBuffer;
@@ -119,6 +121,13 @@ impl Collector<'_> {
             if (lost_actor || stalled) && need > 0 {
                 if lost_actor {
                     self.progress.shares_reassigned += 1;
+                } else {
+                    self.progress.not_reproducible(|| {
+                        format!(
+                            "the batch stopped growing for {} s and its missing {need} steps were asked again",
+                            STALL_TOP_UP.as_secs()
+                        )
+                    });
                 }
                 eprintln!(
                     "learner: asking the actors for the missing {need} steps (version {})",
@@ -154,7 +163,7 @@ impl Collector<'_> {
             };
             match chunk.validate(&expect) {
                 Ok(view) => {
-                    self.buffer.push(&view);
+                    self.buffer.push_from(chunk.header().actor_id, &view);
                     self.crew.delivered(pid, got, view.layout.steps);
                     last_progress = Instant::now();
                 }
@@ -170,6 +179,7 @@ impl Collector<'_> {
             }
         }
         self.crew.note_losses(self.ports);
+        self.buffer.arrange();
         Ok(Collected::Batch)
     }
 }

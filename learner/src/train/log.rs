@@ -69,6 +69,7 @@ pub(crate) fn metrics_row(
         // filled in by the loop from the crew's count
         chunks_lost: 0,
         heartbeats_lost: 0,
+        reproducible: progress.reproducible(),
     }
 }
 
@@ -135,6 +136,11 @@ mod tests {
             (5, 4000, 12.5)
         );
         assert_eq!(row.mean_return, None, "no episode finished yet");
+        assert!(row.reproducible);
+        let mut p = progress.clone();
+        p.not_reproducible(|| "an actor was lost".into());
+        p.not_reproducible(|| unreachable!("said once"));
+        assert!(!metrics_row(&p, &RolloutBuffer::new(3, 2), &stats(), &t).reproducible);
         assert_eq!((row.kl, row.surrogate_improvement), (0.0071, 0.25));
         assert_eq!((row.line_search_steps, row.step_accepted), (2, true));
         assert_eq!(

@@ -1,6 +1,7 @@
 //! The counters of a training run ([`Progress`]): iterations, environment steps, policy
 //! versions, what happened to the actors and the chunks, and the window of recent
-//! episodes. They survive a resume inside the checkpoint.
+//! episodes. They survive a resume inside the checkpoint; whether the run is still
+//! reproducible from its seed does not (a resumed run is reproducible from its checkpoint).
 
 use crate::algo::rollout_buffer::RolloutBuffer;
 use crate::supervise::crew::Tended;
@@ -26,6 +27,11 @@ pub struct Progress {
     pub malformed_chunks_dropped: u64,
     /// The most recent finished episodes.
     pub recent_episodes: EpisodeWindow,
+    /// Why this run (since its start or the checkpoint it resumed from) is no longer
+    /// reproducible from its seed, if it is not: an actor was lost or replaced, one
+    /// started by hand joined, or a share was asked again. Not stored in checkpoints.
+    #[serde(skip)]
+    pub irreproducible: Option<String>,
 }
 
 impl Progress {
@@ -37,11 +43,39 @@ impl Progress {
         }
     }
 
-    /// Count what a round of supervision of the actors saw.
+    /// Count what a round of supervision of the actors saw. A lost, replaced or joining
+    /// actor makes the run irreproducible ([`Progress::not_reproducible`]).
     pub(crate) fn count_supervision(&mut self, t: &Tended) {
         self.actor_restarts += t.actor_restarts;
         self.actors_lost += t.actors_lost;
         self.actors_killed += t.actors_killed;
+        if t.actors_lost > 0 {
+            self.not_reproducible(|| "an actor was lost and its share asked of the others".into());
+        } else if t.actor_restarts > 0 {
+            self.not_reproducible(|| "an actor died and was replaced".into());
+        } else if t.actors_joined > 0 {
+            self.not_reproducible(|| "an actor started by hand joined".into());
+        }
+    }
+
+    /// True while the batches so far depend only on the seed (or the checkpoint resumed
+    /// from), the actor count and the thread count.
+    pub(crate) fn reproducible(&self) -> bool {
+        self.irreproducible.is_none()
+    }
+
+    /// The run is no longer reproducible, because of `why`: logged once, and every
+    /// metrics.csv row from this iteration on says `reproducible` 0.
+    pub(crate) fn not_reproducible(&mut self, why: impl FnOnce() -> String) {
+        if self.irreproducible.is_some() {
+            return;
+        }
+        let why = why();
+        eprintln!(
+            "learner: from iteration {} this run is no longer reproducible from its seed: {why} (metrics.csv: reproducible = 0)",
+            self.iteration + 1
+        );
+        self.irreproducible = Some(why);
     }
 
     /// One more iteration done on `batch`: its steps counted, its finished episodes added
@@ -73,5 +107,35 @@ mod tests {
             (p.iteration, p.env_steps, p.recent_episodes.len()),
             (2, 60, 2)
         );
+    }
+
+    #[test]
+    fn a_lost_replaced_or_joining_actor_ends_reproducibility_and_a_checkpoint_does_not_keep_it() {
+        for t in [
+            Tended {
+                actors_lost: 1,
+                ..Default::default()
+            },
+            Tended {
+                actor_restarts: 1,
+                ..Default::default()
+            },
+            Tended {
+                actors_joined: 1,
+                ..Default::default()
+            },
+        ] {
+            let mut p = Progress::default();
+            p.count_supervision(&Tended::default());
+            assert!(p.reproducible());
+            p.count_supervision(&t);
+            assert!(!p.reproducible(), "{t:?}");
+            // not stored: a run resumed from a checkpoint is reproducible from it
+            let bytes = bincode::serde::encode_to_vec(&p, bincode::config::standard()).unwrap();
+            let (back, _): (Progress, _) =
+                bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
+            assert!(back.reproducible());
+            assert_eq!(back.actors_lost, p.actors_lost);
+        }
     }
 }
