@@ -1,4 +1,5 @@
 //! System tests of faults that are not crashes: a hung (SIGSTOPped) child actor, a
+//! starved one (niced beside busy loops) that is not hung, a
 //! hand-started actor that is stopped and wakes up late, a second learner on a live run
 //! directory, kill -9 of the learner and the lock, and crafted checkpoints that pass
 //! their checksum but carry a bad config or wrong lengths.
@@ -65,12 +66,86 @@ fn a_stopped_child_actor_is_killed_and_replaced_and_the_run_finishes() {
         "{err}"
     );
     assert!(err.contains(&format!("(pid {victim}) is gone")), "{err}");
+    // a lost actor ends the run's reproducibility
+    assert!(err.contains("no longer reproducible"), "{err}");
+    assert_eq!(
+        metrics_rows(&run).last().unwrap()[column(&run, "reproducible")],
+        "0"
+    );
     // the stopped process is gone, and every other actor of the run exited too
     assert!(!alive(victim), "the stopped actor {victim} is still there");
     for pid in p.actor_pids() {
         assert!(!alive(pid), "actor {pid} still running");
     }
     assert!(p.actor_pids().len() >= 3, "a replacement was started");
+    assert_on_policy(&run);
+}
+
+/// Busy loops at the test's own priority, one per core, stopped when dropped.
+struct BusyLoops(Vec<std::process::Child>);
+
+impl BusyLoops {
+    fn start() -> Self {
+        let n = std::thread::available_parallelism().map_or(2, |n| n.get());
+        Self(
+            (0..n)
+                .map(|_| {
+                    std::process::Command::new("sh")
+                        .args(["-c", "while :; do :; done"])
+                        .spawn()
+                        .expect("sh")
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for BusyLoops {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+#[test]
+fn a_starved_actor_is_not_killed_and_a_stopped_one_still_is() {
+    let (_dir, cfg, run) = fresh_run("starved", 400);
+    let mut p = train(&cfg, &run, 2, 100_000);
+    p.until(T, || metrics_rows(&run).len() >= 3);
+    let pids = p.actor_pids();
+    let (starved, stopped) = (pids[0], pids[1]);
+    // both actors at nice 19 beside a busy loop per core: they wait for a CPU
+    let st = std::process::Command::new("renice")
+        .args(["-n", "19", "-p", &starved.to_string(), &stopped.to_string()])
+        .stdout(std::process::Stdio::null())
+        .status()
+        .expect("renice");
+    assert!(st.success());
+    let busy = BusyLoops::start();
+    signal(stopped, Signal::SIGSTOP);
+    let err = stderr_of(&p);
+    let lost = |pid: u32| format!("(pid {pid}, child) missed its");
+    // the stopped one waits for no CPU: lost after the 2 s time-out (and the time the
+    // stop took to land on a starved process)
+    let t0 = Instant::now();
+    p.until(Duration::from_secs(15), || err().contains(&lost(stopped)));
+    eprintln!("stopped actor lost after {:?}", t0.elapsed());
+    // the starved one goes on, slowly, and is never judged lost
+    std::thread::sleep(Duration::from_secs(15));
+    drop(busy);
+    let text = err();
+    assert!(!text.contains(&lost(starved)), "{text}");
+    assert!(alive(starved), "the starved actor was killed:\n{text}");
+    signal(p.child.id(), Signal::SIGTERM);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let s = p.summary();
+    assert_eq!(
+        (s["actors_lost"].as_u64(), s["actors_killed"].as_u64()),
+        (Some(1), Some(1)),
+        "{s}"
+    );
     assert_on_policy(&run);
 }
 

@@ -166,6 +166,9 @@ struct Tracked {
     last_turn: u64,
     /// Its process's scheduling at the last check, if it could be read.
     sched: Option<SchedReading>,
+    /// Wait inferred while it was runnable and given no CPU, and credited, that the kernel
+    /// has not yet added to its total (it adds a wait when the wait ends).
+    ahead: Duration,
     /// Time spent waiting for a CPU since its last heartbeat, not charged to it.
     waited: Duration,
 }
@@ -181,6 +184,7 @@ impl Tracked {
             share: None,
             last_turn: 0,
             sched: None,
+            ahead: Duration::ZERO,
             waited: Duration::ZERO,
         }
     }
@@ -387,8 +391,11 @@ impl ProgressJudge {
     /// the learner stopped or descheduled): it is not charged to the actors, whose clocks
     /// are moved on by it. Otherwise the run-queue wait of an actor's process since the
     /// previous call (at most the gap) is not charged to it: its silence and its share's
-    /// deadline are moved on by that wait. An actor whose process cannot be read, is
-    /// stopped, or is another process under the same pid, is charged the whole gap.
+    /// deadline are moved on by that wait. That is the wait the kernel reports, and for a
+    /// process runnable at both calls, the part of the gap it was given no CPU in (a wait
+    /// still going on, which the kernel reports only once it ends; not credited twice). An
+    /// actor whose process cannot be read, is stopped, or is another process under the same
+    /// pid, is charged the whole gap.
     pub(crate) fn check(
         &mut self,
         now: Instant,
@@ -420,9 +427,21 @@ impl ProgressJudge {
             let reading = sched.read(pid);
             let waited = match (a.sched, reading) {
                 (Some(old), Some(new)) if old.start_ticks == new.start_ticks && !new.halted => {
-                    new.run_wait.saturating_sub(old.run_wait).min(window)
+                    let reported = new.run_wait.saturating_sub(old.run_wait);
+                    let cpu = new.cpu.saturating_sub(old.cpu);
+                    let ongoing = if old.runnable && new.runnable {
+                        window.saturating_sub(cpu + reported)
+                    } else {
+                        Duration::ZERO
+                    };
+                    let fresh = reported.saturating_sub(a.ahead);
+                    a.ahead = a.ahead.saturating_sub(reported) + ongoing;
+                    (ongoing + fresh).min(window)
                 }
-                _ => Duration::ZERO,
+                _ => {
+                    a.ahead = Duration::ZERO;
+                    Duration::ZERO
+                }
             };
             a.sched = reading;
             if waited > Duration::ZERO {
@@ -792,6 +811,7 @@ mod tests {
                     SchedReading {
                         start_ticks: 1000 + u64::from(p),
                         halted: false,
+                        runnable: false,
                         cpu: Duration::ZERO,
                         run_wait: Duration::ZERO,
                     },
@@ -880,6 +900,34 @@ mod tests {
     }
 
     #[test]
+    fn a_wait_still_going_on_is_credited_once() {
+        // runnable at every reading and given no CPU: waiting for one, though the kernel
+        // reports the wait only when it ends
+        let mut f = FakeSched::with(&[10]);
+        f.procs.get_mut(&10).unwrap().runnable = true;
+        let (mut j, t0) = one_actor(&mut f);
+        assert!(silent_along(&mut j, &mut f, 10, t0, 3000, (0, 0)).is_none());
+        // it gets a CPU at last: the kernel reports the 3 s (and 50 ms more) at once, it runs
+        // 10 ms and goes to sleep; only the 50 ms are new
+        f.spend(10, 3050, 10);
+        f.procs.get_mut(&10).unwrap().runnable = false;
+        assert!(j.check(t0 + ms(3100), 1, &mut f).is_empty());
+        // silent from here, sleeping: 2 s after the 3.05 s credited
+        let (t, l) = silent_along(&mut j, &mut f, 10, t0 + ms(3100), 5000, (0, 0)).unwrap();
+        assert_eq!(t, t0 + ms(5100));
+        assert!(
+            matches!(l.reason, LossReason::Silent { waited, .. } if waited == ms(3050)),
+            "{l:?}"
+        );
+        // running, not waiting: runnable at every reading and given the CPU is no credit
+        let mut f = FakeSched::with(&[10]);
+        f.procs.get_mut(&10).unwrap().runnable = true;
+        let (mut j, t0) = one_actor(&mut f);
+        let (t, _) = silent_along(&mut j, &mut f, 10, t0, 5000, (0, 100)).unwrap();
+        assert_eq!(t, t0 + ms(2100));
+    }
+
+    #[test]
     fn a_starved_actor_gets_its_wait_on_top_of_its_shares_deadline() {
         let mut f = FakeSched::with(&[10]);
         let (mut j, t0) = one_actor(&mut f);
@@ -921,6 +969,7 @@ mod tests {
         assert!(j.check(t0, 1, &mut f).is_empty());
         // pid 10 is SIGSTOPped: state T, no run-queue wait; pid 11 beats along, starved
         f.procs.get_mut(&10).unwrap().halted = true;
+        f.procs.get_mut(&11).unwrap().runnable = true;
         let mut lost = Vec::new();
         let mut at = None;
         for k in 1..=40 {
@@ -951,6 +1000,7 @@ mod tests {
     fn a_spinning_actor_is_given_the_cpu_and_is_lost_after_the_time_out() {
         // it runs all the time and sends nothing
         let mut f = FakeSched::with(&[10]);
+        f.procs.get_mut(&10).unwrap().runnable = true;
         let (mut j, t0) = one_actor(&mut f);
         let (t, l) = silent_along(&mut j, &mut f, 10, t0, 5000, (0, 100)).expect("lost");
         assert_eq!(t, t0 + ms(2100));

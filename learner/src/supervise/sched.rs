@@ -1,7 +1,9 @@
 //! What the kernel says about an actor process's scheduling, for the judge
 //! ([`crate::supervise::judge`]): how long its main thread (the one that collects and sends
 //! heartbeats) has waited in a run queue for a CPU, the CPU time it was given, whether it is
-//! stopped, and when it started. An actor that is runnable but waiting for a CPU (a loaded
+//! runnable or stopped, and when it started. The kernel adds a wait to the total only when
+//! it ends (the thread gets a CPU), so a wait still going on shows as a thread runnable at
+//! two readings that was given little CPU time between them. An actor that is runnable but waiting for a CPU (a loaded
 //! machine, a niced actor beside busy jobs) is starved, not hung: the judge does not charge
 //! it that wait. [`ProcSched`] reads `/proc/<pid>/stat` and `/proc/<pid>/schedstat` (any
 //! process of the same user, children and actors started by hand alike); where those cannot
@@ -18,6 +20,8 @@ pub(crate) struct SchedReading {
     pub start_ticks: u64,
     /// Stopped or traced (state T or t), or dead (Z, X): it cannot progress by itself.
     pub halted: bool,
+    /// Running or waiting for a CPU (state R).
+    pub runnable: bool,
     /// CPU time its main thread was given.
     pub cpu: Duration,
     /// Time its main thread spent runnable, waiting in a run queue for a CPU.
@@ -61,28 +65,28 @@ impl ProcSched {
 
 impl SchedSource for ProcSched {
     fn read(&mut self, pid: u32) -> Option<SchedReading> {
-        let (start_ticks, halted) = parse_stat(self.read_file(&format!("/proc/{pid}/stat"))?)?;
+        let (start_ticks, state) = parse_stat(self.read_file(&format!("/proc/{pid}/stat"))?)?;
         let (cpu, run_wait) = parse_schedstat(self.read_file(&format!("/proc/{pid}/schedstat"))?)?;
         Some(SchedReading {
             start_ticks,
-            halted,
+            halted: matches!(state, 'T' | 't' | 'Z' | 'X' | 'x'),
+            runnable: state == 'R',
             cpu,
             run_wait,
         })
     }
 }
 
-/// (start time in ticks, halted) from the text of `/proc/<pid>/stat`: `pid (comm) state
-/// ppid …`, the start time the 22nd field. The command name may hold spaces and
+/// (start time in ticks, state letter) from the text of `/proc/<pid>/stat`: `pid (comm)
+/// state ppid …`, the start time the 22nd field. The command name may hold spaces and
 /// parentheses, so the fields are counted from its last `)`.
-fn parse_stat(text: &str) -> Option<(u64, bool)> {
+fn parse_stat(text: &str) -> Option<(u64, char)> {
     let rest = &text[text.rfind(')')? + 1..];
     let mut fields = rest.split_ascii_whitespace();
-    let state = fields.next()?;
+    let state = fields.next()?.chars().next()?;
     // fields 4..=21 come between the state (3) and the start time (22)
     let start_ticks = fields.nth(18)?.parse().ok()?;
-    let halted = matches!(state, "T" | "t" | "Z" | "X" | "x");
-    Some((start_ticks, halted))
+    Some((start_ticks, state))
 }
 
 /// (CPU time, run-queue wait) from the text of `/proc/<pid>/schedstat`: `cpu_ns wait_ns
@@ -101,9 +105,9 @@ mod tests {
     #[test]
     fn stat_and_schedstat_texts_parse() {
         let stat = "4242 (act or) (x)) S 1 4242 4242 0 -1 4194560 1 0 0 0 5 3 0 0 39 19 1 0 123456 1000 10 18446744073709551615";
-        assert_eq!(parse_stat(stat), Some((123456, false)));
+        assert_eq!(parse_stat(stat), Some((123456, 'S')));
         let stopped = stat.replace(") S 1", ") T 1");
-        assert_eq!(parse_stat(&stopped), Some((123456, true)));
+        assert_eq!(parse_stat(&stopped), Some((123456, 'T')));
         assert_eq!(parse_stat("4242 (actor) S 1 2"), None);
         assert_eq!(
             parse_schedstat("1500000000 250000000 77\n"),

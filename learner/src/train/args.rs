@@ -33,7 +33,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 1.0)]
     pub progress_every: f64,
     /// Seconds of silence (no heartbeat) after which an actor is lost; also the smallest
-    /// deadline for its share of a batch (see `supervise::judge`).
+    /// deadline for its share of a batch (see `supervise::judge`). Time the actor waited
+    /// for a CPU is not counted.
     #[arg(long, default_value_t = HEARTBEAT_TIMEOUT.as_secs_f64())]
     pub actor_timeout: f64,
     /// Smallest share of a batch asked of one actor: with more actors than
