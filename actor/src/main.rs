@@ -40,7 +40,13 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    let result = match Cli::parse().cmd {
+    let cmd = Cli::parse().cmd;
+    common::log::init(match &cmd {
+        Cmd::Run(args) => args.log_name(),
+        Cmd::Synth(args) => args.log_name(),
+        _ => "actor".to_string(),
+    });
+    let result = match cmd {
         Cmd::Prior(args) => eval::prior::run(&args),
         Cmd::Run(args) => rollout::worker::run(&args),
         Cmd::Synth(args) => rollout::synthetic::run(&args),
@@ -51,7 +57,8 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("actor: error: {e}");
+            // the command's result, not a diagnostic: printed whatever RUST_LOG says
+            eprintln!("actor: error: {e:#}");
             ExitCode::FAILURE
         }
     }

@@ -7,6 +7,7 @@ pub mod config;
 pub mod curves;
 pub mod gaussian;
 pub mod go1;
+pub mod log;
 pub mod metrics;
 pub mod mlp;
 pub mod msg;

@@ -41,6 +41,7 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    common::log::init("learner");
     let result = match cli.command {
         Command::Bench(args) => learner::bench::update::run(&args),
         Command::Train(args) => train(&args),
@@ -54,7 +55,8 @@ fn main() {
         }
     };
     if let Err(e) = result {
-        eprintln!("learner: {e}");
+        // the command's result, not a diagnostic: printed whatever RUST_LOG says
+        eprintln!("learner: error: {e:#}");
         std::process::exit(1);
     }
 }

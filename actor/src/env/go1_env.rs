@@ -252,8 +252,8 @@ impl Go1Env {
             (self.data.qpos()[0] - x_before) / elapsed
         };
         if diverged {
-            eprintln!(
-                "env: simulation diverged at episode step {} (non-finite or exploding state); ending the episode",
+            tracing::warn!(
+                "simulation diverged at episode step {} (non-finite or exploding state); ending the episode",
                 self.step_count
             );
             // Leave a finite state behind so that reading the observation stays safe

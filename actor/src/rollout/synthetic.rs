@@ -29,6 +29,13 @@ pub struct SynthArgs {
     config: Option<PathBuf>,
 }
 
+impl SynthArgs {
+    /// The prefix of this worker's log lines.
+    pub fn log_name(&self) -> String {
+        format!("actor {} (synthetic)", self.id)
+    }
+}
+
 /// `actor synth`: loads the config, stops on SIGINT/SIGTERM, and sends chunks until the
 /// learner stops or goes away.
 pub fn run(args: &SynthArgs) -> Result<(), String> {
@@ -40,7 +47,7 @@ pub fn run(args: &SynthArgs) -> Result<(), String> {
     let stop = stop_on_signals()?;
     let id = args.id;
     let exit = run_synthetic(&cfg, &args.run, id, stop)?;
-    eprintln!("actor {id} (synthetic): exiting ({exit:?})");
+    tracing::info!("exiting ({exit:?})");
     Ok(())
 }
 

@@ -36,6 +36,13 @@ pub struct RunArgs {
 /// `actor run`: loads the config, stops on SIGINT/SIGTERM, and works until the learner
 /// stops or goes away. `GO1TRPO_FAIL_AFTER_CHUNKS=N` makes it panic after N chunks (the
 /// crash-recovery tests).
+impl RunArgs {
+    /// The prefix of this worker's log lines.
+    pub fn log_name(&self) -> String {
+        format!("actor {}", self.id)
+    }
+}
+
 pub fn run(args: &RunArgs) -> Result<(), String> {
     let path = args
         .config
@@ -53,7 +60,7 @@ pub fn run(args: &RunArgs) -> Result<(), String> {
         .and_then(|v| v.parse().ok());
     let id = args.id;
     let exit = run_worker(&cfg, &args.run, id, args.seed, stop, fail_after)?;
-    eprintln!("actor {id}: exiting ({exit:?})");
+    tracing::info!("exiting ({exit:?})");
     Ok(())
 }
 
@@ -131,7 +138,7 @@ pub(crate) fn open_ports(
             Ok(p) => return Ok(Some(p)),
             Err(e) if e.is_missing_service() && since.elapsed() < LEARNER_GRACE => {
                 if !told {
-                    eprintln!("actor {id}: run {run} has no learner yet; waiting for it");
+                    tracing::info!("run {run} has no learner yet; waiting for it");
                     told = true;
                 }
             }
@@ -179,8 +186,8 @@ pub(crate) fn run_worker(
     let mut last_liveness_check = Instant::now();
     // report at once: the learner starts its next actors when this one is up
     ports.heartbeat(0, 0).map_err(|e| e.to_string())?;
-    eprintln!(
-        "actor {id}: joined run {run} (pid {}, seed {seed}, {} env{}; room for {} actors)",
+    tracing::info!(
+        "joined run {run} (pid {}, seed {seed}, {} env{}; room for {} actors)",
         std::process::id(),
         rollout.envs(),
         if rollout.envs() == 1 { "" } else { "s" },
@@ -229,8 +236,8 @@ pub(crate) fn run_worker(
             continue;
         }
         if !w.is_consistent() || w.params().len() != num_params || w.obs_mean().len() != obs_dim {
-            eprintln!(
-                "actor {id}: ignoring weights version {} with a layout that does not fit this config",
+            tracing::warn!(
+                "ignoring weights version {} with a layout that does not fit this config",
                 w.version()
             );
             weights = Some(Weights::idle(w.version(), cfg));

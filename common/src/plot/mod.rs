@@ -52,8 +52,8 @@ pub fn fonts_available() -> bool {
         match probe {
             Ok(_) => true,
             Err(e) => {
-                eprintln!(
-                    "plots: no system font can be loaded ({e}); drawing without text \
+                tracing::warn!(
+                    "no system font can be loaded ({e}); drawing without text \
                      (Debian: apt-get install -y fontconfig fonts-dejavu-core)"
                 );
                 false

@@ -297,7 +297,7 @@ impl TbWriter {
         match problem {
             None => {}
             Some(e @ TbError::Truncated { .. }) => {
-                eprintln!("learner: dropping a torn last record: {e}");
+                tracing::warn!("dropping a torn last record: {e}");
             }
             Some(e) => return Err(format!("{e}; move the file away to start a new one")),
         }

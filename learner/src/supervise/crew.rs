@@ -66,8 +66,8 @@ impl Crew {
                     "heartbeat"
                 }
             };
-            eprintln!(
-                "learner: {} {what}(s) of actor {} (pid {}) never arrived (sequence numbers {}..{}): a queue overflowed",
+            tracing::warn!(
+                "{} {what}(s) of actor {} (pid {}) never arrived (sequence numbers {}..{}): a queue overflowed",
                 l.count,
                 l.actor_id,
                 l.pid,
@@ -161,12 +161,12 @@ impl Crew {
         ports
             .drain_heartbeats(|hb| match judge.heartbeat(hb.pid, hb.actor_id, now) {
                 Beat::Known => sup.mark_up(hb.pid),
-                Beat::Joined => eprintln!(
-                    "learner: actor {} (pid {}, started by hand) joined",
+                Beat::Joined => tracing::info!(
+                    "actor {} (pid {}, started by hand) joined",
                     hb.actor_id, hb.pid
                 ),
-                Beat::Back => eprintln!(
-                    "learner: actor {} (pid {}, started by hand) is back; its chunks of the versions before its loss stay void",
+                Beat::Back => tracing::info!(
+                    "actor {} (pid {}, started by hand) is back; its chunks of the versions before its loss stay void",
                     hb.actor_id, hb.pid
                 ),
                 Beat::Ignored => {}
@@ -180,8 +180,8 @@ impl Crew {
                 Origin::Child => "child",
                 Origin::ByHand => "started by hand",
             };
-            eprintln!(
-                "learner: actor {} (pid {}, {who}) {}; counted as lost, its share goes to the others, its chunks up to version {} are void{}",
+            tracing::warn!(
+                "actor {} (pid {}, {who}) {}; counted as lost, its share goes to the others, its chunks up to version {} are void{}",
                 l.id,
                 l.pid,
                 l.reason,
@@ -206,12 +206,12 @@ impl Crew {
         if exited {
             match cleanup_dead_nodes(&self.run) {
                 Ok((n, _)) if n > 0 => {
-                    eprintln!(
-                        "learner: removed stale shared-memory resources of {n} dead actor node(s)"
+                    tracing::info!(
+                        "removed stale shared-memory resources of {n} dead actor node(s)"
                     )
                 }
                 Ok(_) => {}
-                Err(e) => eprintln!("learner: cleanup of dead actor nodes failed: {e}"),
+                Err(e) => tracing::warn!("cleanup of dead actor nodes failed: {e}"),
             }
         }
         Ok(counted)
@@ -233,24 +233,24 @@ impl Crew {
 fn log_event(e: &ActorEvent) {
     match e {
         ActorEvent::Started { id, pid, seed } => {
-            eprintln!("learner: started actor {id} (pid {pid}, seed {seed})")
+            tracing::info!("started actor {id} (pid {pid}, seed {seed})")
         }
         ActorEvent::Died { id, pid, status } => {
-            eprintln!("learner: actor {id} (pid {pid}) died ({status}); starting a replacement")
+            tracing::warn!("actor {id} (pid {pid}) died ({status}); starting a replacement")
         }
         ActorEvent::Killing { id, pid } => {
-            eprintln!("learner: sent SIGTERM to hung actor {id} (pid {pid}); SIGKILL follows")
+            tracing::warn!("sent SIGTERM to hung actor {id} (pid {pid}); SIGKILL follows")
         }
         ActorEvent::Reaped { id, pid, status } => {
-            eprintln!("learner: hung actor {id} (pid {pid}) is gone ({status})")
+            tracing::info!("hung actor {id} (pid {pid}) is gone ({status})")
         }
         ActorEvent::StartFailed {
             id,
             cause,
             failures,
             retry_in,
-        } => eprintln!(
-            "learner: starting actor {id} failed ({failures} in a row): {cause}; next start in {:.1} s",
+        } => tracing::warn!(
+            "starting actor {id} failed ({failures} in a row): {cause}; next start in {:.1} s",
             retry_in.as_secs_f64()
         ),
     }

@@ -97,8 +97,8 @@ impl Collector<'_> {
         self.buffer.clear();
         while self.buffer.len() < batch_steps {
             if self.term.load(Ordering::Relaxed) {
-                eprintln!(
-                    "learner: signal received; abandoning iteration {}",
+                tracing::info!(
+                    "signal received; abandoning iteration {}",
                     self.progress.iteration + 1
                 );
                 return Ok(Collected::Interrupted);
@@ -120,8 +120,8 @@ impl Collector<'_> {
                 if lost_actor {
                     self.progress.shares_reassigned += 1;
                 }
-                eprintln!(
-                    "learner: asking the actors for the missing {need} steps (version {})",
+                tracing::info!(
+                    "asking the actors for the missing {need} steps (version {})",
                     self.progress.policy_version + 1
                 );
                 self.publish(need)?;
@@ -140,8 +140,8 @@ impl Collector<'_> {
                 // from an actor judged lost after this version went out: its share was
                 // asked of the others
                 self.progress.stale_chunks_dropped += 1;
-                eprintln!(
-                    "learner: dropped a late chunk of version {got} from lost actor {} (pid {pid})",
+                tracing::info!(
+                    "dropped a late chunk of version {got} from lost actor {} (pid {pid})",
                     chunk.header().actor_id
                 );
                 continue;
@@ -161,8 +161,8 @@ impl Collector<'_> {
                 Err(e) if e.is_stale() => self.progress.stale_chunks_dropped += 1,
                 Err(e) => {
                     self.progress.malformed_chunks_dropped += 1;
-                    eprintln!(
-                        "learner: dropped a malformed chunk from actor {} (pid {}): {e}",
+                    tracing::warn!(
+                        "dropped a malformed chunk from actor {} (pid {}): {e}",
                         chunk.header().actor_id,
                         chunk.header().actor_pid
                     );

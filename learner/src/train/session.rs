@@ -136,7 +136,7 @@ impl Session {
         // ---- shared memory: clean up after dead processes, then open our ports ----
         let (cleaned, _) = cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
         if cleaned > 0 {
-            eprintln!("learner: removed stale shared-memory resources of {cleaned} dead node(s)");
+            tracing::info!("removed stale shared-memory resources of {cleaned} dead node(s)");
         }
         let ports = open_ports(
             &run,

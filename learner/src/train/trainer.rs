@@ -154,8 +154,8 @@ impl Trainer {
         })?;
         let session = Session::open(args, &cfg, &learner, &progress, actors)?;
         let run = &session.run;
-        eprintln!(
-            "learner: run {run} in {} with {actors} actor(s); iterations {}..{total_iterations}; more actors: actor run --run {run} --id <K>",
+        tracing::info!(
+            "run {run} in {} with {actors} actor(s); iterations {}..{total_iterations}; more actors: actor run --run {run} --id <K>",
             args.run_dir.display(),
             progress.iteration + 1
         );
