@@ -175,7 +175,8 @@ fn a_file_that_is_not_a_checkpoint_is_refused_by_name() {
         checkpoint: bad.clone(),
         out: dir.join("out"),
     })
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(e.contains(&bad.display().to_string()), "{e}");
     assert!(
         !dir.join("out").exists(),

@@ -41,8 +41,8 @@ pub struct BenchArgs {
 }
 
 /// `actor bench`: runs the measurement asked for and prints it as JSON.
-pub fn run(args: &BenchArgs) -> Result<(), String> {
-    let cfg = Config::load(&args.config).map_err(|e| e.to_string())?;
+pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    let cfg = Config::load(&args.config)?;
     let json = if let Some(envs) = &args.envs {
         serde_json::to_string(&bench_envs(&cfg, args.seconds, envs)?)
     } else if args.with_policy {
@@ -50,7 +50,7 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     } else {
         serde_json::to_string(&bench(&cfg, args.seconds)?)
     };
-    println!("{}", json.map_err(|e| e.to_string())?);
+    println!("{}", json?);
     Ok(())
 }
 
@@ -65,7 +65,7 @@ pub(crate) struct BenchResult {
     pub(crate) seconds: f64,
 }
 
-pub(crate) fn bench(cfg: &Config, seconds: f64) -> Result<BenchResult, String> {
+pub(crate) fn bench(cfg: &Config, seconds: f64) -> anyhow::Result<BenchResult> {
     let mut cfg = cfg.clone();
     cfg.policy.mode = ActionMode::PriorOnly;
     let mut env = Go1Env::new(&cfg, 0)?;
@@ -108,7 +108,7 @@ pub(crate) struct PolicyBenchResult {
 
 /// Env + normalization + policy forward in one process, as an actor does it, with the
 /// initial policy of a run of seed 7 and the normalizer before any data.
-pub(crate) fn bench_with_policy(cfg: &Config, seconds: f64) -> Result<PolicyBenchResult, String> {
+pub(crate) fn bench_with_policy(cfg: &Config, seconds: f64) -> anyhow::Result<PolicyBenchResult> {
     let mut env = Go1Env::new(cfg, 7)?;
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
@@ -169,10 +169,12 @@ pub(crate) fn bench_envs(
     cfg: &Config,
     seconds: f64,
     envs: &[usize],
-) -> Result<EnvsBenchResult, String> {
+) -> anyhow::Result<EnvsBenchResult> {
     use common::msg::ChunkLayout;
     if envs.is_empty() || envs.contains(&0) {
-        return Err("--envs needs one or more environment counts, each at least 1".into());
+        return Err(anyhow::anyhow!(
+            "--envs needs one or more environment counts, each at least 1"
+        ));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
@@ -188,7 +190,7 @@ pub(crate) fn bench_envs(
     let mut rollouts = envs
         .iter()
         .map(|&e| Rollout::new(cfg, 7, e))
-        .collect::<Result<Vec<_>, String>>()?;
+        .collect::<Result<Vec<_>, _>>()?;
     let mut time = vec![Duration::ZERO; envs.len()];
     let mut rounds = 0;
     let t0 = Instant::now();
@@ -196,7 +198,7 @@ pub(crate) fn bench_envs(
         for (r, t) in rollouts.iter_mut().zip(time.iter_mut()) {
             let start = Instant::now();
             let mut b = layout.view_mut(&mut body);
-            r.collect(cfg, &params, &norm, &mut b, &mut |_| Ok(()))?;
+            r.collect(cfg, &params, &norm, &mut b, &mut |_| anyhow::Ok(()))?;
             *t += start.elapsed();
         }
         rounds += 1;

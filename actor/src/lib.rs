@@ -10,6 +10,11 @@
 //!
 //! Imports run one way: `env` uses nothing of this crate; `rollout` and `eval` use `env`;
 //! `bench` uses `env` and `rollout`.
+//!
+//! Errors: the environment and the rollout return typed errors ([`env::EnvError`]; a
+//! chunk's collection fails only with its heartbeat's error); the commands (each module's
+//! `run`, evaluation, rendering, the benchmark) return `anyhow::Result`. Diagnostics go
+//! through `tracing` (`common::log`).
 pub mod bench;
 pub mod env;
 pub mod eval;

@@ -66,7 +66,9 @@ fn collect_allocates_nothing_per_step() {
             let mut chunk = layout.view_mut(&mut body);
             let before = ALLOCS.with(|c| c.get());
             rollout
-                .collect(&cfg, &params, &norm, &mut chunk, &mut |_| Ok(()))
+                .collect(&cfg, &params, &norm, &mut chunk, &mut |_| {
+                    Ok::<_, std::convert::Infallible>(())
+                })
                 .unwrap();
             ALLOCS.with(|c| c.get()) - before
         };

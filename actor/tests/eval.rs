@@ -199,7 +199,8 @@ fn refuses_ambiguous_or_missing_inputs() {
     assert!(resolve(None, Some(&c), false).is_err());
     let e = resolve(Some(Path::new("/nonexistent/ck.ckpt")), None, false)
         .err()
-        .unwrap();
+        .unwrap()
+        .to_string();
     assert!(e.contains("/nonexistent/ck.ckpt"), "{e}");
     let cfg = short_cfg();
     assert!(evaluate(&cfg, None, &opts(0, 0, 1)).is_err());

@@ -29,6 +29,28 @@ pub enum ConfigError {
     },
 }
 
+/// Largest batch that `trpo.steps_per_actor` may give.
+pub const MAX_BATCH_STEPS: usize = 1 << 20;
+
+/// Why `trpo.steps_per_actor` gives no batch for a number of actors.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BatchError {
+    #[error(
+        "trpo.steps_per_actor needs actors started by the learner (--actors ≥ 1); \
+         with actors started by hand set trpo.batch_steps"
+    )]
+    NoChildren,
+    #[error(
+        "{actors} actors × trpo.steps_per_actor {steps_per_actor} = {batch} steps is too large a \
+         batch (max {MAX_BATCH_STEPS})"
+    )]
+    TooLarge {
+        actors: usize,
+        steps_per_actor: usize,
+        batch: usize,
+    },
+}
+
 /// How the policy output becomes joint targets (eq. 14 and Sec. III-B).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -276,21 +298,18 @@ impl TrpoConfig {
 
     /// The batch of a run with `actors` actors: actors × `steps_per_actor` when that is
     /// set (at most 2²⁰ steps), else `batch_steps`.
-    pub fn batch_for(&self, actors: usize) -> Result<usize, String> {
+    pub fn batch_for(&self, actors: usize) -> Result<usize, BatchError> {
         match self.steps_per_actor {
             None => Ok(self.batch_steps),
-            Some(_) if actors == 0 => Err(
-                "trpo.steps_per_actor needs actors started by the learner (--actors ≥ 1); \
-                 with actors started by hand set trpo.batch_steps"
-                    .into(),
-            ),
+            Some(_) if actors == 0 => Err(BatchError::NoChildren),
             Some(s) => {
                 let b = actors.saturating_mul(s);
-                if b > 1 << 20 {
-                    Err(format!(
-                        "{actors} actors × trpo.steps_per_actor {s} = {b} steps is too large a \
-                         batch (max 1048576)"
-                    ))
+                if b > MAX_BATCH_STEPS {
+                    Err(BatchError::TooLarge {
+                        actors,
+                        steps_per_actor: s,
+                        batch: b,
+                    })
                 } else {
                     Ok(b)
                 }
@@ -800,9 +819,15 @@ mod tests {
         assert_eq!(c.trpo.batch_for(2).unwrap(), 800);
         assert_eq!(c.trpo.batch_for(64).unwrap(), 25600);
         let e = c.trpo.batch_for(0).unwrap_err();
-        assert!(e.contains("--actors"), "{e}");
+        assert_eq!(e, BatchError::NoChildren);
+        assert!(e.to_string().contains("--actors"), "{e}");
         let e = parse("[trpo]\nsteps_per_actor = 65536\n").unwrap();
-        assert!(e.trpo.batch_for(17).unwrap_err().contains("too large"));
+        let e = e.trpo.batch_for(17).unwrap_err();
+        assert!(
+            matches!(e, BatchError::TooLarge { batch: 1114112, .. }),
+            "{e}"
+        );
+        assert!(e.to_string().contains("too large"));
         let e = parse("[trpo]\nsteps_per_actor = 0\n")
             .unwrap_err()
             .to_string();

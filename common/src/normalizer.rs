@@ -25,6 +25,28 @@ pub struct RunningNorm {
     m2: Vec<f64>,
 }
 
+/// Why normalizer statistics read from a file were refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NormError {
+    #[error(
+        "observation normalizer has {means} means and {m2} variance sums, the config's observation needs {dim}"
+    )]
+    Dims { means: usize, m2: usize, dim: usize },
+    #[error(
+        "observation normalizer (enabled {enabled}, clip {clip}) differs from its config (enabled {cfg_enabled}, clip {cfg_clip})"
+    )]
+    Settings {
+        enabled: bool,
+        clip: f64,
+        cfg_enabled: bool,
+        cfg_clip: f64,
+    },
+    #[error("observation normalizer holds non-finite or negative statistics")]
+    NonFinite,
+    #[error("observation normalizer has statistics but a count of 0")]
+    StatsWithoutCount,
+}
+
 impl RunningNorm {
     /// An enabled normalizer over `dim` features with output clipped to ±`clip`.
     pub fn new(dim: usize, clip: f64) -> Self {
@@ -52,29 +74,31 @@ impl RunningNorm {
     /// Checks a normalizer read from a file: `dim` features, as many M2 sums as means,
     /// the clip of `cfg`, finite means, finite non-negative M2 and an empty state when the
     /// count is 0.
-    pub fn check(&self, dim: usize, cfg: &NormConfig) -> Result<(), String> {
+    pub fn check(&self, dim: usize, cfg: &NormConfig) -> Result<(), NormError> {
         if self.mean.len() != dim || self.m2.len() != dim {
-            return Err(format!(
-                "observation normalizer has {} means and {} variance sums, the config's observation needs {dim}",
-                self.mean.len(),
-                self.m2.len()
-            ));
+            return Err(NormError::Dims {
+                means: self.mean.len(),
+                m2: self.m2.len(),
+                dim,
+            });
         }
         if self.enabled != cfg.enabled || self.clip != cfg.clip {
-            return Err(format!(
-                "observation normalizer (enabled {}, clip {}) differs from its config (enabled {}, clip {})",
-                self.enabled, self.clip, cfg.enabled, cfg.clip
-            ));
+            return Err(NormError::Settings {
+                enabled: self.enabled,
+                clip: self.clip,
+                cfg_enabled: cfg.enabled,
+                cfg_clip: cfg.clip,
+            });
         }
         if self.mean.iter().any(|m| !m.is_finite())
             || self.m2.iter().any(|v| !v.is_finite() || *v < 0.0)
         {
-            return Err("observation normalizer holds non-finite or negative statistics".into());
+            return Err(NormError::NonFinite);
         }
         if self.count == 0
             && (self.mean.iter().any(|&m| m != 0.0) || self.m2.iter().any(|&v| v != 0.0))
         {
-            return Err("observation normalizer has statistics but a count of 0".into());
+            return Err(NormError::StatsWithoutCount);
         }
         Ok(())
     }

@@ -12,6 +12,11 @@
 //! - [`train`]: `learner train`, the [`train::Trainer`] that runs collect → update → log
 //!   → save, with its resume state and the run-directory lock.
 //! - [`bench`]: the `learner bench*` subcommands.
+//!
+//! Errors: the components (`algo`, `supervise`, checkpoints, the run lock, metrics and
+//! event files) return typed errors (`thiserror` enums naming the file and the problem);
+//! the command layer (`train`'s run, `bench`, `export::run`) returns `anyhow::Result` and
+//! adds context. Diagnostics go through `tracing` (`common::log`).
 pub mod algo;
 pub mod bench;
 pub mod output;

@@ -51,7 +51,7 @@ fn main() {
         Command::BenchTrain(args) => learner::bench::train::run(&args),
         Command::Plot { runs, out } => {
             common::plot::learning_curves(&out, &common::curves::label_runs(&runs))
-                .map_err(|e| e.to_string())
+                .map_err(anyhow::Error::from)
         }
     };
     if let Err(e) = result {
@@ -63,20 +63,16 @@ fn main() {
 
 /// SIGINT/SIGTERM: the first finishes or abandons the iteration in flight, writes a
 /// checkpoint and stops the actors; a second exits at once.
-fn train(args: &learner::train::TrainArgs) -> Result<(), String> {
+fn train(args: &learner::train::TrainArgs) -> anyhow::Result<()> {
     use signal_hook::consts::{SIGINT, SIGTERM};
     use std::sync::Arc;
     use std::sync::atomic::AtomicBool;
     let term = Arc::new(AtomicBool::new(false));
     for sig in [SIGINT, SIGTERM] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, term.clone())
-            .map_err(|e| e.to_string())?;
-        signal_hook::flag::register(sig, term.clone()).map_err(|e| e.to_string())?;
+        signal_hook::flag::register_conditional_shutdown(sig, 130, term.clone())?;
+        signal_hook::flag::register(sig, term.clone())?;
     }
     let summary = learner::train::train(args, term)?;
-    println!(
-        "{}",
-        serde_json::to_string(&summary).map_err(|e| e.to_string())?
-    );
+    println!("{}", serde_json::to_string(&summary)?);
     Ok(())
 }

@@ -3,7 +3,7 @@
 //! at the episode length, and divergence handling.
 
 use super::action::joint_targets;
-use super::model::{Go1Indices, load_go1};
+use super::model::{EnvError, Go1Indices, load_go1};
 use super::observation::write_observation;
 use super::pd::pd_torques;
 use super::reward::reward;
@@ -60,13 +60,12 @@ pub struct Go1Env {
 
 impl Go1Env {
     /// Build the environment from a config; `seed` drives the reset noise.
-    pub fn new(cfg: &Config, seed: u64) -> Result<Self, String> {
+    pub fn new(cfg: &Config, seed: u64) -> Result<Self, EnvError> {
         let (model, idx) = load_go1(&cfg.model_path(), &cfg.sim)?;
         if model.ffi().nq != 19 || model.ffi().nv != 18 || model.ffi().nu != 12 {
-            return Err(format!(
-                "model {}: expected a free-floating 12-joint quadruped (nq 19, nv 18, nu 12)",
-                cfg.model_path().display()
-            ));
+            return Err(EnvError::Shape {
+                path: cfg.model_path(),
+            });
         }
         let is_trunk_geom = model
             .geom_bodyid()

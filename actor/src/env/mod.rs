@@ -15,3 +15,4 @@ mod pd;
 mod reward;
 
 pub use go1_env::{Go1Env, HOME_HEIGHT, StepOutcome};
+pub use model::EnvError;

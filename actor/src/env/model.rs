@@ -3,7 +3,25 @@
 use common::config::{ContactModel, SimConfig};
 use mujoco_rs::mujoco_c::mjtCone;
 use mujoco_rs::prelude::*;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Why the environment could not be built from its model file.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error("model {}: cannot load: {message}", path.display())]
+    Load { path: PathBuf, message: String },
+    #[error("model {}: no {kind} named `{name}`", path.display())]
+    Missing {
+        path: PathBuf,
+        kind: &'static str,
+        name: &'static str,
+    },
+    #[error(
+        "model {}: expected a free-floating 12-joint quadruped (nq 19, nv 18, nu 12)",
+        path.display()
+    )]
+    Shape { path: PathBuf },
+}
 
 /// Indices into the compiled model that the environment needs every step.
 #[derive(Debug, Clone)]
@@ -17,13 +35,20 @@ pub(crate) struct Go1Indices {
 
 /// Load the scene and apply timestep, gravity, contact model, solver iterations and
 /// friction from the config (so one MJCF serves every experiment).
-pub(crate) fn load_go1(path: &Path, sim: &SimConfig) -> Result<(MjModel, Go1Indices), String> {
-    let mut model = MjModel::from_xml(path)
-        .map_err(|e| format!("model {}: cannot load: {e}", path.display()))?;
-    let geom = |m: &MjModel, name: &str| -> Result<i32, String> {
+pub(crate) fn load_go1(path: &Path, sim: &SimConfig) -> Result<(MjModel, Go1Indices), EnvError> {
+    let mut model = MjModel::from_xml(path).map_err(|e| EnvError::Load {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let missing = |kind, name| EnvError::Missing {
+        path: path.to_path_buf(),
+        kind,
+        name,
+    };
+    let geom = |m: &MjModel, name: &'static str| -> Result<i32, EnvError> {
         m.name_to_id(MjtObjBase::mjOBJ_GEOM, name)
             .map(|i| i as i32)
-            .ok_or_else(|| format!("model {}: no geom named `{name}`", path.display()))
+            .ok_or_else(|| missing("geom", name))
     };
     let floor_geom = geom(&model, "floor")?;
     let foot_geoms = [
@@ -34,8 +59,7 @@ pub(crate) fn load_go1(path: &Path, sim: &SimConfig) -> Result<(MjModel, Go1Indi
     ];
     let trunk_body = model
         .name_to_id(MjtObjBase::mjOBJ_BODY, "trunk")
-        .ok_or_else(|| format!("model {}: no body named `trunk`", path.display()))?
-        as i32;
+        .ok_or_else(|| missing("body", "trunk"))? as i32;
     let (cone, impratio, foot_condim) = match sim.contact {
         ContactModel::Pyramidal => (mjtCone::mjCONE_PYRAMIDAL, 1.0, 3),
         ContactModel::Elliptic => (mjtCone::mjCONE_ELLIPTIC, 1.0, 3),

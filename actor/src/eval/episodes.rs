@@ -77,7 +77,7 @@ pub fn run_episodes<C, F>(
     seed: u64,
     threads: usize,
     make: F,
-) -> Result<Vec<(EpisodeSummary, C)>, String>
+) -> anyhow::Result<Vec<(EpisodeSummary, C)>>
 where
     C: Controller + Send,
     F: Fn(usize) -> C + Sync,
@@ -95,9 +95,9 @@ where
 pub(crate) fn spread<T: Send>(
     episodes: usize,
     threads: usize,
-    episode_fn: impl Fn(usize) -> Result<T, String> + Sync,
-) -> Result<Vec<T>, String> {
-    type ThreadResult<T> = Result<Vec<(usize, T)>, String>;
+    episode_fn: impl Fn(usize) -> anyhow::Result<T> + Sync,
+) -> anyhow::Result<Vec<T>> {
+    type ThreadResult<T> = anyhow::Result<Vec<(usize, T)>>;
     let threads = threads.clamp(1, episodes.max(1));
     let per_thread: Vec<ThreadResult<T>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
@@ -115,7 +115,7 @@ pub(crate) fn spread<T: Send>(
             .into_iter()
             .map(|h| {
                 h.join()
-                    .unwrap_or_else(|_| Err("an episode thread panicked".into()))
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("an episode thread panicked")))
             })
             .collect()
     });

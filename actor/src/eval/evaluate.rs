@@ -61,7 +61,7 @@ pub struct EvalArgs {
 }
 
 /// `actor eval`: evaluates and prints the report (or, with `--both`, the two) as JSON.
-pub fn run(args: &EvalArgs) -> Result<(), String> {
+pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let (cfg, policy) = resolve(
         args.checkpoint.as_deref(),
         args.config.as_deref(),
@@ -76,12 +76,14 @@ pub fn run(args: &EvalArgs) -> Result<(), String> {
         plots: args.plots.clone(),
     };
     let json = if args.both {
-        let policy = policy.as_ref().ok_or("--both needs --checkpoint")?;
+        let policy = policy
+            .as_ref()
+            .ok_or_else(|| anyhow::anyhow!("--both needs --checkpoint"))?;
         serde_json::to_string(&evaluate_both(&cfg, policy, &opts)?)
     } else {
         serde_json::to_string(&evaluate(&cfg, policy.as_ref(), &opts)?)
     };
-    println!("{}", json.map_err(|e| e.to_string())?);
+    println!("{}", json?);
     Ok(())
 }
 
@@ -122,7 +124,7 @@ pub fn evaluate_both(
     cfg: &Config,
     policy: &TrainedPolicy,
     opts: &EvalOptions,
-) -> Result<BothReport, String> {
+) -> anyhow::Result<BothReport> {
     let mean_action = evaluate(
         cfg,
         Some(policy),
@@ -176,14 +178,16 @@ pub fn evaluate(
     cfg: &Config,
     policy: Option<&TrainedPolicy>,
     opts: &EvalOptions,
-) -> Result<EvalReport, String> {
+) -> anyhow::Result<EvalReport> {
     if opts.episodes == 0 {
-        return Err("--episodes must be at least 1".into());
+        return Err(anyhow::anyhow!("--episodes must be at least 1"));
     }
     if let Some(f) = opts.push_newtons
         && !(f.is_finite() && f >= 0.0)
     {
-        return Err(format!("--push-newtons must be finite and >= 0, got {f}"));
+        return Err(anyhow::anyhow!(
+            "--push-newtons must be finite and >= 0, got {f}"
+        ));
     }
     let dt = cfg.control_dt();
     let t0 = std::time::Instant::now();
@@ -242,15 +246,14 @@ pub fn evaluate(
 
 /// gait_diagram.png (first [`PLOT_SECONDS`]) and joint_trajectories.png (FR leg: prior,
 /// executed target and measured angle, same span) of one episode.
-pub(crate) fn write_plots(dir: &Path, trace: &Trace, dt: f64) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+pub(crate) fn write_plots(dir: &Path, trace: &Trace, dt: f64) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     gait_diagram(
         &dir.join("gait_diagram.png"),
         &trace.contacts,
         dt,
         PLOT_SECONDS,
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let n = ((PLOT_SECONDS / dt).round() as usize).min(trace.joint_pos.len());
     let leg =
         |v: &[[f64; 12]]| -> Vec<[f64; 3]> { v[..n].iter().map(|q| [q[0], q[1], q[2]]).collect() };
@@ -260,8 +263,8 @@ pub(crate) fn write_plots(dir: &Path, trace: &Trace, dt: f64) -> Result<(), Stri
         &leg(&trace.prior_targets),
         &leg(&trace.executed_targets),
         Some(&leg(&trace.joint_pos)),
-    )
-    .map_err(|e| e.to_string())
+    )?;
+    Ok(())
 }
 
 /// Config and policy of an `actor eval` invocation: from the checkpoint, or the prior alone
@@ -270,7 +273,7 @@ pub fn resolve(
     checkpoint: Option<&Path>,
     config: Option<&Path>,
     prior_only: bool,
-) -> Result<(Config, Option<TrainedPolicy>), String> {
+) -> anyhow::Result<(Config, Option<TrainedPolicy>)> {
     match (checkpoint, config, prior_only) {
         (Some(ck), None, false) => {
             let (cfg, p) = load_policy(ck)?;
@@ -282,16 +285,18 @@ pub fn resolve(
             Ok((cfg, None))
         }
         (None, Some(path), true) => {
-            let mut cfg = Config::load(path).map_err(|e| e.to_string())?;
+            let mut cfg = Config::load(path)?;
             cfg.policy.mode = ActionMode::PriorOnly;
             Ok((cfg, None))
         }
-        (None, Some(_), false) => {
-            Err("--config is only for --prior-only; a checkpoint carries its own config".into())
-        }
-        (Some(_), Some(_), _) => {
-            Err("give --checkpoint or --config, not both (a checkpoint carries its config)".into())
-        }
-        (None, None, _) => Err("give --checkpoint FILE, or --prior-only --config FILE".into()),
+        (None, Some(_), false) => Err(anyhow::anyhow!(
+            "--config is only for --prior-only; a checkpoint carries its own config"
+        )),
+        (Some(_), Some(_), _) => Err(anyhow::anyhow!(
+            "give --checkpoint or --config, not both (a checkpoint carries its config)"
+        )),
+        (None, None, _) => Err(anyhow::anyhow!(
+            "give --checkpoint FILE, or --prior-only --config FILE"
+        )),
     }
 }

@@ -22,8 +22,8 @@ pub struct PriorArgs {
 }
 
 /// Runs the episodes and prints their statistics.
-pub fn run(args: &PriorArgs) -> Result<(), String> {
-    let mut cfg = Config::load(&args.config).map_err(|e| e.to_string())?;
+pub fn run(args: &PriorArgs) -> anyhow::Result<()> {
+    let mut cfg = Config::load(&args.config)?;
     cfg.policy.mode = ActionMode::PriorOnly;
     let t0 = std::time::Instant::now();
     let eps = episodes::run_episodes(
@@ -37,7 +37,7 @@ pub fn run(args: &PriorArgs) -> Result<(), String> {
     let summaries: Vec<_> = eps.into_iter().map(|(s, _)| s).collect();
     let steps: usize = summaries.iter().map(|s| s.steps).sum();
     let stats = episodes::table_stats(&summaries);
-    let mut json = serde_json::to_value(&stats).map_err(|e| e.to_string())?;
+    let mut json = serde_json::to_value(&stats)?;
     json["env_steps_per_sec"] = (steps as f64 / secs).into();
     println!("{json}");
     Ok(())

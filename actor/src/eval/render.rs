@@ -64,7 +64,7 @@ pub(crate) enum Format {
 }
 
 impl Format {
-    pub(crate) fn of(path: &Path) -> Result<Self, String> {
+    pub(crate) fn of(path: &Path) -> anyhow::Result<Self> {
         match path
             .extension()
             .and_then(|e| e.to_str())
@@ -73,7 +73,7 @@ impl Format {
         {
             Some("mp4") => Ok(Self::Mp4),
             Some("gif") => Ok(Self::Gif),
-            _ => Err(format!(
+            _ => Err(anyhow::anyhow!(
                 "{}: the output must end in .mp4 or .gif",
                 path.display()
             )),
@@ -89,17 +89,17 @@ pub(crate) struct Camera {
 impl Camera {
     /// Open the offscreen GL context for `env`'s model; the frame must fit the model's
     /// `<visual><global offwidth offheight>`.
-    pub(crate) fn new(env: &mut Go1Env, width: u32, height: u32) -> Result<Self, String> {
+    pub(crate) fn new(env: &mut Go1Env, width: u32, height: u32) -> anyhow::Result<Self> {
         let model = env.mj_data_mut().model().clone();
         let g = &model.vis().global;
         let file = env.config().model_path();
         if width == 0 || height == 0 || width % 2 == 1 || height % 2 == 1 {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "frame size {width}x{height}: width and height must be even and positive (H.264 4:2:0)"
             ));
         }
         if width > g.offwidth as u32 || height > g.offheight as u32 {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "frame size {width}x{height} exceeds the offscreen buffer {}x{} of model {} (<visual><global offwidth offheight>)",
                 g.offwidth,
                 g.offheight,
@@ -108,7 +108,7 @@ impl Camera {
         }
         let trunk = model
             .name_to_id(MjtObjBase::mjOBJ_BODY, "trunk")
-            .ok_or_else(|| format!("model {}: no body named `trunk`", file.display()))?;
+            .ok_or_else(|| anyhow::anyhow!("model {}: no body named `trunk`", file.display()))?;
         let mut cam = MjvCamera::new_tracking(trunk);
         // a free camera whose look-at point is moved to the trunk's origin before every
         // frame: the trunk is then at the image centre (a tracking camera looks at the
@@ -123,7 +123,7 @@ impl Camera {
             .camera(cam)
             .build(&model)
             .map_err(|e| {
-                format!(
+                anyhow::anyhow!(
                     "cannot open an offscreen OpenGL context (EGL): {e}; on Debian install libegl1 libegl-mesa0 libgl1-mesa-dri (scripts/setup.sh does as root)"
                 )
             })?;
@@ -131,23 +131,23 @@ impl Camera {
     }
 
     /// Render the environment's current state; returns RGB rows top to bottom.
-    pub(crate) fn frame(&mut self, env: &mut Go1Env) -> Result<&[u8], String> {
+    pub(crate) fn frame(&mut self, env: &mut Go1Env) -> anyhow::Result<&[u8]> {
         self.renderer.camera_mut().lookat = env.base_position();
         self.renderer
             .sync_data(env.mj_data_mut())
             .and_then(|_| self.renderer.render())
-            .map_err(|e| format!("rendering failed: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("rendering failed: {e}"))?;
         self.renderer
             .rgb_flat()
-            .ok_or_else(|| "rendering produced no RGB image".to_string())
+            .ok_or_else(|| anyhow::anyhow!("rendering produced no RGB image"))
     }
 }
 
 /// Where frames go.
 pub(crate) trait FrameSink {
-    fn push(&mut self, rgb: &[u8]) -> Result<(), String>;
+    fn push(&mut self, rgb: &[u8]) -> anyhow::Result<()>;
     /// Finish the file; returns the frames written.
-    fn finish(self: Box<Self>) -> Result<usize, String>;
+    fn finish(self: Box<Self>) -> anyhow::Result<usize>;
 }
 
 /// H.264 in an MP4 container.
@@ -189,7 +189,7 @@ pub(crate) fn nal_units(stream: &[u8]) -> Vec<&[u8]> {
 }
 
 impl Mp4Sink {
-    pub(crate) fn create(path: &Path, width: u32, height: u32, fps: f64) -> Result<Self, String> {
+    pub(crate) fn create(path: &Path, width: u32, height: u32, fps: f64) -> anyhow::Result<Self> {
         use openh264::encoder::{
             BitRate, Complexity, EncoderConfig, FrameRate, RateControlMode, UsageType,
         };
@@ -202,8 +202,8 @@ impl Mp4Sink {
             .complexity(Complexity::Medium);
         let encoder =
             openh264::encoder::Encoder::with_api_config(openh264::OpenH264API::from_source(), cfg)
-                .map_err(|e| format!("H.264 encoder: {e}"))?;
-        let file = File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+                .map_err(|e| anyhow::anyhow!("H.264 encoder: {e}"))?;
+        let file = File::create(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let timescale = (fps * 1000.0).round() as u32;
         let writer = mp4::Mp4Writer::write_start(
             BufWriter::new(file),
@@ -217,7 +217,7 @@ impl Mp4Sink {
                 timescale,
             },
         )
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         Ok(Self {
             path: path.to_path_buf(),
             width,
@@ -233,17 +233,17 @@ impl Mp4Sink {
 }
 
 impl FrameSink for Mp4Sink {
-    fn push(&mut self, rgb: &[u8]) -> Result<(), String> {
+    fn push(&mut self, rgb: &[u8]) -> anyhow::Result<()> {
         use openh264::formats::{RgbSliceU8, YUVBuffer};
         let (w, h) = (self.width as usize, self.height as usize);
         let yuv = YUVBuffer::from_rgb8_source(RgbSliceU8::new(rgb, (w, h)));
         let bs = self
             .encoder
             .encode(&yuv)
-            .map_err(|e| format!("H.264 encoder: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("H.264 encoder: {e}"))?;
         self.annexb.clear();
         bs.write_vec(&mut self.annexb);
-        let err = |e: mp4::Error| format!("{}: {e}", self.path.display());
+        let err = |e: mp4::Error| anyhow::anyhow!("{}: {e}", self.path.display());
         let mut sample = Vec::new();
         let (mut sps, mut pps) = (None, None);
         let mut idr = false;
@@ -261,7 +261,9 @@ impl FrameSink for Mp4Sink {
         }
         if self.frames == 0 {
             let (Some(sps), Some(pps)) = (sps, pps) else {
-                return Err("H.264 encoder: the first frame carries no SPS/PPS".into());
+                return Err(anyhow::anyhow!(
+                    "H.264 encoder: the first frame carries no SPS/PPS"
+                ));
             };
             let writer = self.writer.as_mut().expect("open until finish");
             writer
@@ -279,7 +281,7 @@ impl FrameSink for Mp4Sink {
                 .map_err(err)?;
         }
         if sample.is_empty() {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "H.264 encoder: frame {} produced no picture",
                 self.frames
             ));
@@ -302,15 +304,15 @@ impl FrameSink for Mp4Sink {
         Ok(())
     }
 
-    fn finish(mut self: Box<Self>) -> Result<usize, String> {
+    fn finish(mut self: Box<Self>) -> anyhow::Result<usize> {
         let mut writer = self.writer.take().expect("open until finish");
         writer
             .write_end()
-            .map_err(|e| format!("{}: {e}", self.path.display()))?;
+            .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))?;
         writer
             .into_writer()
             .flush()
-            .map_err(|e| format!("{}: {e}", self.path.display()))?;
+            .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))?;
         Ok(self.frames)
     }
 }
@@ -327,8 +329,8 @@ pub(crate) struct GifSink {
 }
 
 impl GifSink {
-    pub(crate) fn create(path: &Path, width: u32, height: u32, fps: f64) -> Result<Self, String> {
-        let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    pub(crate) fn create(path: &Path, width: u32, height: u32, fps: f64) -> anyhow::Result<Self> {
+        let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: {e}", path.display());
         let file = File::create(path).map_err(|e| err(&e))?;
         let (w, h) = (width as u16, height as u16);
         let mut encoder =
@@ -348,24 +350,24 @@ impl GifSink {
 }
 
 impl FrameSink for GifSink {
-    fn push(&mut self, rgb: &[u8]) -> Result<(), String> {
+    fn push(&mut self, rgb: &[u8]) -> anyhow::Result<()> {
         let mut frame = gif::Frame::from_rgb_speed(self.width, self.height, rgb, 10);
         frame.delay = self.delay;
         self.encoder
             .as_mut()
             .expect("open until finish")
             .write_frame(&frame)
-            .map_err(|e| format!("{}: {e}", self.path.display()))?;
+            .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))?;
         self.frames += 1;
         Ok(())
     }
 
-    fn finish(mut self: Box<Self>) -> Result<usize, String> {
+    fn finish(mut self: Box<Self>) -> anyhow::Result<usize> {
         let enc = self.encoder.take().expect("open until finish");
         enc.into_inner()
-            .map_err(|e| format!("{}: {e}", self.path.display()))?
+            .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))?
             .flush()
-            .map_err(|e| format!("{}: {e}", self.path.display()))?;
+            .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))?;
         Ok(self.frames)
     }
 }
@@ -376,11 +378,11 @@ pub(crate) fn sink(
     width: u32,
     height: u32,
     fps: f64,
-) -> Result<Box<dyn FrameSink>, String> {
+) -> anyhow::Result<Box<dyn FrameSink>> {
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     }
     Ok(match Format::of(path)? {
         Format::Mp4 => Box::new(Mp4Sink::create(path, width, height, fps)?),
@@ -389,14 +391,14 @@ pub(crate) fn sink(
 }
 
 /// Control steps between frames for `fps` (must divide the control rate).
-pub(crate) fn frame_stride(cfg: &Config, fps: Option<f64>) -> Result<(usize, f64), String> {
+pub(crate) fn frame_stride(cfg: &Config, fps: Option<f64>) -> anyhow::Result<(usize, f64)> {
     let rate = 1.0 / cfg.control_dt();
     let Some(fps) = fps else {
         return Ok((1, rate));
     };
     let k = rate / fps;
     if !(fps.is_finite() && fps > 0.0) || (k - k.round()).abs() > 1e-9 || k.round() < 1.0 {
-        return Err(format!(
+        return Err(anyhow::anyhow!(
             "--fps {fps}: must divide the control rate of {rate} Hz (e.g. {rate}, {}, {})",
             rate / 2.0,
             rate / 4.0
@@ -438,7 +440,7 @@ pub struct RenderArgs {
 }
 
 /// `actor render`: renders the episode and prints its `RenderReport` as JSON.
-pub fn run(args: &RenderArgs) -> Result<(), String> {
+pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     let (cfg, policy) = resolve(
         args.checkpoint.as_deref(),
         args.config.as_deref(),
@@ -454,10 +456,7 @@ pub fn run(args: &RenderArgs) -> Result<(), String> {
         push_newtons: args.push_newtons,
     };
     let report = render(&cfg, policy.as_ref(), &opts)?;
-    println!(
-        "{}",
-        serde_json::to_string(&report).map_err(|e| e.to_string())?
-    );
+    println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }
 
@@ -466,14 +465,19 @@ pub(crate) fn render(
     cfg: &Config,
     policy: Option<&TrainedPolicy>,
     opts: &RenderOptions,
-) -> Result<RenderReport, String> {
+) -> anyhow::Result<RenderReport> {
     if !(opts.seconds.is_finite() && opts.seconds > 0.0) {
-        return Err(format!("--seconds must be positive, got {}", opts.seconds));
+        return Err(anyhow::anyhow!(
+            "--seconds must be positive, got {}",
+            opts.seconds
+        ));
     }
     if let Some(f) = opts.push_newtons
         && !(f.is_finite() && f >= 0.0)
     {
-        return Err(format!("--push-newtons must be finite and >= 0, got {f}"));
+        return Err(anyhow::anyhow!(
+            "--push-newtons must be finite and >= 0, got {f}"
+        ));
     }
     let format = Format::of(&opts.out)?;
     let (stride, fps) = frame_stride(cfg, opts.fps)?;
@@ -507,7 +511,7 @@ pub(crate) fn render(
     let frames = out.finish()?;
     let bytes = std::fs::metadata(&opts.out)
         .map(|m| m.len())
-        .map_err(|e| format!("{}: {e}", opts.out.display()))?;
+        .map_err(|e| anyhow::anyhow!("{}: {e}", opts.out.display()))?;
     Ok(RenderReport {
         out: opts.out.clone(),
         format: match format {
@@ -595,17 +599,19 @@ mod tests {
     fn too_large_or_odd_frames_are_refused() {
         let cfg = cfg();
         let mut env = Go1Env::new(&cfg, 0).unwrap();
-        let e = Camera::new(&mut env, 2000, 720).err().unwrap();
+        let e = Camera::new(&mut env, 2000, 720).err().unwrap().to_string();
         assert!(e.contains("scene.xml") && e.contains("offwidth"), "{e}");
         assert!(
             Camera::new(&mut env, 321, 180)
                 .err()
                 .unwrap()
+                .to_string()
                 .contains("even")
         );
         assert!(
             Format::of(Path::new("a.avi"))
                 .unwrap_err()
+                .to_string()
                 .contains("a.avi")
         );
         assert!(frame_stride(&cfg, Some(7.0)).is_err());

@@ -12,7 +12,7 @@
 //! (same seed, noise stream and arithmetic), and environment k of E behaves exactly as
 //! an actor of its own seed given the same steps would.
 
-use crate::env::Go1Env;
+use crate::env::{EnvError, Go1Env};
 use common::config::Config;
 use common::gaussian::{GaussianPolicy, sample_around_mean};
 use common::mlp::Workspace;
@@ -84,7 +84,7 @@ pub struct Rollout {
 
 impl Rollout {
     /// `envs` environments of an actor of seed `seed` (environment k: `env_seed`).
-    pub fn new(cfg: &Config, seed: u64, envs: usize) -> Result<Self, String> {
+    pub fn new(cfg: &Config, seed: u64, envs: usize) -> Result<Self, EnvError> {
         assert!(envs >= 1, "an actor steps at least one environment");
         let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
         let slots = (0..envs)
@@ -96,7 +96,7 @@ impl Rollout {
                     episode: Episode::default(),
                 })
             })
-            .collect::<Result<Vec<_>, String>>()?;
+            .collect::<Result<Vec<_>, EnvError>>()?;
         Ok(Self {
             ws: policy.workspace(),
             batch: vec![0.0; envs * cfg.obs_dim()],
@@ -142,14 +142,15 @@ impl Rollout {
     /// `norm` (the shipped statistics) on. `beat(steps_done)` is called every 128 lockstep
     /// steps, for the heartbeat of long chunks. Nothing is allocated per step (the buffers
     /// are the rollout's; `tests/collect_no_alloc.rs` counts).
-    pub fn collect(
+    /// Fails only with the error of `beat`.
+    pub fn collect<E>(
         &mut self,
         cfg: &Config,
         params: &[f64],
         norm: &RunningNorm,
         b: &mut ChunkViewMut<'_>,
-        beat: &mut dyn FnMut(usize) -> Result<(), String>,
-    ) -> Result<ChunkCounts, String> {
+        beat: &mut dyn FnMut(usize) -> Result<(), E>,
+    ) -> Result<ChunkCounts, E> {
         let steps = b.layout.steps;
         let act_dim = b.layout.act_dim;
         let e = self.envs();
@@ -281,7 +282,9 @@ mod tests {
                 let l = layout(cfg, steps);
                 let mut body = vec![0.0; l.len()];
                 let c = r
-                    .collect(cfg, &p, &norm, &mut l.view_mut(&mut body), &mut |_| Ok(()))
+                    .collect(cfg, &p, &norm, &mut l.view_mut(&mut body), &mut |_| {
+                        Ok::<_, std::convert::Infallible>(())
+                    })
                     .unwrap();
                 let h = ChunkHeader {
                     policy_version: 1,

@@ -38,12 +38,12 @@ impl SynthArgs {
 
 /// `actor synth`: loads the config, stops on SIGINT/SIGTERM, and sends chunks until the
 /// learner stops or goes away.
-pub fn run(args: &SynthArgs) -> Result<(), String> {
+pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     let path = args
         .config
         .clone()
         .unwrap_or_else(|| common::config::run_config_path(&args.run));
-    let cfg = Config::load(&path).map_err(|e| e.to_string())?;
+    let cfg = Config::load(&path)?;
     let stop = stop_on_signals()?;
     let id = args.id;
     let exit = run_synthetic(&cfg, &args.run, id, stop)?;
@@ -75,7 +75,7 @@ pub(crate) fn run_synthetic(
     run: &str,
     id: u32,
     stop: Arc<AtomicBool>,
-) -> Result<WorkerExit, String> {
+) -> anyhow::Result<WorkerExit> {
     let dims = ChunkLayout {
         steps: cfg.trpo.batch_steps,
         obs_dim: cfg.obs_dim(),
@@ -84,8 +84,7 @@ pub(crate) fn run_synthetic(
     let Some(mut ports) = open_ports(run, id, dims, &stop)? else {
         return Ok(WorkerExit::Signal);
     };
-    let err = |e: common::transport::IpcError| e.to_string();
-    ports.heartbeat(0, 0).map_err(err)?;
+    ports.heartbeat(0, 0)?;
     let pid = std::process::id();
     let mut bodies: HashMap<usize, Vec<f64>> = HashMap::new();
     let mut last: Option<u64> = None;
@@ -96,13 +95,9 @@ pub(crate) fn run_synthetic(
         if stop.load(Ordering::Relaxed) {
             return Ok(WorkerExit::Signal);
         }
-        let got = ports
-            .wait_weights(last, Duration::from_millis(500))
-            .map_err(err)?;
+        let got = ports.wait_weights(last, Duration::from_millis(500))?;
         let Some(w) = got else {
-            ports
-                .heartbeat(last.unwrap_or(0), steps_sent)
-                .map_err(err)?;
+            ports.heartbeat(last.unwrap_or(0), steps_sent)?;
             // the learner named in the weights (no node listing: hundreds of these run)
             if learner_pid != 0 && pid_alive(learner_pid) {
                 learner_seen = Instant::now();
@@ -124,11 +119,11 @@ pub(crate) fn run_synthetic(
         let body = bodies
             .entry(steps)
             .or_insert_with(|| template(ChunkLayout { steps, ..dims }));
-        let mut chunk = ports.loan_chunk_from(steps, body).map_err(err)?;
+        let mut chunk = ports.loan_chunk_from(steps, body)?;
         chunk.header_mut().policy_version = version;
-        ports.send_chunk(chunk).map_err(err)?;
+        ports.send_chunk(chunk)?;
         steps_sent += steps as u64;
-        ports.heartbeat(version, steps_sent).map_err(err)?;
+        ports.heartbeat(version, steps_sent)?;
     }
 }
 

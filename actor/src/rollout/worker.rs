@@ -43,16 +43,15 @@ impl RunArgs {
     }
 }
 
-pub fn run(args: &RunArgs) -> Result<(), String> {
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let path = args
         .config
         .clone()
         .unwrap_or_else(|| common::config::run_config_path(&args.run));
-    let mut cfg = Config::load(&path).map_err(|e| e.to_string())?;
+    let mut cfg = Config::load(&path)?;
     if let Some(e) = args.envs {
         cfg.actor.envs = e;
-        cfg.validate(std::path::Path::new("--envs"))
-            .map_err(|e| e.to_string())?;
+        cfg.validate(std::path::Path::new("--envs"))?;
     }
     let stop = stop_on_signals()?;
     let fail_after = std::env::var("GO1TRPO_FAIL_AFTER_CHUNKS")
@@ -65,10 +64,10 @@ pub fn run(args: &RunArgs) -> Result<(), String> {
 }
 
 /// A flag that SIGINT and SIGTERM set.
-pub(crate) fn stop_on_signals() -> Result<Arc<AtomicBool>, String> {
+pub(crate) fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone()).map_err(|e| e.to_string())?;
+        signal_hook::flag::register(sig, stop.clone())?;
     }
     Ok(stop)
 }
@@ -130,7 +129,7 @@ pub(crate) fn open_ports(
     id: u32,
     max_chunk: ChunkLayout,
     stop: &AtomicBool,
-) -> Result<Option<ActorPorts>, String> {
+) -> anyhow::Result<Option<ActorPorts>> {
     let since = Instant::now();
     let mut told = false;
     loop {
@@ -143,12 +142,12 @@ pub(crate) fn open_ports(
                 }
             }
             Err(e) if e.is_missing_service() => {
-                return Err(format!(
+                return Err(anyhow::anyhow!(
                     "{e} (no learner created the services of run {run} within {} s)",
                     LEARNER_GRACE.as_secs()
                 ));
             }
-            Err(e) => return Err(e.to_string()),
+            Err(e) => return Err(e.into()),
         }
         if stop.load(Ordering::Relaxed) {
             return Ok(None);
@@ -166,7 +165,7 @@ pub(crate) fn run_worker(
     seed: u64,
     stop: Arc<AtomicBool>,
     fail_after_chunks: Option<u64>,
-) -> Result<WorkerExit, String> {
+) -> anyhow::Result<WorkerExit> {
     let obs_dim = cfg.obs_dim();
     let act_dim = cfg.act_dim();
     let max_chunk = ChunkLayout {
@@ -185,7 +184,7 @@ pub(crate) fn run_worker(
     let mut last_learner_seen = Instant::now();
     let mut last_liveness_check = Instant::now();
     // report at once: the learner starts its next actors when this one is up
-    ports.heartbeat(0, 0).map_err(|e| e.to_string())?;
+    ports.heartbeat(0, 0)?;
     tracing::info!(
         "joined run {run} (pid {}, seed {seed}, {} env{}; room for {} actors)",
         std::process::id(),
@@ -198,26 +197,19 @@ pub(crate) fn run_worker(
             return Ok(WorkerExit::Signal);
         }
         let newer_than = weights.as_ref().map(|w| w.version);
-        let got = ports
-            .wait_weights(newer_than, Duration::from_millis(500))
-            .map_err(|e| e.to_string())?;
+        let got = ports.wait_weights(newer_than, Duration::from_millis(500))?;
         let Some(w) = got else {
             // Idle: tell the learner we are alive, and check that it is.
             let version = weights.as_ref().map_or(0, |w| w.version);
-            ports
-                .heartbeat(version, env_steps)
-                .map_err(|e| e.to_string())?;
+            ports.heartbeat(version, env_steps)?;
             if last_liveness_check.elapsed() >= Duration::from_secs(1) {
                 last_liveness_check = Instant::now();
                 // the learner named in its weights, cheaply; iceoryx2's node list (which
                 // reads every node of the machine) only when that one is gone or unknown
                 let known = ports
-                    .latest_weights()
-                    .map_err(|e| e.to_string())?
+                    .latest_weights()?
                     .map_or(0, |w| w.header().learner_pid);
-                if (known != 0 && pid_alive(known))
-                    || ports.learner_alive().map_err(|e| e.to_string())?
-                {
+                if (known != 0 && pid_alive(known)) || ports.learner_alive()? {
                     last_learner_seen = Instant::now();
                 } else if last_learner_seen.elapsed() >= LEARNER_GRACE {
                     return Ok(WorkerExit::LearnerGone);
@@ -254,7 +246,7 @@ pub(crate) fn run_worker(
                 w.obs_m2(),
             ),
         };
-        let mut chunk = ports.loan_chunk(cur.steps).map_err(|e| e.to_string())?;
+        let mut chunk = ports.loan_chunk(cur.steps)?;
         let counts = {
             let mut b = chunk.blocks_mut();
             let mut last_beat = Instant::now();
@@ -262,11 +254,9 @@ pub(crate) fn run_worker(
             let mut beat = |done: usize| {
                 if last_beat.elapsed() >= HEARTBEAT_EVERY {
                     last_beat = Instant::now();
-                    ports
-                        .heartbeat(cur.version, env_steps + done as u64)
-                        .map_err(|e| e.to_string())?;
+                    ports.heartbeat(cur.version, env_steps + done as u64)?;
                 }
-                Ok(())
+                Ok::<(), common::transport::IpcError>(())
             };
             rollout.collect(cfg, &cur.params, &cur.norm, &mut b, &mut beat)?
         };
@@ -277,10 +267,8 @@ pub(crate) fn run_worker(
         h.falls = counts.falls;
         h.truncations = counts.truncations;
         h.segments = counts.segments;
-        ports.send_chunk(chunk).map_err(|e| e.to_string())?;
-        ports
-            .heartbeat(cur.version, env_steps)
-            .map_err(|e| e.to_string())?;
+        ports.send_chunk(chunk)?;
+        ports.heartbeat(cur.version, env_steps)?;
         chunks_sent += 1;
         weights = Some(cur);
         if fail_after_chunks.is_some_and(|n| chunks_sent >= n) {

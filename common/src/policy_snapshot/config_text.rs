@@ -7,17 +7,30 @@ use crate::config::{Config, ConfigError};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::path::Path;
 
+/// Why the embedded config could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigTextError {
+    #[error("embedded config: cannot write it as TOML: {0}")]
+    Write(#[from] toml::ser::Error),
+    /// The text is not a config by the rules of a config file (`message` says why).
+    #[error("embedded config (TOML): {message}")]
+    Read { message: String },
+}
+
 /// The config's TOML text.
-pub fn to_text(cfg: &Config) -> Result<String, String> {
-    toml::to_string(cfg).map_err(|e| format!("embedded config: cannot write it as TOML: {e}"))
+pub fn to_text(cfg: &Config) -> Result<String, ConfigTextError> {
+    Ok(toml::to_string(cfg)?)
 }
 
 /// The config of TOML text by the rules of a config file (not validated: see
 /// [`Config::validate`]).
-pub fn from_text(text: &str) -> Result<Config, String> {
-    Config::parse_toml(text, Path::new("embedded in the checkpoint")).map_err(|e| match e {
-        ConfigError::Parse { message, .. } => format!("embedded config (TOML): {message}"),
-        other => format!("embedded config (TOML): {other}"),
+pub fn from_text(text: &str) -> Result<Config, ConfigTextError> {
+    Config::parse_toml(text, Path::new("embedded in the checkpoint")).map_err(|e| {
+        let message = match e {
+            ConfigError::Parse { message, .. } => message,
+            other => other.to_string(),
+        };
+        ConfigTextError::Read { message }
     })
 }
 

@@ -12,11 +12,11 @@ use crate::checkpoint::{
 use crate::config::{Config, ConfigError};
 use crate::gaussian::GaussianPolicy;
 use crate::msg::mlp_param_count;
-use crate::normalizer::RunningNorm;
+use crate::normalizer::{NormError, RunningNorm};
 use legacy::LegacySnapshot;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 mod config_text;
 mod legacy;
@@ -76,13 +76,18 @@ impl PolicySnapshot {
     /// embedded config by the rules of a config file, then the policy parameters and the
     /// normalizer against the sizes that config gives. The config comes first: the sizes
     /// are meaningless, and building networks may fail, before it is known to be valid.
-    pub fn validate(&self, file: &Path) -> Result<(), String> {
-        let at = |what: String| format!("checkpoint {}: {what}", file.display());
-        self.config.validate(file).map_err(|e| match e {
-            ConfigError::Invalid { key, message, .. } => {
-                at(format!("embedded config: key `{key}`: {message}"))
-            }
-            other => at(format!("embedded config: {other}")),
+    pub fn validate(&self, file: &Path) -> Result<(), SnapshotError> {
+        let file = file.to_path_buf();
+        self.config.validate(&file).map_err(|e| match e {
+            ConfigError::Invalid { key, message, .. } => SnapshotError::ConfigKey {
+                file: file.clone(),
+                key,
+                message,
+            },
+            source => SnapshotError::Config {
+                file: file.clone(),
+                source,
+            },
         })?;
         let cfg = &self.config;
         let (obs, act) = (cfg.obs_dim(), cfg.act_dim());
@@ -91,16 +96,52 @@ impl PolicySnapshot {
         sizes.push(act);
         let need = mlp_param_count(&sizes) + act;
         if self.policy_params.len() != need {
-            return Err(at(format!(
-                "{} policy parameters, the config's network {sizes:?} with {act} log σ has {need}",
-                self.policy_params.len()
-            )));
+            return Err(SnapshotError::ParamCount {
+                file,
+                got: self.policy_params.len(),
+                sizes,
+                act,
+                need,
+            });
         }
         if self.policy_params.iter().any(|p| !p.is_finite()) {
-            return Err(at("policy parameters are not all finite".into()));
+            return Err(SnapshotError::NonFinite { file });
         }
-        self.obs_norm.check(obs, &cfg.obs_norm).map_err(at)
+        self.obs_norm
+            .check(obs, &cfg.obs_norm)
+            .map_err(|source| SnapshotError::Normalizer { file, source })
     }
+}
+
+/// Why the policy snapshot of a checkpoint was refused; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum SnapshotError {
+    /// Unreadable, corrupt or of an unknown format (the message names the file).
+    #[error(transparent)]
+    Read(#[from] CheckpointError),
+    #[error("checkpoint {}: embedded config: key `{key}`: {message}", file.display())]
+    ConfigKey {
+        file: PathBuf,
+        key: String,
+        message: String,
+    },
+    #[error("checkpoint {}: embedded config: {source}", file.display())]
+    Config { file: PathBuf, source: ConfigError },
+    #[error(
+        "checkpoint {}: {got} policy parameters, the config's network {sizes:?} with {act} log σ has {need}",
+        file.display()
+    )]
+    ParamCount {
+        file: PathBuf,
+        got: usize,
+        sizes: Vec<usize>,
+        act: usize,
+        need: usize,
+    },
+    #[error("checkpoint {}: policy parameters are not all finite", file.display())]
+    NonFinite { file: PathBuf },
+    #[error("checkpoint {}: {source}", file.display())]
+    Normalizer { file: PathBuf, source: NormError },
 }
 
 /// A trained policy ready to act: network, flat parameters and the normalizer statistics the
@@ -116,29 +157,16 @@ pub struct TrainedPolicy {
 }
 
 /// Read the policy snapshot at the front of a training checkpoint: its config and policy.
-pub fn load_policy(checkpoint: &Path) -> Result<(Config, TrainedPolicy), String> {
-    let snap = PolicySnapshot::load(checkpoint).map_err(|e| e.to_string())?;
+pub fn load_policy(checkpoint: &Path) -> Result<(Config, TrainedPolicy), SnapshotError> {
+    let snap = PolicySnapshot::load(checkpoint)?;
     snap.validate(checkpoint)?;
     let cfg = snap.config;
     let policy = GaussianPolicy::from_config(cfg.obs_dim(), cfg.act_dim(), &cfg.policy);
-    if snap.policy_params.len() != policy.num_params() {
-        return Err(format!(
-            "checkpoint {}: {} policy parameters, but its config's network has {}",
-            checkpoint.display(),
-            snap.policy_params.len(),
-            policy.num_params()
-        ));
-    }
+    // `validate` checked both sizes against the config; the network built from it agrees
+    debug_assert_eq!(snap.policy_params.len(), policy.num_params());
     let obs_mean = snap.obs_norm.shipped_mean();
     let obs_std = snap.obs_norm.shipped_std();
-    if obs_mean.len() != cfg.obs_dim() {
-        return Err(format!(
-            "checkpoint {}: normalizer of dimension {}, observation of {}",
-            checkpoint.display(),
-            obs_mean.len(),
-            cfg.obs_dim()
-        ));
-    }
+    debug_assert_eq!(obs_mean.len(), cfg.obs_dim());
     Ok((
         cfg,
         TrainedPolicy {
@@ -293,7 +321,7 @@ mod tests {
                 e.contains("bad.ckpt") && e.contains("embedded config") && e.contains(problem),
                 "{text:?}: {e}"
             );
-            let e = load_policy(&path).err().unwrap();
+            let e = load_policy(&path).err().unwrap().to_string();
             assert!(e.contains("bad.ckpt") && e.contains(problem), "{e}");
         }
         // keys left out take their defaults, as in a config file

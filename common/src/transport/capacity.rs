@@ -31,14 +31,21 @@ pub struct Capacity {
     pub actors: usize,
 }
 
+/// More actors asked for than a run admits.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "--actors {children} is more than the limit of {MAX_ACTORS_LIMIT} actors per run (MAX_ACTORS_LIMIT)"
+)]
+pub struct TooManyActors {
+    pub children: usize,
+}
+
 impl Capacity {
     /// Room for `children` actors started by the learner plus [`BY_HAND_SPARE`] started by hand.
     /// Refuses more than [`MAX_ACTORS_LIMIT`] children.
-    pub fn for_children(children: usize) -> Result<Self, String> {
+    pub fn for_children(children: usize) -> Result<Self, TooManyActors> {
         if children > MAX_ACTORS_LIMIT {
-            return Err(format!(
-                "--actors {children} is more than the limit of {MAX_ACTORS_LIMIT} actors per run (MAX_ACTORS_LIMIT)"
-            ));
+            return Err(TooManyActors { children });
         }
         Ok(Self {
             actors: children + BY_HAND_SPARE,
@@ -63,7 +70,9 @@ mod tests {
         assert_eq!(c.actors, 256 + BY_HAND_SPARE);
         assert_eq!(c.ports(), 2 * (256 + BY_HAND_SPARE) + 8);
         assert_eq!(Capacity::for_children(0).unwrap().actors, BY_HAND_SPARE);
-        let e = Capacity::for_children(MAX_ACTORS_LIMIT + 1).unwrap_err();
+        let e = Capacity::for_children(MAX_ACTORS_LIMIT + 1)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("257") && e.contains("limit of 256"), "{e}");
     }
 }

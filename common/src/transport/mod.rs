@@ -47,7 +47,7 @@ mod services;
 mod wait;
 
 pub use actor_ports::{ActorPorts, ChunkLoan, ReceivedWeights};
-pub use capacity::{BY_HAND_SPARE, Capacity, MAX_ACTORS_LIMIT, MAX_HELD_CHUNKS};
+pub use capacity::{BY_HAND_SPARE, Capacity, MAX_ACTORS_LIMIT, MAX_HELD_CHUNKS, TooManyActors};
 pub use error::IpcError;
 use error::ipc_err;
 pub use learner_ports::{LearnerPorts, ReceivedChunk};

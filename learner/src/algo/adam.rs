@@ -15,6 +15,26 @@ pub struct Adam {
     v: Vec<f64>,
 }
 
+/// Why an Adam state read from a file was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AdamStateError {
+    #[error("Adam moments have lengths {m} and {v}, the value net has {num_params} parameters")]
+    Lengths {
+        m: usize,
+        v: usize,
+        num_params: usize,
+    },
+    #[error("Adam moments are not all finite (or a second moment is negative)")]
+    NonFinite,
+    #[error("Adam hyperparameters out of range (lr {lr}, beta1 {beta1}, beta2 {beta2}, eps {eps})")]
+    Hyperparameters {
+        lr: f64,
+        beta1: f64,
+        beta2: f64,
+        eps: f64,
+    },
+}
+
 impl Adam {
     /// The usual β₁ = 0.9, β₂ = 0.999, ε = 1e-8.
     pub fn new(num_params: usize, lr: f64) -> Self {
@@ -31,18 +51,18 @@ impl Adam {
 
     /// Checks a state read from a file against a network of `num_params` parameters:
     /// both moment vectors of that length, finite, v ≥ 0, and usable hyperparameters.
-    pub fn check(&self, num_params: usize) -> Result<(), String> {
+    pub fn check(&self, num_params: usize) -> Result<(), AdamStateError> {
         if self.m.len() != num_params || self.v.len() != num_params {
-            return Err(format!(
-                "Adam moments have lengths {} and {}, the value net has {num_params} parameters",
-                self.m.len(),
-                self.v.len()
-            ));
+            return Err(AdamStateError::Lengths {
+                m: self.m.len(),
+                v: self.v.len(),
+                num_params,
+            });
         }
         if self.m.iter().any(|x| !x.is_finite())
             || self.v.iter().any(|x| !x.is_finite() || *x < 0.0)
         {
-            return Err("Adam moments are not all finite (or a second moment is negative)".into());
+            return Err(AdamStateError::NonFinite);
         }
         let unit = |b: f64| (0.0..1.0).contains(&b);
         let usable = self.lr.is_finite()
@@ -52,10 +72,12 @@ impl Adam {
             && self.eps.is_finite()
             && self.eps > 0.0;
         if !usable {
-            return Err(format!(
-                "Adam hyperparameters out of range (lr {}, beta1 {}, beta2 {}, eps {})",
-                self.lr, self.beta1, self.beta2, self.eps
-            ));
+            return Err(AdamStateError::Hyperparameters {
+                lr: self.lr,
+                beta1: self.beta1,
+                beta2: self.beta2,
+                eps: self.eps,
+            });
         }
         Ok(())
     }

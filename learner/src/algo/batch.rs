@@ -30,6 +30,27 @@ pub struct Batch {
     pub chunk_end: Vec<bool>,
 }
 
+/// A batch whose blocks do not have the shapes of the networks.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BatchShapeError {
+    #[error("empty batch")]
+    Empty,
+    #[error("{name} is {rows}×{cols}, expected {n}×{c}")]
+    Matrix {
+        name: &'static str,
+        rows: usize,
+        cols: usize,
+        n: usize,
+        c: usize,
+    },
+    #[error("{name} has {len} entries, expected {n}")]
+    Column {
+        name: &'static str,
+        len: usize,
+        n: usize,
+    },
+}
+
 impl Batch {
     pub fn len(&self) -> usize {
         self.obs.nrows()
@@ -52,18 +73,20 @@ impl Batch {
     }
 
     /// Check shapes against the architecture.
-    pub fn validate(&self, obs_dim: usize, act_dim: usize) -> Result<(), String> {
+    pub fn validate(&self, obs_dim: usize, act_dim: usize) -> Result<(), BatchShapeError> {
         let n = self.len();
         if n == 0 {
-            return Err("empty batch".into());
+            return Err(BatchShapeError::Empty);
         }
-        let shape = |name: &str, m: &Mat<f64>, c: usize| {
+        let shape = |name: &'static str, m: &Mat<f64>, c: usize| {
             if m.nrows() != n || m.ncols() != c {
-                Err(format!(
-                    "{name} is {}×{}, expected {n}×{c}",
-                    m.nrows(),
-                    m.ncols()
-                ))
+                Err(BatchShapeError::Matrix {
+                    name,
+                    rows: m.nrows(),
+                    cols: m.ncols(),
+                    n,
+                    c,
+                })
             } else {
                 Ok(())
             }
@@ -79,7 +102,7 @@ impl Batch {
             ("chunk_end", self.chunk_end.len()),
         ] {
             if len != n {
-                return Err(format!("{name} has {len} entries, expected {n}"));
+                return Err(BatchShapeError::Column { name, len, n });
             }
         }
         Ok(())

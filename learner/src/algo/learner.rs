@@ -80,6 +80,19 @@ pub struct Learner {
     pub state: LearnerState,
 }
 
+/// A learner state that does not fit the config's networks.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StateMismatch {
+    #[error("{what} has {has} parameters, config needs {needs}")]
+    Params {
+        what: &'static str,
+        has: usize,
+        needs: usize,
+    },
+    #[error("normalizer has dimension {has}, config needs {needs}")]
+    NormDim { has: usize, needs: usize },
+}
+
 /// Default TRPO-step pool for `learner train`: every core but the one the value fit takes
 /// (on 2 cores: one thread for each, the split of earlier versions).
 pub(crate) fn default_trpo_threads() -> usize {
@@ -127,28 +140,22 @@ impl Learner {
     }
 
     /// Resume from a checkpointed state; refuses a state that does not fit `cfg`'s networks.
-    pub(crate) fn from_state(cfg: &Config, state: LearnerState) -> Result<Self, String> {
+    pub(crate) fn from_state(cfg: &Config, state: LearnerState) -> Result<Self, StateMismatch> {
         let mut l = Self::new(cfg);
-        if state.policy_params.len() != l.policy.num_params() {
-            return Err(format!(
-                "policy has {} parameters, config needs {}",
-                state.policy_params.len(),
-                l.policy.num_params()
-            ));
-        }
-        if state.value_params.len() != l.value.num_params() {
-            return Err(format!(
-                "value net has {} parameters, config needs {}",
-                state.value_params.len(),
-                l.value.num_params()
-            ));
+        let sizes = [
+            ("policy", state.policy_params.len(), l.policy.num_params()),
+            ("value net", state.value_params.len(), l.value.num_params()),
+        ];
+        for (what, has, needs) in sizes {
+            if has != needs {
+                return Err(StateMismatch::Params { what, has, needs });
+            }
         }
         if state.obs_norm.dim() != cfg.obs_dim() {
-            return Err(format!(
-                "normalizer has dimension {}, config needs {}",
-                state.obs_norm.dim(),
-                cfg.obs_dim()
-            ));
+            return Err(StateMismatch::NormDim {
+                has: state.obs_norm.dim(),
+                needs: cfg.obs_dim(),
+            });
         }
         l.state = state;
         Ok(l)
@@ -509,6 +516,7 @@ mod tests {
             batch
                 .validate(cfg.obs_dim(), cfg.act_dim())
                 .unwrap_err()
+                .to_string()
                 .contains("rewards")
         );
         let small = Config::default();

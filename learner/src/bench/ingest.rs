@@ -59,16 +59,16 @@ fn load_average() -> Option<f64> {
         .ok()
 }
 
-pub fn run(args: &BenchIngestArgs) -> Result<(), String> {
+pub fn run(args: &BenchIngestArgs) -> anyhow::Result<()> {
     let cap = Capacity::for_children(args.actors)?;
     if args.actors == 0 {
-        return Err("--actors must be at least 1".into());
+        return Err(anyhow::anyhow!("--actors must be at least 1"));
     }
     let cfg_path = args
         .config
         .clone()
         .unwrap_or_else(|| workspace_root().join("configs/residual_trpo.toml"));
-    let cfg = Config::load(&cfg_path).map_err(|e| e.to_string())?;
+    let cfg = Config::load(&cfg_path)?;
     let learner = crate::algo::learner::Learner::new(&cfg);
     let (dir, run_cfg, run, ports) =
         crate::train::session::scratch_run("bench-ingest", &cfg, learner.policy.num_params(), cap)?;
@@ -84,53 +84,48 @@ pub fn run(args: &BenchIngestArgs) -> Result<(), String> {
     let (obs_dim, act_dim, batch) = (cfg.obs_dim(), cfg.act_dim(), cfg.trpo.batch_steps);
     let norm = &learner.state.obs_norm;
     let publish = |version: u64, flags: u32, table: &[(u32, usize)]| {
-        ports
-            .publish_weights_shared(
-                WeightsHeader {
-                    version,
-                    flags,
-                    obs_count: norm.count(),
-                    ..Default::default()
-                },
-                &learner.state.policy_params,
-                norm.mean(),
-                norm.m2(),
-                table,
-            )
-            .map_err(|e| e.to_string())
+        ports.publish_weights_shared(
+            WeightsHeader {
+                version,
+                flags,
+                obs_count: norm.count(),
+                ..Default::default()
+            },
+            &learner.state.policy_params,
+            norm.mean(),
+            norm.m2(),
+            table,
+        )
     };
     let t_start = Instant::now();
     let give_up = t_start + Duration::from_secs_f64(args.seconds + 120.0 + args.actors as f64);
     // every actor up first: process starts are not timed
     let mut pids = BTreeSet::new();
-    let tend = |sup: &mut Supervisor, pids: &mut BTreeSet<u32>| -> Result<(), String> {
+    let tend = |sup: &mut Supervisor, pids: &mut BTreeSet<u32>| -> anyhow::Result<()> {
         for e in sup.poll()? {
             if let crate::supervise::supervisor::ActorEvent::Died { id, status, .. } = e {
-                return Err(format!("synthetic actor {id} died ({status})"));
+                return Err(anyhow::anyhow!("synthetic actor {id} died ({status})"));
             }
         }
-        ports
-            .drain_heartbeats(|hb| {
-                sup.mark_up(hb.pid);
-                pids.insert(hb.pid);
-            })
-            .map_err(|e| e.to_string())
+        ports.drain_heartbeats(|hb| {
+            sup.mark_up(hb.pid);
+            pids.insert(hb.pid);
+        })?;
+        Ok(())
     };
     // weights asking nothing (no table, 0 steps each), so that the actors know the learner
     publish(0, 0, &[])?;
     sup.start_missing()?;
     while pids.len() < args.actors {
         if Instant::now() > give_up {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "only {} of {} actors reported",
                 pids.len(),
                 args.actors
             ));
         }
         tend(&mut sup, &mut pids)?;
-        let _ = ports
-            .wait_chunk(Duration::from_millis(100))
-            .map_err(|e| e.to_string())?;
+        let _ = ports.wait_chunk(Duration::from_millis(100))?;
     }
     let startup_s = t_start.elapsed().as_secs_f64();
     let pid_list: Vec<u32> = pids.iter().copied().collect();
@@ -147,12 +142,9 @@ pub fn run(args: &BenchIngestArgs) -> Result<(), String> {
     let t0 = Instant::now();
     while t0.elapsed().as_secs_f64() < args.seconds {
         if Instant::now() > give_up {
-            return Err("the actors stopped delivering".into());
+            return Err(anyhow::anyhow!("the actors stopped delivering"));
         }
-        let Some(chunk) = ports
-            .wait_chunk(Duration::from_millis(200))
-            .map_err(|e| e.to_string())?
-        else {
+        let Some(chunk) = ports.wait_chunk(Duration::from_millis(200))? else {
             tend(&mut sup, &mut pids)?;
             continue;
         };
@@ -203,6 +195,6 @@ pub fn run(args: &BenchIngestArgs) -> Result<(), String> {
         startup_s,
         load_average: load_average(),
     };
-    println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+    println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }

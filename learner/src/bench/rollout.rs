@@ -38,7 +38,7 @@ pub struct BenchRolloutResult {
 
 /// Env + normalization + policy forward in one process, as an actor does it: the actor
 /// binary's `bench --with-policy`, whose last line is JSON with `env_steps_per_sec`.
-pub(crate) fn single_process(actor: &Path, cfg_path: &Path, seconds: f64) -> Result<f64, String> {
+pub(crate) fn single_process(actor: &Path, cfg_path: &Path, seconds: f64) -> anyhow::Result<f64> {
     let out = std::process::Command::new(actor)
         .arg("bench")
         .arg("--with-policy")
@@ -48,22 +48,26 @@ pub(crate) fn single_process(actor: &Path, cfg_path: &Path, seconds: f64) -> Res
         .arg(seconds.to_string())
         .stderr(std::process::Stdio::inherit())
         .output()
-        .map_err(|e| format!("{}: {e}", actor.display()))?;
+        .map_err(|e| anyhow::anyhow!("{}: {e}", actor.display()))?;
     if !out.status.success() {
-        return Err(format!("{} bench failed: {}", actor.display(), out.status));
+        return Err(anyhow::anyhow!(
+            "{} bench failed: {}",
+            actor.display(),
+            out.status
+        ));
     }
     let text = String::from_utf8_lossy(&out.stdout);
     let last = text.lines().last().unwrap_or_default();
-    let v: serde_json::Value =
-        serde_json::from_str(last).map_err(|e| format!("actor bench printed `{last}`: {e}"))?;
+    let v: serde_json::Value = serde_json::from_str(last)
+        .map_err(|e| anyhow::anyhow!("actor bench printed `{last}`: {e}"))?;
     v["env_steps_per_sec"]
         .as_f64()
-        .ok_or_else(|| format!("actor bench printed no env_steps_per_sec: `{last}`"))
+        .ok_or_else(|| anyhow::anyhow!("actor bench printed no env_steps_per_sec: `{last}`"))
 }
 
-pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
+pub fn run(args: &BenchRolloutArgs) -> anyhow::Result<()> {
     let cap = common::transport::Capacity::for_children(args.actors)?;
-    let cfg = Config::load(&args.config).map_err(|e| e.to_string())?;
+    let cfg = Config::load(&args.config)?;
     let learner = Learner::new(&cfg);
     let actor = actor_binary()?;
     let single = single_process(&actor, &args.config, args.seconds)?;
@@ -99,17 +103,14 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
     let mut batches = 0u64;
     let mut t0 = Instant::now();
     let mut warm = true;
-    publish(version, 0).map_err(|e| e.to_string())?;
+    publish(version, 0)?;
     let deadline = Instant::now() + Duration::from_secs_f64(args.seconds + 60.0);
     loop {
         if Instant::now() > deadline {
-            return Err("actors did not deliver in time".into());
+            return Err(anyhow::anyhow!("actors did not deliver in time"));
         }
         sup.poll()?;
-        let Some(chunk) = ports
-            .wait_chunk(Duration::from_millis(200))
-            .map_err(|e| e.to_string())?
-        else {
+        let Some(chunk) = ports.wait_chunk(Duration::from_millis(200))? else {
             continue;
         };
         let expect = ChunkExpect {
@@ -135,7 +136,7 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
             if t0.elapsed().as_secs_f64() >= args.seconds && !warm && batches > 0 {
                 break;
             }
-            publish(version, 0).map_err(|e| e.to_string())?;
+            publish(version, 0)?;
         }
     }
     let secs = t0.elapsed().as_secs_f64();
@@ -151,6 +152,6 @@ pub fn run(args: &BenchRolloutArgs) -> Result<(), String> {
         batches,
         seconds: secs,
     };
-    println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+    println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }

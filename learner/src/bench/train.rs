@@ -85,13 +85,14 @@ pub(crate) fn cpu_seconds() -> f64 {
 }
 
 /// (env_steps, wall_time_s, collect_s, update_s) of every row of a metrics.csv.
-fn read_rows(path: &Path) -> Result<Vec<[f64; 4]>, String> {
-    let mut r = csv::Reader::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let head = r.headers().map_err(|e| e.to_string())?.clone();
+fn read_rows(path: &Path) -> anyhow::Result<Vec<[f64; 4]>> {
+    let mut r =
+        csv::Reader::from_path(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let head = r.headers()?.clone();
     let col = |name: &str| {
         head.iter()
             .position(|h| h == name)
-            .ok_or_else(|| format!("{}: no column {name}", path.display()))
+            .ok_or_else(|| anyhow::anyhow!("{}: no column {name}", path.display()))
     };
     let idx = [
         col("env_steps")?,
@@ -101,23 +102,25 @@ fn read_rows(path: &Path) -> Result<Vec<[f64; 4]>, String> {
     ];
     let mut rows = Vec::new();
     for rec in r.records() {
-        let rec = rec.map_err(|e| format!("{}: {e}", path.display()))?;
+        let rec = rec.map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let mut v = [0.0; 4];
         for (k, &i) in idx.iter().enumerate() {
             v[k] = rec[i]
                 .parse()
-                .map_err(|e| format!("{}: {e}", path.display()))?;
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         }
         rows.push(v);
     }
     Ok(rows)
 }
 
-pub fn run(args: &BenchTrainArgs) -> Result<(), String> {
+pub fn run(args: &BenchTrainArgs) -> anyhow::Result<()> {
     if !(args.seconds > 0.0 && args.warmup >= 0.0 && args.single_seconds > 0.0) {
-        return Err("--seconds and --single-seconds must be positive, --warmup ≥ 0".into());
+        return Err(anyhow::anyhow!(
+            "--seconds and --single-seconds must be positive, --warmup ≥ 0"
+        ));
     }
-    let cfg = Config::load(&args.config).map_err(|e| e.to_string())?;
+    let cfg = Config::load(&args.config)?;
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
@@ -161,7 +164,9 @@ pub fn run(args: &BenchTrainArgs) -> Result<(), String> {
     };
     let trained = train(&train_args, term.clone());
     term.store(true, Ordering::SeqCst);
-    let (cpu_s, cpu_wall_s) = timer.join().map_err(|_| "timer thread panicked")?;
+    let (cpu_s, cpu_wall_s) = timer
+        .join()
+        .map_err(|_| anyhow::anyhow!("timer thread panicked"))?;
     trained?;
     let rows = read_rows(&dir.join("metrics.csv"));
     let _ = std::fs::remove_dir_all(&dir);
@@ -173,13 +178,17 @@ pub fn run(args: &BenchTrainArgs) -> Result<(), String> {
     let first = rows
         .iter()
         .rposition(|r| r[1] <= args.warmup)
-        .ok_or("no iteration finished during the warm-up: lengthen --warmup")?;
+        .ok_or_else(|| {
+            anyhow::anyhow!("no iteration finished during the warm-up: lengthen --warmup")
+        })?;
     let window_rows = &rows[first + 1..];
     let (Some(a), Some(b)) = (rows.get(first), rows.last()) else {
-        return Err("no rows".into());
+        return Err(anyhow::anyhow!("no rows"));
     };
     if window_rows.is_empty() || b[1] <= a[1] {
-        return Err("no iteration finished in the window: lengthen --seconds".into());
+        return Err(anyhow::anyhow!(
+            "no iteration finished in the window: lengthen --seconds"
+        ));
     }
     let iterations = window_rows.len();
     let seconds = b[1] - a[1];
@@ -212,6 +221,6 @@ pub fn run(args: &BenchTrainArgs) -> Result<(), String> {
         learner_cpu_share: cpu_s / (cpu_wall_s * cores as f64),
         learner_cpu_us_per_sample: cpu_per_window / (b[0] - a[0]) * 1e6,
     };
-    println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+    println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }

@@ -54,19 +54,19 @@ fn last_cpu() -> f64 {
     LAST_CPU.with(|l| l.get())
 }
 
-pub fn run(args: &BenchArgs) -> Result<(), String> {
+pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let cfg = match &args.config {
-        Some(p) => Config::load(p).map_err(|e| e.to_string())?,
+        Some(p) => Config::load(p)?,
         None => Config::default(),
     };
     if args.batch == 0 || args.repeats == 0 {
-        return Err("--batch and --repeats must be at least 1".into());
+        return Err(anyhow::anyhow!("--batch and --repeats must be at least 1"));
     }
     let threads = args
         .threads
         .unwrap_or_else(crate::algo::learner::default_trpo_threads);
     if threads == 0 {
-        return Err("--threads must be at least 1".into());
+        return Err(anyhow::anyhow!("--threads must be at least 1"));
     }
     let batch = synthetic_batch(&cfg, args.batch, 1);
     let mut fresh = Learner::new(&cfg);

@@ -186,7 +186,7 @@ fn mode_name(m: ActionMode) -> &'static str {
     }
 }
 
-fn safetensors_bytes(cfg: &Config, p: &TrainedPolicy) -> Result<Vec<u8>, String> {
+fn safetensors_bytes(cfg: &Config, p: &TrainedPolicy) -> anyhow::Result<Vec<u8>> {
     let mlp = p.policy.mlp();
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for l in 0..mlp.num_layers() {
@@ -225,7 +225,7 @@ fn safetensors_bytes(cfg: &Config, p: &TrainedPolicy) -> Result<Vec<u8>, String>
         .map(|(n, s, b)| {
             TensorView::new(Dtype::F32, s.clone(), b)
                 .map(|v| (n.clone(), v))
-                .map_err(|e| format!("safetensors: {e}"))
+                .map_err(|e| anyhow::anyhow!("safetensors: {e}"))
         })
         .collect::<Result<_, _>>()?;
     let meta = [
@@ -238,7 +238,8 @@ fn safetensors_bytes(cfg: &Config, p: &TrainedPolicy) -> Result<Vec<u8>, String>
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    safetensors::tensor::serialize(views, Some(meta)).map_err(|e| format!("safetensors: {e}"))
+    safetensors::tensor::serialize(views, Some(meta))
+        .map_err(|e| anyhow::anyhow!("safetensors: {e}"))
 }
 
 fn observation_layout(cfg: &Config) -> serde_json::Value {
@@ -348,9 +349,11 @@ fn policy_json(cfg: &Config, p: &TrainedPolicy) -> serde_json::Value {
 }
 
 /// Build the three files' contents.
-pub fn build(cfg: &Config, p: &TrainedPolicy) -> Result<Exported, String> {
+pub fn build(cfg: &Config, p: &TrainedPolicy) -> anyhow::Result<Exported> {
     if cfg.policy.mode == ActionMode::PriorOnly {
-        return Err("the policy's mode is prior_only: there is no policy to export".into());
+        return Err(anyhow::anyhow!(
+            "the policy's mode is prior_only: there is no policy to export"
+        ));
     }
     let doc = format!(
         "go1-trpo {} policy (iteration {}, {} env steps); raw observation in, deterministic action out; see policy.json",
@@ -365,23 +368,21 @@ pub fn build(cfg: &Config, p: &TrainedPolicy) -> Result<Exported, String> {
     })
 }
 
-fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    std::fs::write(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+fn write(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    std::fs::write(path, bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// `learner export`: write the files and print a JSON line naming them.
-pub fn run(args: &ExportArgs) -> Result<(), String> {
+pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     let (cfg, p) = load_policy(&args.checkpoint)?;
-    let e =
-        build(&cfg, &p).map_err(|m| format!("checkpoint {}: {m}", args.checkpoint.display()))?;
-    std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    let e = build(&cfg, &p)
+        .map_err(|m| anyhow::anyhow!("checkpoint {}: {m}", args.checkpoint.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
     let files = [
         ("policy.onnx", e.onnx),
         ("policy.safetensors", e.safetensors),
-        (
-            "policy.json",
-            serde_json::to_vec_pretty(&e.json).map_err(|e| e.to_string())?,
-        ),
+        ("policy.json", serde_json::to_vec_pretty(&e.json)?),
     ];
     let mut sizes = serde_json::Map::new();
     for (name, bytes) in &files {

@@ -17,14 +17,34 @@ pub(crate) struct MetricsWriter {
     tb: Option<crate::output::tensorboard::TbWriter>,
 }
 
+/// Why metrics.csv or the event file could not be written.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum MetricsError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: {source}", path.display())]
+    Csv { path: PathBuf, source: csv::Error },
+    #[error(transparent)]
+    Tb(#[from] crate::output::tensorboard::TbError),
+}
+
 impl MetricsWriter {
     /// Open for appending. A fresh run truncates the file; a resumed run drops rows
     /// past `resume_from` (iterations written after the checkpoint it resumes from) so
     /// that every iteration appears once. A row that does not read (the cut last line of
     /// a killed run) is dropped too.
-    pub(crate) fn open(path: &Path, resume_from: Option<u64>) -> Result<Self, String> {
-        let err = |e: std::io::Error| format!("{}: {e}", path.display());
-        let csv_err = |e: csv::Error| format!("{}: {e}", path.display());
+    pub(crate) fn open(path: &Path, resume_from: Option<u64>) -> Result<Self, MetricsError> {
+        let err = |source| MetricsError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let csv_err = |source| MetricsError::Csv {
+            path: path.to_path_buf(),
+            source,
+        };
         let mut keep = Vec::new();
         if let Some(last) = resume_from
             && path.exists()
@@ -67,15 +87,23 @@ impl MetricsWriter {
         &mut self,
         dir: &Path,
         resume_at: Option<u64>,
-    ) -> Result<(), String> {
+    ) -> Result<(), MetricsError> {
         self.tb = Some(crate::output::tensorboard::TbWriter::open(dir, resume_at)?);
         Ok(())
     }
 
-    pub(crate) fn append(&mut self, row: &Row) -> Result<(), String> {
-        let at = |e: String| format!("{}: {e}", self.path.display());
-        self.csv.serialize(row).map_err(|e| at(e.to_string()))?;
-        self.csv.flush().map_err(|e| at(e.to_string()))?;
+    pub(crate) fn append(&mut self, row: &Row) -> Result<(), MetricsError> {
+        let path = || self.path.clone();
+        self.csv
+            .serialize(row)
+            .map_err(|source| MetricsError::Csv {
+                path: path(),
+                source,
+            })?;
+        self.csv.flush().map_err(|source| MetricsError::Io {
+            path: path(),
+            source,
+        })?;
         if let Some(tb) = &mut self.tb {
             let names: Vec<&str> = self.columns.iter().map(String::as_str).collect();
             tb.append_cells(row.env_steps, &names, &row.cells())?;

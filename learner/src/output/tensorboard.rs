@@ -89,7 +89,7 @@ pub fn encode_record(data: &[u8]) -> Vec<u8> {
 /// Why an event file was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum TbError {
-    #[error("{path}: {source}")]
+    #[error("{}: {source}", path.display())]
     Io {
         path: PathBuf,
         source: std::io::Error,
@@ -124,6 +124,9 @@ pub enum TbError {
     },
     #[error("event file {path}: first record is not file_version {FILE_VERSION:?}")]
     NoFileVersion { path: PathBuf },
+    /// An event file to continue that is damaged before its last record.
+    #[error("{source}; move the file away to start a new one")]
+    Damaged { source: Box<TbError> },
 }
 
 fn u32_at(b: &[u8], at: usize) -> u32 {
@@ -267,8 +270,11 @@ impl TbWriter {
     /// run (`resume_at` = the checkpoint's env steps) continues the newest one, keeping
     /// its records up to that step. A torn last record (the learner was killed while
     /// writing it) is dropped with a log line; any other damage is refused.
-    pub fn open(dir: &Path, resume_at: Option<u64>) -> Result<Self, String> {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    pub fn open(dir: &Path, resume_at: Option<u64>) -> Result<Self, TbError> {
+        std::fs::create_dir_all(dir).map_err(|source| TbError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
         if let Some(step) = resume_at
             && let Some(path) = event_files(dir).pop()
         {
@@ -281,7 +287,10 @@ impl TbWriter {
             path = dir.join(format!("events.out.tfevents.{secs}.go1trpo.{k}"));
             k += 1;
         }
-        let file = File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let file = File::create(&path).map_err(|source| TbError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let mut w = Self { path, file };
         w.write_event(&Event {
             wall_time: now(),
@@ -291,18 +300,25 @@ impl TbWriter {
         Ok(w)
     }
 
-    fn continue_file(path: PathBuf, step: u64) -> Result<Self, String> {
-        let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    fn continue_file(path: PathBuf, step: u64) -> Result<Self, TbError> {
+        let bytes = std::fs::read(&path).map_err(|source| TbError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let (events, problem) = parse(&path, &bytes);
         match problem {
             None => {}
             Some(e @ TbError::Truncated { .. }) => {
                 tracing::warn!("dropping a torn last record: {e}");
             }
-            Some(e) => return Err(format!("{e}; move the file away to start a new one")),
+            Some(e) => {
+                return Err(TbError::Damaged {
+                    source: Box::new(e),
+                });
+            }
         }
         if !events.first().is_some_and(|(ev, _)| is_file_version(ev)) {
-            return Err(TbError::NoFileVersion { path }.to_string());
+            return Err(TbError::NoFileVersion { path });
         }
         // keep the file version and the events up to the checkpoint's step
         let keep = events
@@ -314,14 +330,22 @@ impl TbWriter {
         let file = OpenOptions::new()
             .write(true)
             .open(&path)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        file.set_len(keep as u64)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+            .map_err(|source| TbError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        file.set_len(keep as u64).map_err(|source| TbError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         drop(file);
         let file = OpenOptions::new()
             .append(true)
             .open(&path)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+            .map_err(|source| TbError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
         Ok(Self { path, file })
     }
 
@@ -330,11 +354,14 @@ impl TbWriter {
         &self.path
     }
 
-    fn write_event(&mut self, ev: &Event) -> Result<(), String> {
+    fn write_event(&mut self, ev: &Event) -> Result<(), TbError> {
         self.file
             .write_all(&encode_record(&ev.encode_to_vec()))
             .and_then(|_| self.file.flush())
-            .map_err(|e| format!("{}: {e}", self.path.display()))
+            .map_err(|source| TbError::Io {
+                path: self.path.to_path_buf(),
+                source,
+            })
     }
 
     /// One event at `step` with a scalar `train/<name>` per (name, cell) pair; empty
@@ -345,7 +372,7 @@ impl TbWriter {
         step: u64,
         names: &[&str],
         cells: &[String],
-    ) -> Result<(), String> {
+    ) -> Result<(), TbError> {
         let value = names
             .iter()
             .zip(cells)
@@ -448,7 +475,7 @@ mod tests {
         let mut bad = std::fs::read(&path).unwrap();
         bad[30] ^= 1;
         std::fs::write(&path, &bad).unwrap();
-        let e = TbWriter::open(&dir, Some(1000)).err().unwrap();
+        let e = TbWriter::open(&dir, Some(1000)).err().unwrap().to_string();
         assert!(e.contains("CRC mismatch"), "{e}");
         std::fs::remove_dir_all(dir).ok();
     }

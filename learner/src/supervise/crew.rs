@@ -83,7 +83,7 @@ impl Crew {
     }
 
     /// Starts every child that is not running.
-    pub(crate) fn start(&mut self) -> Result<(), String> {
+    pub(crate) fn start(&mut self) -> anyhow::Result<()> {
         let now = Instant::now();
         for e in self.sup.start_missing()? {
             self.note(&e, now);
@@ -137,7 +137,7 @@ impl Crew {
         &mut self,
         ports: &LearnerPorts,
         policy_version: u64,
-    ) -> Result<Tended, String> {
+    ) -> anyhow::Result<Tended> {
         let now = Instant::now();
         let mut counted = Tended::default();
         let mut exited = false;
@@ -171,7 +171,7 @@ impl Crew {
                 ),
                 Beat::Ignored => {}
             })
-            .map_err(|e| e.to_string())?;
+            ?;
         self.note_losses(ports);
         let lost = self.judge.check(now, policy_version);
         for l in &lost {

@@ -108,13 +108,13 @@ impl StartBackoff {
 
     /// A start failed at `now` because of `cause`: the wait before the next try, or, at the
     /// `max_failures`-th consecutive failure, the error that ends the run.
-    pub(crate) fn failed(&mut self, now: Instant, cause: &str) -> Result<Duration, String> {
+    pub(crate) fn failed(&mut self, now: Instant, cause: &str) -> Result<Duration, SuperviseError> {
         self.failures += 1;
         if self.failures >= self.max_failures {
-            return Err(format!(
-                "cannot start actors: {} consecutive starts failed; the last: {cause}",
-                self.failures
-            ));
+            return Err(SuperviseError::GaveUp {
+                failures: self.failures,
+                cause: cause.to_string(),
+            });
         }
         let d = self.delay(self.failures);
         self.not_before = Some(now + d);
@@ -162,21 +162,43 @@ pub(crate) struct Supervisor {
 }
 
 /// The `actor` binary: `GO1TRPO_ACTOR_BIN`, or next to the running executable.
-pub(crate) fn actor_binary() -> Result<PathBuf, String> {
+pub(crate) fn actor_binary() -> Result<PathBuf, SuperviseError> {
     if let Ok(p) = std::env::var("GO1TRPO_ACTOR_BIN") {
         return Ok(PathBuf::from(p));
     }
-    let exe = std::env::current_exe()
-        .map_err(|e| format!("cannot locate the learner executable: {e}"))?;
+    let exe = std::env::current_exe().map_err(SuperviseError::NoExe)?;
     let bin = exe.with_file_name("actor");
     if bin.exists() {
         Ok(bin)
     } else {
-        Err(format!(
-            "actor binary not found at {} (build the workspace, or set GO1TRPO_ACTOR_BIN)",
-            bin.display()
-        ))
+        Err(SuperviseError::NoActorBinary { path: bin })
     }
+}
+
+/// Why actors cannot be supervised (the run ends).
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum SuperviseError {
+    #[error("cannot start actors: {failures} consecutive starts failed; the last: {cause}")]
+    GaveUp { failures: u32, cause: String },
+    #[error("cannot locate the learner executable: {0}")]
+    NoExe(std::io::Error),
+    #[error(
+        "actor binary not found at {} (build the workspace, or set GO1TRPO_ACTOR_BIN)",
+        path.display()
+    )]
+    NoActorBinary { path: PathBuf },
+    #[error("cannot query actor {id}: {source}")]
+    Query { id: u32, source: std::io::Error },
+}
+
+/// Why one actor could not be started (the supervisor retries with a back-off).
+#[derive(Debug, thiserror::Error)]
+#[error("{what} {}: {source}", path.display())]
+pub(crate) struct SpawnError {
+    /// What failed, e.g. `cannot start`; empty for a file that could not be opened.
+    what: &'static str,
+    path: PathBuf,
+    source: std::io::Error,
 }
 
 impl Supervisor {
@@ -245,18 +267,25 @@ impl Supervisor {
         self.next_seed
     }
 
-    fn spawn(&mut self, idx: usize) -> Result<ActorEvent, String> {
+    fn spawn(&mut self, idx: usize) -> Result<ActorEvent, SpawnError> {
         let seed = self.next_seed;
         self.next_seed += 1;
         let id = self.slots[idx].id;
-        std::fs::create_dir_all(&self.log_dir)
-            .map_err(|e| format!("{}: {e}", self.log_dir.display()))?;
+        std::fs::create_dir_all(&self.log_dir).map_err(|source| SpawnError {
+            what: "log directory",
+            path: self.log_dir.clone(),
+            source,
+        })?;
         let log_path = self.log_dir.join(format!("actor-{id}.log"));
         let log = OpenOptions::new()
             .create(true)
             .append(true)
             .open(&log_path)
-            .map_err(|e| format!("{}: {e}", log_path.display()))?;
+            .map_err(|source| SpawnError {
+                what: "log file",
+                path: log_path.clone(),
+                source,
+            })?;
         let parent = Pid::this();
         let mut cmd = Command::new(&self.actor_bin);
         // SAFETY: the closure runs in the forked child before exec and only makes
@@ -282,7 +311,11 @@ impl Supervisor {
             .stdout(Stdio::null())
             .stderr(log)
             .spawn()
-            .map_err(|e| format!("cannot start {}: {e}", self.actor_bin.display()))?;
+            .map_err(|source| SpawnError {
+                what: "cannot start",
+                path: self.actor_bin.clone(),
+                source,
+            })?;
         let pid = child.id();
         self.slots[idx].child = Some(child);
         self.slots[idx].seed = seed;
@@ -293,7 +326,7 @@ impl Supervisor {
     /// Start slots that have no running child, as many as `max_starting` and
     /// the back-off allow. A failed start is an [`ActorEvent::StartFailed`]; the
     /// [`MAX_START_FAILURES`]-th in a row is the error.
-    pub(crate) fn start_missing(&mut self) -> Result<Vec<ActorEvent>, String> {
+    pub(crate) fn start_missing(&mut self) -> Result<Vec<ActorEvent>, SuperviseError> {
         let mut ev = Vec::new();
         let now = Instant::now();
         let mut room = self.max_starting.saturating_sub(self.starting());
@@ -309,7 +342,7 @@ impl Supervisor {
                     ev.push(e);
                     room -= 1;
                 }
-                Err(cause) => ev.push(self.start_failed(i, now, cause)?),
+                Err(cause) => ev.push(self.start_failed(i, now, cause.to_string())?),
             }
         }
         Ok(ev)
@@ -320,7 +353,7 @@ impl Supervisor {
         i: usize,
         now: Instant,
         cause: String,
-    ) -> Result<ActorEvent, String> {
+    ) -> Result<ActorEvent, SuperviseError> {
         let retry_in = self.backoff.failed(now, &cause)?;
         Ok(ActorEvent::StartFailed {
             id: self.slots[i].id,
@@ -341,7 +374,7 @@ impl Supervisor {
     /// Replace the hung child `pid` at once and start killing it: SIGTERM now, SIGKILL
     /// from [`Supervisor::poll`] once [`KILL_GRACE`] has passed. Returns the events
     /// (killing, started), none when `pid` is not a running child.
-    pub(crate) fn kill_hung(&mut self, pid: u32) -> Result<Vec<ActorEvent>, String> {
+    pub(crate) fn kill_hung(&mut self, pid: u32) -> Result<Vec<ActorEvent>, SuperviseError> {
         let Some(i) = self
             .slots
             .iter()
@@ -366,7 +399,7 @@ impl Supervisor {
 
     /// Reap children that exited and start their replacements (and children not yet
     /// started); SIGKILL hung children whose grace has passed. Never blocks.
-    pub(crate) fn poll(&mut self) -> Result<Vec<ActorEvent>, String> {
+    pub(crate) fn poll(&mut self) -> Result<Vec<ActorEvent>, SuperviseError> {
         let mut ev = Vec::new();
         let mut k = 0;
         while k < self.dying.len() {
@@ -386,7 +419,7 @@ impl Supervisor {
                     d.sigkilled = true;
                 }
                 Ok(None) => {}
-                Err(e) => return Err(format!("cannot query actor {}: {e}", d.id)),
+                Err(source) => return Err(SuperviseError::Query { id: d.id, source }),
             }
             k += 1;
         }
@@ -418,7 +451,12 @@ impl Supervisor {
                         ev.push(self.start_failed(i, Instant::now(), cause)?);
                     }
                 }
-                Err(e) => return Err(format!("cannot query actor {}: {e}", self.slots[i].id)),
+                Err(source) => {
+                    return Err(SuperviseError::Query {
+                        id: self.slots[i].id,
+                        source,
+                    });
+                }
             }
         }
         ev.extend(self.start_missing()?);
@@ -504,9 +542,9 @@ mod tests {
         );
         let t0 = Instant::now();
         assert!(b.ready(t0));
-        assert_eq!(b.failed(t0, "x"), Ok(ms(100)));
+        assert_eq!(b.failed(t0, "x").ok(), Some(ms(100)));
         assert!(!b.ready(t0 + ms(99)) && b.ready(t0 + ms(100)));
-        assert_eq!(b.failed(t0, "x"), Ok(ms(200)));
+        assert_eq!(b.failed(t0, "x").ok(), Some(ms(200)));
         assert!(!b.ready(t0 + ms(199)));
         // a child that reports ends the run of failures
         b.succeeded();
@@ -516,7 +554,8 @@ mod tests {
         }
         let e = b
             .failed(t0, "/x/actor: No such file or directory (os error 2)")
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("5 consecutive starts failed") && e.contains("/x/actor: No such file"),
             "{e}"
@@ -539,7 +578,7 @@ mod tests {
                     ActorEvent::StartFailed { retry_in, .. } => Some(retry_in),
                     _ => None,
                 })),
-                Err(e) => break e,
+                Err(e) => break e.to_string(),
             }
             assert!(t0.elapsed() < Duration::from_secs(10));
             std::thread::sleep(Duration::from_millis(20));
@@ -570,7 +609,7 @@ mod tests {
         let err = loop {
             match s.poll() {
                 Ok(_) => {}
-                Err(e) => break e,
+                Err(e) => break e.to_string(),
             }
             assert!(t0.elapsed() < Duration::from_secs(10));
             std::thread::sleep(Duration::from_millis(20));

@@ -6,14 +6,15 @@
 //! config that a config file would be refused for, or state vectors that do not fit the
 //! networks. Everything is checked here before any network is built from it.
 
+use crate::algo::adam::AdamStateError;
 use crate::algo::{Learner, LearnerState};
 use crate::train::progress::Progress;
-use common::checkpoint;
+use common::checkpoint::{self, CheckpointError};
 use common::config::Config;
 use common::msg::mlp_param_count;
-use common::policy_snapshot::PolicySnapshot;
+use common::policy_snapshot::{PolicySnapshot, SnapshotError};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A training checkpoint. The policy snapshot comes first so that `actor eval` can
 /// read it alone.
@@ -47,16 +48,55 @@ pub(crate) fn save(
     cfg: &Config,
     learner: &Learner,
     progress: &Progress,
-) -> Result<(), String> {
+) -> Result<(), CheckpointError> {
     checkpoint::save_atomic(path, &TrainCheckpoint::of(cfg, learner, progress))
-        .map_err(|e| e.to_string())
+}
+
+/// Why a training checkpoint was refused; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum TrainCheckpointError {
+    /// Unreadable, corrupt, or its policy snapshot invalid.
+    #[error(transparent)]
+    Snapshot(#[from] SnapshotError),
+    #[error("checkpoint {}: {problem}", file.display())]
+    Learner {
+        file: PathBuf,
+        problem: LearnerProblem,
+    },
+}
+
+/// What is wrong with the learner state of a checkpoint.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum LearnerProblem {
+    #[error("policy snapshot and learner state disagree")]
+    Disagree,
+    #[error("{got} value-net parameters, the config's network {sizes:?} has {need}")]
+    ValueParams {
+        got: usize,
+        sizes: Vec<usize>,
+        need: usize,
+    },
+    #[error("value-net parameters are not all finite")]
+    ValueNonFinite,
+    #[error(transparent)]
+    Adam(#[from] AdamStateError),
+    #[error(
+        "iteration counts disagree (learner {learner}, policy snapshot {policy}, progress {progress})"
+    )]
+    Iterations {
+        learner: u64,
+        policy: u64,
+        progress: u64,
+    },
+    #[error("env step counts disagree (policy snapshot {policy}, progress {progress})")]
+    EnvSteps { policy: u64, progress: u64 },
 }
 
 /// Load a training checkpoint (of the current format, or of formats 3 and 4, their config
 /// converted: see `PolicySnapshot::load_with`) and validate its content ([`validate`]).
-pub(crate) fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
+pub(crate) fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, TrainCheckpointError> {
     let (policy, (learner, progress)) =
-        PolicySnapshot::load_with::<(LearnerState, Progress)>(path).map_err(|e| e.to_string())?;
+        PolicySnapshot::load_with::<(LearnerState, Progress)>(path).map_err(SnapshotError::from)?;
     let ck = TrainCheckpoint {
         policy,
         learner,
@@ -70,40 +110,49 @@ pub(crate) fn load_checkpoint(path: &Path) -> Result<TrainCheckpoint, String> {
 /// rules, policy parameters, normalizer), then the learner state (value parameters, Adam
 /// moments, normalizer) against the sizes the config gives, and the counters against
 /// each other. Errors name the file and the problem.
-fn validate(path: &Path, ck: &TrainCheckpoint) -> Result<(), String> {
+fn validate(path: &Path, ck: &TrainCheckpoint) -> Result<(), TrainCheckpointError> {
     ck.policy.validate(path)?;
-    let at = |what: String| format!("checkpoint {}: {what}", path.display());
+    learner_problem(ck).map_err(|problem| TrainCheckpointError::Learner {
+        file: path.to_path_buf(),
+        problem,
+    })
+}
+
+/// The learner state's checks of [`validate`].
+fn learner_problem(ck: &TrainCheckpoint) -> Result<(), LearnerProblem> {
     let cfg = &ck.policy.config;
     let st = &ck.learner;
     if st.policy_params != ck.policy.policy_params || st.obs_norm != ck.policy.obs_norm {
-        return Err(at("policy snapshot and learner state disagree".into()));
+        return Err(LearnerProblem::Disagree);
     }
     let mut sizes = vec![cfg.obs_dim()];
     sizes.extend(&cfg.value.hidden);
     sizes.push(1);
     let need = mlp_param_count(&sizes);
     if st.value_params.len() != need {
-        return Err(at(format!(
-            "{} value-net parameters, the config's network {sizes:?} has {need}",
-            st.value_params.len()
-        )));
+        return Err(LearnerProblem::ValueParams {
+            got: st.value_params.len(),
+            sizes,
+            need,
+        });
     }
     if st.value_params.iter().any(|p| !p.is_finite()) {
-        return Err(at("value-net parameters are not all finite".into()));
+        return Err(LearnerProblem::ValueNonFinite);
     }
-    st.value_adam.check(need).map_err(at)?;
+    st.value_adam.check(need)?;
     let p = &ck.progress;
     if st.iteration != p.iteration || ck.policy.iteration != p.iteration {
-        return Err(at(format!(
-            "iteration counts disagree (learner {}, policy snapshot {}, progress {})",
-            st.iteration, ck.policy.iteration, p.iteration
-        )));
+        return Err(LearnerProblem::Iterations {
+            learner: st.iteration,
+            policy: ck.policy.iteration,
+            progress: p.iteration,
+        });
     }
     if ck.policy.env_steps != p.env_steps {
-        return Err(at(format!(
-            "env step counts disagree (policy snapshot {}, progress {})",
-            ck.policy.env_steps, p.env_steps
-        )));
+        return Err(LearnerProblem::EnvSteps {
+            policy: ck.policy.env_steps,
+            progress: p.env_steps,
+        });
     }
     Ok(())
 }
@@ -140,7 +189,7 @@ mod tests {
         save_atomic(&path, ck).unwrap();
         // the file itself is fine: it decodes as a checkpoint
         common::checkpoint::load::<TrainCheckpoint>(&path).unwrap();
-        let r = load_checkpoint(&path);
+        let r = load_checkpoint(&path).map_err(|e| e.to_string());
         std::fs::remove_file(&path).ok();
         r
     }

@@ -65,32 +65,30 @@ impl Collector<'_> {
     /// many actors there are. The statistics go out exactly (count, mean, M2), so an actor
     /// holds the learner's bits; with no actor known yet (only actors started by hand, none
     /// joined), whoever comes takes the whole need. Returns the version.
-    pub(crate) fn publish(&mut self, need: usize) -> Result<u64, String> {
+    pub(crate) fn publish(&mut self, need: usize) -> anyhow::Result<u64> {
         self.progress.policy_version += 1;
         let version = self.progress.policy_version;
         let norm = &self.state.obs_norm;
         let plan = self.crew.plan(version, need, self.min_share);
-        self.ports
-            .publish_weights_shared(
-                WeightsHeader {
-                    version,
-                    steps_per_actor: steps_per_actor(need, 1) as u32,
-                    obs_count: norm.count(),
-                    ..Default::default()
-                },
-                &self.state.policy_params,
-                norm.mean(),
-                norm.m2(),
-                &plan,
-            )
-            .map_err(|e| e.to_string())?;
+        self.ports.publish_weights_shared(
+            WeightsHeader {
+                version,
+                steps_per_actor: steps_per_actor(need, 1) as u32,
+                obs_count: norm.count(),
+                ..Default::default()
+            },
+            &self.state.policy_params,
+            norm.mean(),
+            norm.m2(),
+            &plan,
+        )?;
         Ok(version)
     }
 
     /// Gather one batch of `cfg.trpo.batch_steps` steps of the parameters in `state` into
     /// `buffer` (cleared first), asked for by the [`Collector::publish`] of version
     /// `first_version`. Every top-up publication takes a new version of the same parameters.
-    pub(crate) fn gather(&mut self, first_version: u64) -> Result<Collected, String> {
+    pub(crate) fn gather(&mut self, first_version: u64) -> anyhow::Result<Collected> {
         let (obs_dim, act_dim) = (self.cfg.obs_dim(), self.cfg.act_dim());
         let batch_steps = self.cfg.trpo.batch_steps;
         let mut last_progress = Instant::now();
@@ -127,11 +125,7 @@ impl Collector<'_> {
                 self.publish(need)?;
                 last_progress = Instant::now();
             }
-            let Some(chunk) = self
-                .ports
-                .wait_chunk(Duration::from_millis(200))
-                .map_err(|e| e.to_string())?
-            else {
+            let Some(chunk) = self.ports.wait_chunk(Duration::from_millis(200))? else {
                 continue;
             };
             let got = chunk.header().policy_version;

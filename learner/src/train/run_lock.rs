@@ -8,10 +8,32 @@ use nix::errno::Errno;
 use nix::fcntl::{Flock, FlockArg};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Name of the lock file inside the run directory.
 pub(crate) const LOCK_FILE: &str = "learner.lock";
+
+/// Why the lock of a run directory was not taken.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum LockError {
+    #[error(
+        "run directory {} is in use by another learner ({holder}; lock {}): stop it first or choose another --run-dir",
+        dir.display(),
+        lock.display()
+    )]
+    InUse {
+        dir: PathBuf,
+        lock: PathBuf,
+        /// `pid N`, or `pid unknown` when the file does not hold one.
+        holder: String,
+    },
+    #[error("{}: {what}: {source}", lock.display())]
+    Io {
+        lock: PathBuf,
+        what: &'static str,
+        source: std::io::Error,
+    },
+}
 
 /// The held lock; dropping it (or the process ending) releases it.
 #[derive(Debug)]
@@ -22,9 +44,13 @@ pub(crate) struct RunLock {
 impl RunLock {
     /// Takes the lock of run directory `dir` (which must exist) without waiting. Refuses,
     /// naming the directory and the holder's pid, when another process holds it.
-    pub(crate) fn acquire(dir: &Path) -> Result<Self, String> {
+    pub(crate) fn acquire(dir: &Path) -> Result<Self, LockError> {
         let path = dir.join(LOCK_FILE);
-        let err = |what: &str, e: std::io::Error| format!("{}: {what}: {e}", path.display());
+        let err = |what, source| LockError::Io {
+            lock: path.clone(),
+            what,
+            source,
+        };
         let file = OpenOptions::new()
             .read(true)
             .write(true)
@@ -44,11 +70,11 @@ impl RunLock {
                     Ok(pid) => format!("pid {pid}"),
                     Err(_) => "pid unknown".to_string(),
                 };
-                return Err(format!(
-                    "run directory {} is in use by another learner ({holder}; lock {}): stop it first or choose another --run-dir",
-                    dir.display(),
-                    path.display()
-                ));
+                return Err(LockError::InUse {
+                    dir: dir.to_path_buf(),
+                    lock: path.clone(),
+                    holder,
+                });
             }
         };
         file.set_len(0)
@@ -74,7 +100,7 @@ mod tests {
         assert_eq!(text.trim(), std::process::id().to_string());
         // flock locks belong to the open file, so a second open in the same process
         // conflicts just as another process would
-        let e = RunLock::acquire(&dir).unwrap_err();
+        let e = RunLock::acquire(&dir).unwrap_err().to_string();
         assert!(e.contains(&dir.display().to_string()), "{e}");
         assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
         drop(first);

@@ -50,15 +50,15 @@ pub(crate) fn scratch_run(
     cfg: &Config,
     n_params: usize,
     cap: Capacity,
-) -> Result<(PathBuf, PathBuf, String, LearnerPorts), String> {
+) -> anyhow::Result<(PathBuf, PathBuf, String, LearnerPorts)> {
     let pid = std::process::id();
     let dir = std::env::temp_dir().join(format!("go1trpo-{tag}-{pid}"));
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    std::fs::create_dir_all(&dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     let cfg_path = dir.join("config.toml");
-    std::fs::write(&cfg_path, toml::to_string(cfg).map_err(|e| e.to_string())?)
-        .map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+    std::fs::write(&cfg_path, toml::to_string(cfg)?)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", cfg_path.display()))?;
     let run = format!("{tag}-{pid}");
-    cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
+    cleanup_dead_nodes(&run)?;
     let ports = open_ports(&run, cfg, n_params, cap)?;
     Ok((dir, cfg_path, run, ports))
 }
@@ -70,9 +70,9 @@ pub(crate) fn open_ports(
     cfg: &Config,
     n_params: usize,
     cap: Capacity,
-) -> Result<LearnerPorts, String> {
+) -> anyhow::Result<LearnerPorts> {
     let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.act_dim());
-    LearnerPorts::open(
+    Ok(LearnerPorts::open(
         run,
         WeightsLayout {
             n_policy_params: n_params,
@@ -84,8 +84,7 @@ pub(crate) fn open_ports(
             act_dim,
         },
         cap,
-    )
-    .map_err(|e| e.to_string())
+    )?)
 }
 
 /// The process plumbing of a run, set up before the first iteration and taken down
@@ -111,30 +110,36 @@ impl Session {
         learner: &Learner,
         progress: &Progress,
         actors: usize,
-    ) -> Result<Self, String> {
+    ) -> anyhow::Result<Self> {
         let run_dir = &args.run_dir;
         let ckpt_path = run_dir.join("checkpoint.ckpt");
-        std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
+        std::fs::create_dir_all(run_dir)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", run_dir.display()))?;
         // one learner per run directory, from here until the process ends
         let lock = RunLock::acquire(run_dir)?;
         if !args.resume && ckpt_path.exists() {
-            return Err(format!("{} already holds a checkpoint", run_dir.display()));
+            return Err(anyhow::anyhow!(
+                "{} already holds a checkpoint",
+                run_dir.display()
+            ));
         }
         let run = run_name(run_dir);
 
         // ---- publish the config for actors ----
-        let cfg_text = toml::to_string(cfg).map_err(|e| format!("cannot write the config: {e}"))?;
+        let cfg_text =
+            toml::to_string(cfg).map_err(|e| anyhow::anyhow!("cannot write the config: {e}"))?;
         let run_cfg = run_dir.join("config.toml");
-        std::fs::write(&run_cfg, &cfg_text).map_err(|e| format!("{}: {e}", run_cfg.display()))?;
+        std::fs::write(&run_cfg, &cfg_text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", run_cfg.display()))?;
         let shared_cfg = run_config_path(&run);
         if let Some(d) = shared_cfg.parent() {
-            std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+            std::fs::create_dir_all(d).map_err(|e| anyhow::anyhow!("{}: {e}", d.display()))?;
         }
         std::fs::write(&shared_cfg, &cfg_text)
-            .map_err(|e| format!("{}: {e}", shared_cfg.display()))?;
+            .map_err(|e| anyhow::anyhow!("{}: {e}", shared_cfg.display()))?;
 
         // ---- shared memory: clean up after dead processes, then open our ports ----
-        let (cleaned, _) = cleanup_dead_nodes(&run).map_err(|e| e.to_string())?;
+        let (cleaned, _) = cleanup_dead_nodes(&run)?;
         if cleaned > 0 {
             tracing::info!("removed stale shared-memory resources of {cleaned} dead node(s)");
         }

@@ -17,10 +17,10 @@ pub(crate) fn start(
     resume: bool,
     config: Option<&Path>,
     seed: Option<u64>,
-) -> Result<(Config, Learner, Progress), String> {
+) -> anyhow::Result<(Config, Learner, Progress)> {
     if resume {
         if !ckpt_path.exists() {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "--resume: no checkpoint at {}",
                 ckpt_path.display()
             ));
@@ -28,18 +28,18 @@ pub(crate) fn start(
         let ck = load_checkpoint(ckpt_path)?;
         let cfg = ck.policy.config.clone();
         let learner = Learner::from_state(&cfg, ck.learner)
-            .map_err(|e| format!("checkpoint {}: {e}", ckpt_path.display()))?;
+            .map_err(|e| anyhow::anyhow!("checkpoint {}: {e}", ckpt_path.display()))?;
         let mut progress = ck.progress;
         progress.policy_version = resumed_version(progress.policy_version);
         Ok((cfg, learner, progress))
     } else {
-        let path = config.ok_or("--config is required")?;
-        let mut cfg = Config::load(path).map_err(|e| e.to_string())?;
+        let path = config.ok_or_else(|| anyhow::anyhow!("--config is required"))?;
+        let mut cfg = Config::load(path)?;
         if let Some(s) = seed {
             cfg.run.seed = s;
         }
         if ckpt_path.exists() {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "{} already holds a checkpoint: pass --resume to continue it, or choose another --run-dir",
                 ckpt_path.parent().unwrap_or(Path::new(".")).display()
             ));
@@ -80,7 +80,7 @@ mod tests {
     fn a_fresh_run_takes_the_seed_and_a_resume_continues_the_saved_run() {
         let dir = scratch("start");
         let ck = dir.join("checkpoint.ckpt");
-        let err = start(&ck, true, None, None).unwrap_err();
+        let err = start(&ck, true, None, None).unwrap_err().to_string();
         assert!(err.contains("no checkpoint"), "{err}");
         let (cfg, mut learner, mut progress) =
             start(&ck, false, Some(&config_file()), Some(3)).unwrap();
@@ -92,7 +92,9 @@ mod tests {
         progress.env_steps = 5600;
         progress.policy_version = 9;
         save(&ck, &cfg, &learner, &progress).unwrap();
-        let err = start(&ck, false, Some(&config_file()), None).unwrap_err();
+        let err = start(&ck, false, Some(&config_file()), None)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("already holds a checkpoint"), "{err}");
         let (cfg2, learner2, progress2) = start(&ck, true, None, Some(99)).unwrap();
         assert_eq!(cfg2, cfg, "a resume keeps the checkpoint's config and seed");

@@ -50,7 +50,7 @@ pub struct Summary {
 }
 
 /// Run a training. `term` is set by SIGINT/SIGTERM.
-pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Summary, String> {
+pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> anyhow::Result<Summary> {
     Trainer::new(args, term)?.learn()
 }
 
@@ -91,24 +91,24 @@ fn keep_snapshot(
     ckpt: &std::path::Path,
     every: Option<u64>,
     iteration: u64,
-) -> Result<(), String> {
+) -> anyhow::Result<()> {
     let Some(k) = every else { return Ok(()) };
     if iteration == 0 || !iteration.is_multiple_of(k) {
         return Ok(());
     }
     let dir = run_dir.join("snapshots");
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    std::fs::create_dir_all(&dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     let dst = dir.join(format!("iter_{iteration:06}.ckpt"));
     let tmp = dst.with_extension("ckpt.tmp");
-    std::fs::copy(ckpt, &tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, &dst).map_err(|e| format!("{}: {e}", dst.display()))
+    std::fs::copy(ckpt, &tmp).map_err(|e| anyhow::anyhow!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, &dst).map_err(|e| anyhow::anyhow!("{}: {e}", dst.display()))
 }
 
 impl Trainer {
     /// Everything before the first iteration: the arguments checked, config and state
     /// fresh or resumed (refused before anything is touched), the TRPO step's threads,
     /// then the [`Session`] (lock, ports, metrics files, actors).
-    pub fn new(args: &TrainArgs, term: Arc<AtomicBool>) -> Result<Self, String> {
+    pub fn new(args: &TrainArgs, term: Arc<AtomicBool>) -> anyhow::Result<Self> {
         // 0 actors: the learner waits for actors started by hand
         let actors = args.actors.unwrap_or_else(|| {
             std::thread::available_parallelism()
@@ -124,31 +124,30 @@ impl Trainer {
         // the batch: trpo.batch_steps, or actors × trpo.steps_per_actor
         if let Some(s) = args.steps_per_actor {
             cfg.trpo.steps_per_actor = Some(s);
-            cfg.validate(std::path::Path::new("--steps-per-actor"))
-                .map_err(|e| e.to_string())?;
+            cfg.validate(std::path::Path::new("--steps-per-actor"))?;
         }
         cfg.trpo.batch_steps = cfg.trpo.batch_for(actors)?;
         learner.trpo = cfg.trpo.clone();
         if let Some(k) = args.snapshot_every {
             let every = cfg.run.checkpoint_every as u64;
             if k == 0 || !k.is_multiple_of(every) {
-                return Err(format!(
+                return Err(anyhow::anyhow!(
                     "--snapshot-every {k} must be a positive multiple of run.checkpoint_every ({every})"
                 ));
             }
         }
         let total_iterations = args.iterations.unwrap_or(cfg.trpo.iterations) as u64;
         if args.min_share == 0 {
-            return Err("--min-share must be at least 1".into());
+            return Err(anyhow::anyhow!("--min-share must be at least 1"));
         }
         if !(args.actor_timeout.is_finite() && args.actor_timeout > 0.0) {
-            return Err(format!(
+            return Err(anyhow::anyhow!(
                 "--actor-timeout must be a positive number of seconds, got {}",
                 args.actor_timeout
             ));
         }
         learner.trpo_pool = Pool::new(match args.threads {
-            Some(0) => return Err("--threads must be at least 1".into()),
+            Some(0) => return Err(anyhow::anyhow!("--threads must be at least 1")),
             Some(t) => t,
             None => default_trpo_threads(),
         })?;
@@ -183,7 +182,7 @@ impl Trainer {
 
     /// The loop: collect, update, log, save, until the last iteration or a signal; then
     /// the last checkpoint, the actors stopped, and the run's summary.
-    pub fn learn(mut self) -> Result<Summary, String> {
+    pub fn learn(mut self) -> anyhow::Result<Summary> {
         let mut interrupted = false;
         while self.progress.iteration < self.total_iterations {
             // ---- collect (line 4) ----
@@ -217,7 +216,7 @@ impl Trainer {
     /// The "collect" step: ask the actors for a batch of the current parameters, write
     /// the checkpoint due from the previous iteration while they collect, and gather the
     /// batch into the buffer.
-    fn collect(&mut self) -> Result<Collected, String> {
+    fn collect(&mut self) -> anyhow::Result<Collected> {
         let need = self.cfg.trpo.batch_steps;
         let first_version = self.collector().publish(need)?;
         if let Some(at) = self.checkpoint_due.take() {
@@ -249,7 +248,7 @@ impl Trainer {
 
     /// The "update" step: the previous iteration's value fit lands (and its row is
     /// logged), then [`Learner::start_learn`] on the batch; its value fit runs on.
-    fn update(&mut self) -> Result<(UpdateStats, ValueFitInFlight), String> {
+    fn update(&mut self) -> anyhow::Result<(UpdateStats, ValueFitInFlight)> {
         self.land_value_fit()?;
         Ok(self.learner.start_learn(&self.buffer))
     }
@@ -284,7 +283,7 @@ impl Trainer {
     }
 
     /// Wait for the value fit in flight, if any, and write its iteration's row.
-    fn land_value_fit(&mut self) -> Result<(), String> {
+    fn land_value_fit(&mut self) -> anyhow::Result<()> {
         if let Some((fit, row)) = self.in_flight.take() {
             let value = self.learner.finish_value_fit(fit);
             self.emit(row, value)?;
@@ -294,7 +293,7 @@ impl Trainer {
 
     /// Append an iteration's row (metrics.csv, TensorBoard) with its value loss, and print
     /// its progress line when due.
-    fn emit(&mut self, mut row: MetricsRow, value: ValueFitStats) -> Result<(), String> {
+    fn emit(&mut self, mut row: MetricsRow, value: ValueFitStats) -> anyhow::Result<()> {
         row.value_loss = value.loss_after;
         if self.first_return.is_none() {
             self.first_return = row.mean_return;
@@ -305,7 +304,7 @@ impl Trainer {
     }
 
     /// Shutdown: the last row and checkpoint, the actors stopped, the summary.
-    fn finish(mut self, interrupted: bool) -> Result<Summary, String> {
+    fn finish(mut self, interrupted: bool) -> anyhow::Result<Summary> {
         self.land_value_fit()?;
         let progress = &mut self.progress;
         progress.wall_time_s = self.wall_before + self.started.elapsed().as_secs_f64();

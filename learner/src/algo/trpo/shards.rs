@@ -17,6 +17,14 @@ use faer::{Mat, MatRef};
 use rayon::prelude::*;
 use std::sync::Arc;
 
+/// The pool's threads could not be started.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot start {threads} TRPO threads: {source}")]
+pub(crate) struct PoolError {
+    threads: usize,
+    source: rayon::ThreadPoolBuildError,
+}
+
 /// The TRPO step's worker threads, started once and kept (a rayon pool: new threads for
 /// every operation would each warm up their matrix-product buffers again). One thread:
 /// everything runs on the caller.
@@ -28,7 +36,7 @@ pub(crate) struct Pool {
 
 impl Pool {
     /// A pool of `threads` threads (at least 1).
-    pub(crate) fn new(threads: usize) -> Result<Self, String> {
+    pub(crate) fn new(threads: usize) -> Result<Self, PoolError> {
         let threads = threads.max(1);
         let pool = if threads == 1 {
             None
@@ -38,7 +46,7 @@ impl Pool {
                     .num_threads(threads)
                     .thread_name(|i| format!("trpo-{i}"))
                     .build()
-                    .map_err(|e| format!("cannot start {threads} TRPO threads: {e}"))?,
+                    .map_err(|source| PoolError { threads, source })?,
             ))
         };
         Ok(Self { threads, pool })
