@@ -410,6 +410,8 @@ mod tests {
             return;
         };
         let dir = PathBuf::from(dir);
+        // the binaries' stderr diagnostics, so that the warning shows as it would there
+        crate::log::init("plots");
         assert!(!fonts_available(), "the child process should see no font");
         gait_diagram(&dir.join("gait.png"), &trot(100), DT, 4.0).unwrap();
         let (prior, executed, measured) = leg_series(60);

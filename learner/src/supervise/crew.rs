@@ -73,8 +73,8 @@ impl Crew {
                     "heartbeat"
                 }
             };
-            eprintln!(
-                "learner: {} {what}(s) of actor {} (pid {}) never arrived (sequence numbers {}..{}): a queue overflowed",
+            tracing::warn!(
+                "{} {what}(s) of actor {} (pid {}) never arrived (sequence numbers {}..{}): a queue overflowed",
                 l.count,
                 l.actor_id,
                 l.pid,
@@ -90,7 +90,7 @@ impl Crew {
     }
 
     /// Starts every child that is not running.
-    pub(crate) fn start(&mut self) -> Result<(), String> {
+    pub(crate) fn start(&mut self) -> anyhow::Result<()> {
         let now = Instant::now();
         for e in self.sup.start_missing()? {
             self.note(&e, now);
@@ -144,7 +144,7 @@ impl Crew {
         &mut self,
         ports: &LearnerPorts,
         policy_version: u64,
-    ) -> Result<Tended, String> {
+    ) -> anyhow::Result<Tended> {
         let now = Instant::now();
         let mut counted = Tended::default();
         let mut exited = false;
@@ -170,21 +170,23 @@ impl Crew {
                 Beat::Known => sup.mark_up(hb.pid),
                 Beat::Joined => {
                     counted.actors_joined += 1;
-                    eprintln!(
-                        "learner: actor {} (pid {}, started by hand) joined",
-                        hb.actor_id, hb.pid
+                    tracing::info!(
+                        "actor {} (pid {}, started by hand) joined",
+                        hb.actor_id,
+                        hb.pid
                     )
                 }
                 Beat::Back => {
                     counted.actors_joined += 1;
-                    eprintln!(
-                        "learner: actor {} (pid {}, started by hand) is back; its chunks of the versions before its loss stay void",
-                        hb.actor_id, hb.pid
+                    tracing::info!(
+                        "actor {} (pid {}, started by hand) is back; its chunks of the versions before its loss stay void",
+                        hb.actor_id,
+                        hb.pid
                     )
                 }
                 Beat::Ignored => {}
             })
-            .map_err(|e| e.to_string())?;
+            ?;
         self.note_losses(ports);
         let lost = self.judge.check(now, policy_version, &mut self.sched);
         for l in &lost {
@@ -193,8 +195,8 @@ impl Crew {
                 Origin::Child => "child",
                 Origin::ByHand => "started by hand",
             };
-            eprintln!(
-                "learner: actor {} (pid {}, {who}) {}; counted as lost, its share goes to the others, its chunks up to version {} are void{}",
+            tracing::warn!(
+                "actor {} (pid {}, {who}) {}; counted as lost, its share goes to the others, its chunks up to version {} are void{}",
                 l.id,
                 l.pid,
                 l.reason,
@@ -219,12 +221,12 @@ impl Crew {
         if exited {
             match cleanup_dead_nodes(&self.run) {
                 Ok((n, _)) if n > 0 => {
-                    eprintln!(
-                        "learner: removed stale shared-memory resources of {n} dead actor node(s)"
+                    tracing::info!(
+                        "removed stale shared-memory resources of {n} dead actor node(s)"
                     )
                 }
                 Ok(_) => {}
-                Err(e) => eprintln!("learner: cleanup of dead actor nodes failed: {e}"),
+                Err(e) => tracing::warn!("cleanup of dead actor nodes failed: {e}"),
             }
         }
         Ok(counted)
@@ -246,24 +248,24 @@ impl Crew {
 fn log_event(e: &ActorEvent) {
     match e {
         ActorEvent::Started { id, pid, seed } => {
-            eprintln!("learner: started actor {id} (pid {pid}, seed {seed})")
+            tracing::info!("started actor {id} (pid {pid}, seed {seed})")
         }
         ActorEvent::Died { id, pid, status } => {
-            eprintln!("learner: actor {id} (pid {pid}) died ({status}); starting a replacement")
+            tracing::warn!("actor {id} (pid {pid}) died ({status}); starting a replacement")
         }
         ActorEvent::Killing { id, pid } => {
-            eprintln!("learner: sent SIGTERM to hung actor {id} (pid {pid}); SIGKILL follows")
+            tracing::warn!("sent SIGTERM to hung actor {id} (pid {pid}); SIGKILL follows")
         }
         ActorEvent::Reaped { id, pid, status } => {
-            eprintln!("learner: hung actor {id} (pid {pid}) is gone ({status})")
+            tracing::info!("hung actor {id} (pid {pid}) is gone ({status})")
         }
         ActorEvent::StartFailed {
             id,
             cause,
             failures,
             retry_in,
-        } => eprintln!(
-            "learner: starting actor {id} failed ({failures} in a row): {cause}; next start in {:.1} s",
+        } => tracing::warn!(
+            "starting actor {id} failed ({failures} in a row): {cause}; next start in {:.1} s",
             retry_in.as_secs_f64()
         ),
     }

@@ -71,8 +71,8 @@ impl Progress {
             return;
         }
         let why = why();
-        eprintln!(
-            "learner: from iteration {} this run is no longer reproducible from its seed: {why} (metrics.csv: reproducible = 0)",
+        tracing::warn!(
+            "from iteration {} this run is no longer reproducible from its seed: {why} (metrics.csv: reproducible = 0)",
             self.iteration + 1
         );
         self.irreproducible = Some(why);
