@@ -399,8 +399,13 @@ pub enum Precision {
 pub struct LearnerConfig {
     /// Float type of the value fit's minibatch steps (Algorithm 1, line 6): "f64", or
     /// "f32" (parameters, Adam moments and products in f32 for the fit, about twice as
-    /// fast; the fitted parameters are kept in f64, exactly, and GAE runs in f64).
+    /// fast; the fitted parameters are kept in f64, exactly; GAE's values follow
+    /// `gae_precision`).
     pub value_fit_precision: Precision,
+    /// Float type of the value network's forward passes that GAE reads (Algorithm 1,
+    /// line 5: V(s_t) and V(s'_t) of the batch): "f64", or "f32" (the passes in f32; the
+    /// advantages, returns and everything after them in f64).
+    pub gae_precision: Precision,
 }
 
 /// Most environments one actor process may step.
@@ -757,6 +762,9 @@ mod tests {
         );
         let c = parse("[learner]\nvalue_fit_precision = \"f32\"\n").unwrap();
         assert_eq!(c.learner.value_fit_precision, Precision::F32);
+        assert_eq!(c.learner.gae_precision, Precision::F64);
+        let c = parse("[learner]\ngae_precision = \"f32\"\n").unwrap();
+        assert_eq!(c.learner.gae_precision, Precision::F32);
         let e = parse("[learner]\nvalue_fit_precision = \"f16\"\n")
             .unwrap_err()
             .to_string();

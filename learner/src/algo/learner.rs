@@ -14,14 +14,15 @@
 use crate::algo::adam::Adam;
 use crate::algo::batch::Batch;
 use crate::algo::gae::{gae, normalize_advantages};
+use crate::algo::passes::Passes;
 use crate::algo::rollout_buffer::RolloutBuffer;
 use crate::algo::trpo::shards::Pool;
 use crate::algo::trpo::step::{TrpoStats, trpo_step_in};
-use crate::algo::trpo::surrogate::{PolicyBatch, log_probs};
+use crate::algo::trpo::surrogate::PolicyBatch;
 use crate::algo::value_fit::{Precision, Schedule, ValueFitStats, fit_value_from};
 use common::config::{Config, NetInit, NormUpdate, TrpoConfig, ValueConfig};
 use common::gaussian::GaussianPolicy;
-use common::mlp::{Mlp, Tape};
+use common::mlp::Mlp;
 use common::normalizer::RunningNorm;
 use common::stats::mean_var;
 use faer::{Mat, MatRef};
@@ -77,6 +78,10 @@ pub struct Learner {
     pub(crate) trpo_pool: Pool,
     /// The float type of the value fit's minibatch steps.
     pub(crate) value_precision: Precision,
+    /// The float type of GAE's value passes.
+    pub(crate) gae_precision: Precision,
+    /// Scratch of the batch-wide passes before the fit and the TRPO step (on `trpo_pool`).
+    pub(crate) passes: Passes,
     pub state: LearnerState,
 }
 
@@ -122,6 +127,8 @@ impl Learner {
             norm_update: cfg.obs_norm.update,
             trpo_pool: Pool::single(),
             value_precision: cfg.learner.value_fit_precision,
+            gae_precision: cfg.learner.gae_precision,
+            passes: Passes::default(),
             state,
         }
     }
@@ -154,10 +161,14 @@ impl Learner {
         Ok(l)
     }
 
-    /// V_φ on every row of `x`.
-    pub(crate) fn values(&self, x: MatRef<'_, f64>, tape: &mut Tape) -> Vec<f64> {
-        let v = self.value.forward(&self.state.value_params, x, tape);
-        v.col(0).iter().copied().collect()
+    /// V_φ on every row of `x`, on the learner's pool in `gae_precision`.
+    pub(crate) fn values(&mut self, x: MatRef<'_, f64>) -> Vec<f64> {
+        let mut out = vec![0.0; x.nrows()];
+        let params = &self.state.value_params;
+        let (pool, precision) = (&self.trpo_pool, self.gae_precision);
+        self.passes
+            .values(pool, &self.value, params, x, precision, &mut out);
+        out
     }
 
     /// The "update" step of the loop, Algorithm 1 lines 5–9 on one collected batch: its
@@ -212,10 +223,9 @@ impl Learner {
             panic!("invalid batch: {e}");
         }
         let n = batch.len();
-        let mut tape = Tape::default();
         // Line 5: GAE with the value function before this iteration's fit.
-        let values = self.values(batch.obs.as_ref(), &mut tape);
-        let next_values = self.values(batch.next_obs.as_ref(), &mut tape);
+        let values = self.values(batch.obs.as_ref());
+        let next_values = self.values(batch.next_obs.as_ref());
         let mut g = gae(
             &batch.transitions(&values, &next_values),
             self.trpo.gamma,
@@ -256,7 +266,7 @@ impl Learner {
             &mut st.policy_params,
             batch,
             &g.advantages,
-            &mut tape,
+            &mut self.passes,
             &self.trpo_pool,
         );
         st.iteration += 1;
@@ -322,21 +332,21 @@ impl ValueFitJob {
     }
 }
 
-/// Lines 7–9: TRPO step with π_old = the current policy `params`; also returns the
-/// largest gap between the learner's and the actors' log-probabilities.
+/// Lines 7–9: TRPO step with π_old = the current policy `params` (its log-probabilities
+/// on the pool's row blocks, in f64); also returns the largest gap between the learner's
+/// and the actors' log-probabilities.
 fn policy_step(
     policy: &GaussianPolicy,
     cfg: &TrpoConfig,
     params: &mut [f64],
     batch: &Batch,
     advantages: &[f64],
-    tape: &mut Tape,
+    passes: &mut Passes,
     pool: &Pool,
 ) -> (TrpoStats, f64) {
-    let (net, log_std) = policy.split(params);
-    let mean = policy.mlp().forward(net, batch.obs.as_ref(), tape);
     let mut old_logp = vec![0.0; batch.len()];
-    log_probs(mean, log_std, batch.actions.as_ref(), &mut old_logp);
+    let (obs, actions) = (batch.obs.as_ref(), batch.actions.as_ref());
+    passes.log_probs(pool, policy, params, obs, actions, &mut old_logp);
     let gap = old_logp
         .iter()
         .zip(&batch.behaviour_logp)
@@ -363,7 +373,9 @@ pub(crate) fn explained_variance(y: &[f64], pred: &[f64]) -> f64 {
 mod tests {
     use super::*;
     use crate::algo::synthetic::synthetic_batch;
+    use crate::algo::trpo::surrogate::log_probs;
     use crate::algo::value_fit::fit_value;
+    use common::mlp::Tape;
 
     fn small_config() -> Config {
         let mut cfg = Config::default();
@@ -452,8 +464,12 @@ mod tests {
         let stats = l.update(&batch);
         // the same update by hand, one piece after the other on one thread
         let mut tape = Tape::default();
-        let values = seq.values(batch.obs.as_ref(), &mut tape);
-        let next_values = seq.values(batch.next_obs.as_ref(), &mut tape);
+        let serial = |x: MatRef<'_, f64>, tape: &mut Tape| -> Vec<f64> {
+            let v = seq.value.forward(&seq.state.value_params, x, tape);
+            v.col(0).iter().copied().collect()
+        };
+        let values = serial(batch.obs.as_ref(), &mut tape);
+        let next_values = serial(batch.next_obs.as_ref(), &mut tape);
         let mut g = gae(
             &batch.transitions(&values, &next_values),
             cfg.trpo.gamma,
@@ -480,13 +496,39 @@ mod tests {
             &mut st.policy_params,
             &batch,
             &g.advantages,
-            &mut tape,
+            &mut Passes::default(),
             &Pool::single(),
         );
         st.iteration += 1;
         assert_eq!(stats.value, value);
         assert_eq!(stats.trpo, trpo);
         assert_eq!(l.state, seq.state);
+    }
+
+    /// GAE's value passes in f32 give the returns and advantages of the f64 ones to f32
+    /// rounding (on 1 and 3 threads); the default stays f64.
+    #[test]
+    fn f32_gae_passes_follow_the_f64_ones() {
+        let cfg = small_config();
+        assert_eq!(cfg.learner.gae_precision, Precision::F64);
+        let batch = synthetic_batch(&cfg, 300, 5);
+        let mut exact = Learner::new(&cfg);
+        let s64 = exact.update(&batch);
+        for threads in [1, 3] {
+            let mut l = Learner::new(&cfg);
+            l.gae_precision = Precision::F32;
+            l.trpo_pool = Pool::new(threads).unwrap();
+            let s32 = l.update(&batch);
+            let close = |a: f64, b: f64| (a - b).abs() < 1e-5 * (1.0 + b.abs());
+            assert!(
+                close(s32.mean_return, s64.mean_return),
+                "{s32:?} vs {s64:?}"
+            );
+            assert!(close(s32.mean_advantage, s64.mean_advantage));
+            assert!(close(s32.explained_variance, s64.explained_variance));
+            assert!(close(s32.trpo.surrogate_before, s64.trpo.surrogate_before));
+            assert_ne!(s32.mean_return, s64.mean_return, "f32 changed nothing");
+        }
     }
 
     #[test]

@@ -7,6 +7,7 @@ pub(crate) mod adam;
 pub(crate) mod batch;
 pub(crate) mod gae;
 pub(crate) mod learner;
+pub(crate) mod passes;
 pub(crate) mod rollout_buffer;
 pub(crate) mod synthetic;
 #[cfg(test)]

@@ -70,8 +70,18 @@ impl Pool {
 
 /// Row ranges of `n` rows in `t` contiguous blocks (t clamped to 1..=n).
 pub(crate) fn row_blocks(n: usize, t: usize) -> Vec<std::ops::Range<usize>> {
-    let t = t.clamp(1, n.max(1));
-    (0..t).map(|s| s * n / t..(s + 1) * n / t).collect()
+    let t = block_count(n, t);
+    (0..t).map(|s| row_block(n, t, s)).collect()
+}
+
+/// How many blocks [`row_blocks`] makes of `n` rows for `t` threads.
+pub(crate) fn block_count(n: usize, t: usize) -> usize {
+    t.clamp(1, n.max(1))
+}
+
+/// Block `s` of [`row_blocks`]`(n, t)`, for t = [`block_count`]`(n, t)`.
+pub(crate) fn row_block(n: usize, t: usize, s: usize) -> std::ops::Range<usize> {
+    s * n / t..(s + 1) * n / t
 }
 
 /// One shard: its rows of the batch and its scratch.
