@@ -97,6 +97,39 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
     }
     let st = last.expect("repeats >= 1");
 
+    // GAE's pieces before the fit and the TRPO step (Algorithm 1, line 5, and π_old's
+    // log-probabilities), as `Learner::update` runs them: on the pool, in its precisions.
+    let (mut c_values, mut c_gae, mut c_logp) = (Vec::new(), Vec::new(), Vec::new());
+    {
+        let mut l = fresh.clone();
+        let n = batch.len();
+        let (mut values, mut next_values, mut logp) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for _ in 0..args.repeats {
+            time(|| {
+                let (vp, prec) = (&l.state.value_params, l.gae_precision);
+                l.passes
+                    .values(&pool, &l.value, vp, batch.obs.as_ref(), prec, &mut values);
+                let x = batch.next_obs.as_ref();
+                l.passes
+                    .values(&pool, &l.value, vp, x, prec, &mut next_values);
+            });
+            c_values.push(last_cpu());
+            time(|| {
+                let tr = batch.transitions(&values, &next_values);
+                let mut g = crate::algo::gae::gae(&tr, cfg.trpo.gamma, cfg.trpo.lambda);
+                crate::algo::gae::normalize_advantages(&mut g.advantages);
+                g
+            });
+            c_gae.push(last_cpu());
+            time(|| {
+                let (o, a) = (batch.obs.as_ref(), batch.actions.as_ref());
+                let p = &l.state.policy_params;
+                l.passes.log_probs(&pool, &l.policy, p, o, a, &mut logp);
+            });
+            c_logp.push(last_cpu());
+        }
+    }
+
     // Pieces, for the breakdown.
     let mut t_value = Vec::new();
     let mut t_trpo = Vec::new();
@@ -136,6 +169,58 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
         let (dt, _) = time(|| trpo_step_in(&pool, &l.policy, &mut s.policy_params, &pb, &cfg.trpo));
         t_trpo.push(dt);
         c_trpo.push(last_cpu());
+    }
+
+    // The TRPO step's parts, as `trpo_step_in` runs them for the last update: the gradient
+    // pass, the Fisher's set-up with CG's products (iterations + 1, in the configured
+    // precision and subsample), and the line search's candidates (one forward pass each).
+    let (mut c_grad, mut c_cg, mut c_search) = (Vec::new(), Vec::new(), Vec::new());
+    let pb = crate::algo::trpo::surrogate::PolicyBatch {
+        obs: batch.obs.as_ref(),
+        actions: batch.actions.as_ref(),
+        old_logp: &old_logp,
+        advantages: &adv,
+    };
+    let old = fresh.state.policy_params.clone();
+    let (_, old_ls) = fresh.policy.split(&old);
+    let mut g = vec![0.0; n_params];
+    let mut fx = vec![0.0; n_params];
+    let cand: Vec<f64> = old.iter().map(|p| p * (1.0 + 1e-3)).collect();
+    for _ in 0..args.repeats {
+        let mut shards = crate::algo::trpo::shards::Shards::new(&pool, &fresh.policy, &pb);
+        time(|| shards.surrogate_and_grad(&old, &mut g));
+        c_grad.push(last_cpu());
+        let stride = cfg.trpo.fisher_stride(args.batch);
+        time(|| {
+            let mut f = shards.fisher(&old, stride, cfg.trpo.fisher_precision);
+            for _ in 0..=st.trpo.cg_iterations {
+                f.apply(&g, &mut fx);
+            }
+        });
+        c_cg.push(last_cpu());
+        time(|| {
+            for _ in 0..st.trpo.line_search_steps {
+                shards.candidate(&cand, old_ls);
+            }
+        });
+        c_search.push(last_cpu());
+    }
+    // The value fit's Adam steps alone (its step count, in its precision).
+    let mut c_adam = Vec::new();
+    for _ in 0..args.repeats {
+        let vp = &fresh.state.value_params;
+        let grad = vec![1e-3; vp.len()];
+        if fresh.value_precision == crate::algo::value_fit::Precision::F32 {
+            let mut a = fresh.state.value_adam.to_f32();
+            let mut p: Vec<f32> = vp.iter().map(|&x| x as f32).collect();
+            let g32: Vec<f32> = grad.iter().map(|&x| x as f32).collect();
+            time(|| (0..st.value.minibatch_steps).for_each(|_| a.step(&mut p, &g32)));
+        } else {
+            let mut a = fresh.state.value_adam.clone();
+            let mut p = vp.clone();
+            time(|| (0..st.value.minibatch_steps).for_each(|_| a.step(&mut p, &grad)));
+        }
+        c_adam.push(last_cpu());
     }
 
     // One FVP as CG runs it (on every `fisher_subsample`-th state) and on the whole batch;
@@ -194,6 +279,13 @@ pub fn run(args: &BenchArgs) -> Result<(), String> {
             "cpu_us_per_sample_update": median(c_update) / args.batch as f64 * 1e6,
             "cpu_us_per_sample_value_fit": median(c_value) / args.batch as f64 * 1e6,
             "cpu_us_per_sample_trpo_step": median(c_trpo) / args.batch as f64 * 1e6,
+            "cpu_us_per_sample_gae_values": median(c_values) / args.batch as f64 * 1e6,
+            "cpu_us_per_sample_gae": median(c_gae) / args.batch as f64 * 1e6,
+            "cpu_us_per_sample_old_logp": median(c_logp) / args.batch as f64 * 1e6,
+            "cpu_us_per_sample_trpo_grad": median(c_grad) / args.batch as f64 * 1e6,
+            "cpu_us_per_sample_trpo_cg": median(c_cg) / args.batch as f64 * 1e6,
+            "cpu_us_per_sample_trpo_line_search": median(c_search) / args.batch as f64 * 1e6,
+            "cpu_us_per_sample_value_adam": median(c_adam) / args.batch as f64 * 1e6,
             "value_fit_steps": st.value.minibatch_steps,
         })
     );
