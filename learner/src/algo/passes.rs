@@ -265,7 +265,7 @@ mod tests {
         let pool = Pool::single();
         let mut passes = Passes::default();
         let mut out = vec![0.0; 64];
-        let mut run = |passes: &mut Passes, out: &mut [f64]| {
+        let run = |passes: &mut Passes, out: &mut [f64]| {
             for precision in [Precision::F64, Precision::F32] {
                 passes.values(&pool, &mlp, &p, x.as_ref(), precision, out);
             }
