@@ -155,6 +155,16 @@ fn kill_9_of_an_actor_never_stops_the_run() {
     // a replacement appeared: three actors were started in all
     assert!(p.actor_pids().len() >= 3, "{:?}", p.actor_pids());
     assert_eq!(metrics_rows(&run).len(), iterations);
+    // the dead child's share was asked of the others at once, not after the 10-s stall
+    // top-up, and its last heartbeat did not register it as an actor started by hand
+    let collect = column(&run, "collect_s");
+    let slowest = metrics_rows(&run)
+        .iter()
+        .map(|r| r[collect].parse::<f64>().unwrap())
+        .fold(0.0, f64::max);
+    assert!(slowest < 8.0, "a collection took {slowest} s:\n{err}");
+    assert!(!err.contains("started by hand) joined"), "{err}");
+    assert!(!err.contains("were asked again"), "{err}");
     // no iteration used a chunk of another policy version
     assert_on_policy(&run);
 }

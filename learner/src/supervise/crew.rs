@@ -40,12 +40,15 @@ pub(crate) struct Tended {
     pub actors_killed: u64,
     /// Actors started by hand that joined or came back.
     pub actors_joined: u64,
+    /// Children that exited by themselves (part of `actor_restarts`).
+    pub children_died: u64,
 }
 
 impl Tended {
-    /// An actor was judged lost: the caller asks the others for the missing share at once.
+    /// An actor was judged lost, or a child died: the caller asks the others for the
+    /// missing share at once.
     pub(crate) fn lost_actor(&self) -> bool {
-        self.actors_lost > 0
+        self.actors_lost > 0 || self.children_died > 0
     }
 }
 
@@ -151,9 +154,10 @@ impl Crew {
         for e in self.sup.poll()? {
             match &e {
                 ActorEvent::Died { pid, .. } => {
-                    self.judge.child_exited(*pid);
+                    self.judge.child_exited(*pid, policy_version);
                     ports.forget_process(*pid);
                     counted.actor_restarts += 1;
+                    counted.children_died += 1;
                     exited = true;
                 }
                 ActorEvent::Reaped { pid, .. } => {
@@ -185,8 +189,7 @@ impl Crew {
                     )
                 }
                 Beat::Ignored => {}
-            })
-            ?;
+            })?;
         self.note_losses(ports);
         let lost = self.judge.check(now, policy_version, &mut self.sched);
         for l in &lost {

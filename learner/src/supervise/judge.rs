@@ -239,8 +239,11 @@ impl ProgressJudge {
     }
 
     /// A child exited (or was reaped after a kill): forget it.
-    pub(crate) fn child_exited(&mut self, pid: u32) {
+    pub(crate) fn child_exited(&mut self, pid: u32, newest_version: u64) {
+        // what it sent is void (its share is asked of the others at once), and a heartbeat
+        // of it still in the queue never registers the dead pid as an actor started by hand
         self.actors.remove(&pid);
+        self.lost.insert(pid, (Origin::Child, newest_version));
     }
 
     /// A heartbeat of actor `id`, process `pid`.
@@ -539,6 +542,24 @@ mod tests {
             lost.extend(j.check(t, 1, &mut NoSched));
         }
         lost
+    }
+
+    #[test]
+    fn a_dead_child_is_gone_for_good_its_share_no_longer_counted_and_its_chunks_void() {
+        let (mut j, t0) = judge();
+        j.child_started(7, 0, t0);
+        j.child_started(8, 1, t0);
+        j.heartbeat(7, 0, t0);
+        j.heartbeat(8, 1, t0);
+        j.assign_shares(3, &[(7, 400), (8, 400)], t0);
+        assert_eq!(j.outstanding(3), 800);
+        j.child_exited(7, 3);
+        // the others no longer count on its share, so the collect step asks for it again
+        assert_eq!((j.live(), j.outstanding(3)), (1, 400));
+        assert!(j.is_void(7, 3) && !j.is_void(7, 4) && !j.is_void(8, 3));
+        // a heartbeat it sent before dying, read later, registers no actor started by hand
+        assert_eq!(j.heartbeat(7, 0, t0), Beat::Ignored);
+        assert_eq!(j.live(), 1);
     }
 
     #[test]
