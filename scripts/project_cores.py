@@ -14,8 +14,8 @@ For N cores every measured batch B (run with `--steps-per-actor B / A`) and ever
 N cores into A actors and N − A value-fit threads is tried, and the fastest kept:
   collect    = B · physics / A                 (actors in parallel)
   value fit  = serial + B · value_fit / ((N − A) · e)   runs beside the collection
-  TRPO step  = B · trpo_step / (N · e) + B · other     the actors wait for it: the step on all
-                                                   N cores, GAE's passes (other) on one
+  TRPO step  = B · (trpo_step + other) / (N · e)       the actors wait for it: the step and
+                                                   GAE's passes (other) on all N cores
   ingest     = B / ingest rate                         beside the collection
   iteration  = max(collect, value fit, ingest) + TRPO step
   time       = startup + samples_to_target / (B / iteration)
@@ -37,8 +37,8 @@ def project(m, n, e):
             collect = B * m["physics_us_per_step"] * 1e-6 / a
             value = b.get("value_fit_serial_s", 0.0) + B * b["value_fit_cpu_us"] * 1e-6 / (t * e)
             ingest = B / m["ingest_steps_per_sec"]
-            # the TRPO step's block sums on all N cores, GAE's passes (other) on one
-            trpo = B * b["trpo_step_cpu_us"] * 1e-6 / (n * e) + B * b.get("other_cpu_us", 0.0) * 1e-6
+            # the TRPO step's block sums and GAE's passes (other) on all N cores
+            trpo = B * (b["trpo_step_cpu_us"] + b.get("other_cpu_us", 0.0)) * 1e-6 / (n * e)
             parts = {"collect": collect, "value fit": value, "ingest": ingest}
             limit = max(parts, key=parts.get)
             it = parts[limit] + trpo
