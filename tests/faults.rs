@@ -415,3 +415,35 @@ fn an_actor_binary_that_cannot_start_ends_the_run_with_the_cause() {
         assert!(!e.contains("panicked"), "{e}");
     }
 }
+
+/// A simulation that blows up (gravity 1e9: every episode diverges at once) is counted in
+/// metrics.csv, warned about, and stops the run with a clear message after a few batches,
+/// while the actors' logs stay small.
+#[test]
+fn a_diverging_simulation_is_counted_and_stops_the_run() {
+    let (_dir, cfg, run) = fresh_run("diverge", 200);
+    edit_config(&cfg, |doc| doc["sim"]["gravity"] = toml_edit::value(1e9));
+    let mut p = train(&cfg, &run, 2, 50);
+    assert_eq!(p.wait(T), 1, "stderr:\n{}", p.stderr_text());
+    let err = p.stderr_text();
+    assert!(
+        err.contains("every episode of the last 3 batches ended in a diverged simulation"),
+        "{err}"
+    );
+    assert!(err.contains("ended in a diverged simulation"), "{err}");
+    let rows = metrics_rows(&run);
+    assert_eq!(rows.len(), 3, "{rows:?}");
+    let col = column(&run, "diverged_episodes");
+    assert!(
+        rows.iter().all(|r| r[col].parse::<u64>().unwrap() > 0),
+        "{rows:?}"
+    );
+    // 600 diverged episodes or more, but a few lines of log per actor
+    for log in std::fs::read_dir(run.join("logs")).unwrap() {
+        let text = std::fs::read_to_string(log.unwrap().path()).unwrap();
+        let lines = text.matches("simulation diverged").count();
+        assert!((1..=4).contains(&lines), "{lines} lines:\n{text}");
+        // MuJoCo's own warnings too
+        assert!(text.lines().count() <= 12, "{text}");
+    }
+}

@@ -68,6 +68,9 @@ pub struct Row {
     /// where that stopped holding on; 0 in files written before the column existed.
     #[serde(serialize_with = "flag", deserialize_with = "read_flag")]
     pub reproducible: bool,
+    /// Episodes of this iteration's batch that ended because the simulation diverged
+    /// (non-finite or exploding state; counted among the falls). 0 in a healthy run.
+    pub diverged_episodes: u64,
 }
 
 fn shortest<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -151,7 +154,7 @@ mod tests {
              step_accepted,value_loss,entropy,explained_variance,batch_steps,chunks,\
              stale_chunks_dropped,malformed_chunks_dropped,actor_restarts,actors_lost,\
              logp_gap,collect_s,update_s,actors_killed,shares_reassigned,chunks_lost,\
-             heartbeats_lost,reproducible"
+             heartbeats_lost,reproducible,diverged_episodes"
         );
         let row = Row {
             iteration: 3,
@@ -183,12 +186,13 @@ mod tests {
             chunks_lost: 5,
             heartbeats_lost: 6,
             reproducible: true,
+            diverged_episodes: 2,
         };
         assert_eq!(
             row.cells().join(","),
             "3,2400,11.235,224.0,2,121.36640791927339,,1,0.0035764644089754986,\
              0.000000000000001,1,1,10,-2.5,NaN,800,1,0,0,0,0,\
-             0.00000000000001709743457922741,1.2346,0.0200,0,4,5,6,1"
+             0.00000000000001709743457922741,1.2346,0.0200,0,4,5,6,1,2"
         );
     }
 

@@ -56,6 +56,17 @@ pub struct Go1Env {
     /// With `Some`, time spent inside mj_step is accumulated (for `actor bench`).
     physics_timer: Option<std::time::Duration>,
     physics_steps: usize,
+    /// Episodes ended by a diverged simulation since the environment was built.
+    divergences: u64,
+}
+
+/// After the first three, one diverged episode in this many is logged: a simulation that
+/// blows up at every step must not fill the actor's log.
+pub(crate) const DIVERGENCE_LOG_EVERY: u64 = 1000;
+
+/// Whether the `n`-th diverged episode (from 1) is logged.
+pub(crate) fn divergence_logged(n: u64) -> bool {
+    n <= 3 || n.is_multiple_of(DIVERGENCE_LOG_EVERY)
 }
 
 impl Go1Env {
@@ -95,6 +106,7 @@ impl Go1Env {
             push: [0.0; 3],
             physics_timer: None,
             physics_steps: 0,
+            divergences: 0,
         };
         env.reset();
         Ok(env)
@@ -251,10 +263,14 @@ impl Go1Env {
             (self.data.qpos()[0] - x_before) / elapsed
         };
         if diverged {
-            tracing::warn!(
-                "simulation diverged at episode step {} (non-finite or exploding state); ending the episode",
-                self.step_count
-            );
+            self.divergences += 1;
+            if divergence_logged(self.divergences) {
+                tracing::warn!(
+                    "simulation diverged at episode step {} (non-finite or exploding state); ending the episode ({} so far; said for the first 3, then every {DIVERGENCE_LOG_EVERY}th)",
+                    self.step_count,
+                    self.divergences
+                );
+            }
             // Leave a finite state behind so that reading the observation stays safe
             // (reset keeps MuJoCo's warning counters at zero, which is fine: we compare).
             self.data.reset();
@@ -343,5 +359,16 @@ impl Go1Env {
     /// Time spent inside mj_step since the timer was enabled.
     pub(crate) fn physics_time(&self) -> std::time::Duration {
         self.physics_timer.unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod divergence_log_tests {
+    use super::*;
+
+    #[test]
+    fn a_diverging_simulation_logs_the_first_three_then_one_in_a_thousand() {
+        let logged: Vec<u64> = (1..=3000).filter(|&n| divergence_logged(n)).collect();
+        assert_eq!(logged, vec![1, 2, 3, 1000, 2000, 3000]);
     }
 }

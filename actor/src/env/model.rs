@@ -36,6 +36,7 @@ pub(crate) struct Go1Indices {
 /// Load the scene and apply timestep, gravity, contact model, solver iterations and
 /// friction from the config (so one MJCF serves every experiment).
 pub(crate) fn load_go1(path: &Path, sim: &SimConfig) -> Result<(MjModel, Go1Indices), EnvError> {
+    super::mujoco_log::install();
     let mut model = MjModel::from_xml(path).map_err(|e| EnvError::Load {
         path: path.to_path_buf(),
         message: e.to_string(),

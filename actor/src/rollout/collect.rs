@@ -59,6 +59,8 @@ pub struct ChunkCounts {
     pub falls: u32,
     pub truncations: u32,
     pub segments: u32,
+    /// Falls that were a diverged simulation.
+    pub diverged: u32,
 }
 
 /// The E environments of an actor and the buffers of their batched forward pass.
@@ -215,6 +217,7 @@ impl Rollout {
                     b.end_episode(row, ep.ret, velocity, ep.steps as u64);
                     if out.terminated {
                         counts.falls += 1;
+                        counts.diverged += out.diverged as u32;
                     } else {
                         counts.truncations += 1;
                     }
@@ -295,6 +298,7 @@ mod tests {
                     falls: c.falls,
                     truncations: c.truncations,
                     segments: c.segments,
+                    diverged: c.diverged,
                     ..Default::default()
                 };
                 (h, body)
@@ -342,6 +346,18 @@ mod tests {
                 body
             })
             .collect()
+    }
+
+    #[test]
+    fn a_simulation_that_blows_up_counts_its_episodes_as_diverged_falls() {
+        let mut c = cfg();
+        c.sim.gravity = 1e9;
+        let got = collect(&c, 2, &[40]);
+        let h = got[0].0;
+        assert!(h.falls > 0 && h.diverged == h.falls, "{h:?}");
+        // a healthy one counts none
+        let h = collect(&cfg(), 2, &[40])[0].0;
+        assert_eq!(h.diverged, 0, "{h:?}");
     }
 
     #[test]

@@ -267,6 +267,7 @@ pub(crate) fn run_worker(
         h.falls = counts.falls;
         h.truncations = counts.truncations;
         h.segments = counts.segments;
+        h.diverged = counts.diverged;
         ports.send_chunk(chunk)?;
         ports.heartbeat(cur.version, env_steps)?;
         chunks_sent += 1;

@@ -51,6 +51,8 @@ pub struct ChunkHeader {
     pub truncations: u32,
     /// Contiguous per-environment segments of the body (the ones of `segment_end`).
     pub segments: u32,
+    /// Episodes that ended because the simulation diverged (part of `falls`).
+    pub diverged: u32,
 }
 
 /// One contiguous block of a chunk body.

@@ -218,6 +218,13 @@ pub fn validate_chunk<'a>(
             falls + truncations,
         ),
     ];
+    if header.diverged > header.falls {
+        return Err(ChunkError::BadStats {
+            field: "diverged",
+            header: header.diverged as f64,
+            counted: falls as f64,
+        });
+    }
     for (field, h, counted) in stats {
         if h != counted {
             return Err(ChunkError::BadStats {
@@ -491,6 +498,18 @@ mod tests {
         assert!(matches!(
             validate_chunk(&h, &body, &expect()),
             Err(ChunkError::BadStats { field: "falls", .. })
+        ));
+        // diverged episodes are falls: never more of them than falls
+        let (mut h, body) = valid();
+        h.diverged = 1;
+        assert!(validate_chunk(&h, &body, &expect()).is_ok());
+        h.diverged = 2;
+        assert!(matches!(
+            validate_chunk(&h, &body, &expect()),
+            Err(ChunkError::BadStats {
+                field: "diverged",
+                ..
+            })
         ));
         let (mut h, body) = valid();
         h.episodes_finished = 2;

@@ -155,8 +155,14 @@ impl Collector<'_> {
                 act_dim,
                 max_steps: batch_steps,
             };
+            let (finished, diverged) = (
+                chunk.header().episodes_finished as u64,
+                chunk.header().diverged as u64,
+            );
             match chunk.validate(&expect) {
                 Ok(view) => {
+                    self.progress.batch_episodes += finished;
+                    self.progress.batch_diverged += diverged;
                     self.buffer.push_from(chunk.header().actor_id, &view);
                     self.crew.delivered(pid, got, view.layout.steps);
                     last_progress = Instant::now();

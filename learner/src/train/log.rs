@@ -70,6 +70,7 @@ pub(crate) fn metrics_row(
         chunks_lost: 0,
         heartbeats_lost: 0,
         reproducible: progress.reproducible(),
+        diverged_episodes: progress.last_batch_diverged,
     }
 }
 

@@ -32,6 +32,18 @@ pub struct Progress {
     /// started by hand joined, or a share was asked again. Not stored in checkpoints.
     #[serde(skip)]
     pub irreproducible: Option<String>,
+    /// Finished and diverged episodes of the batch being gathered (from the chunk headers).
+    #[serde(skip)]
+    pub batch_episodes: u64,
+    #[serde(skip)]
+    pub batch_diverged: u64,
+    /// Diverged episodes of the last recorded batch.
+    #[serde(skip)]
+    pub last_batch_diverged: u64,
+    /// Batches in a row, up to the last recorded, in which every finished episode diverged
+    /// (batches that finished no episode leave it as it is). Not stored in checkpoints.
+    #[serde(skip)]
+    pub diverged_streak: u32,
 }
 
 impl Progress {
@@ -83,6 +95,20 @@ impl Progress {
     pub(crate) fn record_iteration(&mut self, batch: &RolloutBuffer) {
         self.iteration += 1;
         self.env_steps += batch.len() as u64;
+        if self.batch_diverged > 0 {
+            tracing::warn!(
+                "{} of the {} episodes that ended in iteration {} ended in a diverged simulation (non-finite or exploding state): check the [sim] settings",
+                self.batch_diverged,
+                self.batch_episodes,
+                self.iteration
+            );
+        }
+        if self.batch_episodes > 0 {
+            let all = self.batch_diverged == self.batch_episodes;
+            self.diverged_streak = if all { self.diverged_streak + 1 } else { 0 };
+        }
+        self.last_batch_diverged = self.batch_diverged;
+        (self.batch_episodes, self.batch_diverged) = (0, 0);
         for e in &batch.episodes {
             self.recent_episodes.push(e);
         }
@@ -92,6 +118,25 @@ impl Progress {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn batches_in_which_every_episode_diverged_are_counted_in_a_row() {
+        let mut p = Progress::default();
+        let empty = RolloutBuffer::new(3, 2);
+        let batch = |p: &mut Progress, finished, diverged| {
+            (p.batch_episodes, p.batch_diverged) = (finished, diverged);
+            p.record_iteration(&empty);
+            (p.diverged_streak, p.last_batch_diverged)
+        };
+        assert_eq!(batch(&mut p, 10, 10), (1, 10));
+        assert_eq!(batch(&mut p, 4, 4), (2, 4));
+        // a batch that finished no episode says nothing either way
+        assert_eq!(batch(&mut p, 0, 0), (2, 0));
+        assert_eq!(batch(&mut p, 5, 5), (3, 5));
+        // one healthy episode ends the streak
+        assert_eq!(batch(&mut p, 5, 4), (0, 4));
+        assert_eq!((p.batch_episodes, p.batch_diverged), (0, 0));
+    }
 
     #[test]
     fn an_iteration_counts_its_steps_and_episodes() {

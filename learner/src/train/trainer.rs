@@ -54,6 +54,9 @@ pub fn train(args: &TrainArgs, term: Arc<AtomicBool>) -> anyhow::Result<Summary>
     Trainer::new(args, term)?.learn()
 }
 
+/// Batches in a row in which every finished episode diverged that stop a run.
+pub(crate) const MAX_DIVERGED_BATCHES: u32 = 3;
+
 /// A training run between its start and its summary: the config, the learner and the
 /// run's counters, the process plumbing, and what one iteration hands to the next.
 pub struct Trainer {
@@ -184,6 +187,7 @@ impl Trainer {
     /// the last checkpoint, the actors stopped, and the run's summary.
     pub fn learn(mut self) -> anyhow::Result<Summary> {
         let mut interrupted = false;
+        let mut diverging = false;
         while self.progress.iteration < self.total_iterations {
             // ---- collect (line 4) ----
             let iter_start = Instant::now();
@@ -209,8 +213,21 @@ impl Trainer {
 
             // ---- save (after the next batch is asked for; at once after the last iteration) ----
             self.save();
+            if self.progress.diverged_streak >= MAX_DIVERGED_BATCHES {
+                diverging = true;
+                break;
+            }
         }
-        self.finish(interrupted)
+        let streak = self.progress.diverged_streak;
+        let summary = self.finish(interrupted)?;
+        if diverging {
+            anyhow::bail!(
+                "every episode of the last {streak} batches ended in a diverged simulation \
+                 (non-finite or exploding state); stopped: check the [sim] settings of the config \
+                 (metrics.csv: diverged_episodes)"
+            );
+        }
+        Ok(summary)
     }
 
     /// The "collect" step: ask the actors for a batch of the current parameters, write
