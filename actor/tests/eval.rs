@@ -2,6 +2,7 @@
 //! the episode runner of `actor::eval::episodes`, the policy path, pushes and survival, the plots.
 
 use actor::eval::episodes::{self, ZeroController};
+use actor::eval::pushes::PushDirection;
 use actor::eval::{EvalOptions, EvalReport, evaluate, evaluate_both, load_policy, resolve};
 use common::config::{ActionMode, Config, workspace_root};
 use common::gaussian::GaussianPolicy;
@@ -28,6 +29,7 @@ fn opts(episodes: usize, seed: u64, threads: usize) -> EvalOptions {
         seed,
         stochastic: false,
         push_newtons: None,
+        push_direction: PushDirection::Random,
         threads,
         plots: None,
     }
@@ -176,6 +178,43 @@ fn pushes_are_applied_and_survival_is_counted() {
     // deterministic with pushes too
     o.threads = 1;
     assert_eq!(json(&hard), json(&evaluate(&cfg, None, &o).unwrap()));
+    // every fall is attributed, and the pushes spread over the four directions
+    let a = hard.push_attribution.as_ref().unwrap();
+    assert_eq!(a.falls, (hard.table.fall_rate * 3.0).round() as usize);
+    assert_eq!(a.fall_records.len(), a.falls);
+    let total: usize = a.per_direction.iter().map(|d| d.pushes).sum();
+    assert_eq!(total as f64, (pushes * 3.0).round());
+    assert_eq!(hard.push_direction, Some(PushDirection::Random));
+    assert_eq!(calm.push_attribution, None);
+    assert!(
+        calm.operating_point.residual_saturation.is_none(),
+        "no policy"
+    );
+    assert!(calm.operating_point.trunk_height_mean_m > 0.2);
+}
+
+#[test]
+fn a_forced_push_direction_pushes_only_that_way() {
+    let (mut cfg, _) = resolve(None, Some(&config_path()), true).unwrap();
+    cfg.sim.episode_steps = 200;
+    let mut o = opts(2, 0, 2);
+    o.push_newtons = Some(10.0);
+    let random = evaluate(&cfg, None, &o).unwrap();
+    o.push_direction = PushDirection::Left;
+    let left = evaluate(&cfg, None, &o).unwrap();
+    assert_eq!(left.push_direction, Some(PushDirection::Left));
+    assert_eq!(
+        left.mean_pushes_per_episode, random.mean_pushes_per_episode,
+        "the same push times"
+    );
+    for d in &left.push_attribution.as_ref().unwrap().per_direction {
+        let expect = if d.direction == PushDirection::Left {
+            (left.mean_pushes_per_episode.unwrap() * 2.0) as usize
+        } else {
+            0
+        };
+        assert_eq!(d.pushes, expect, "{:?}", d.direction);
+    }
 }
 
 #[test]

@@ -170,6 +170,13 @@ impl Go1Env {
         [q[0], q[1], q[2]]
     }
 
+    /// World positions of the four foot geoms' centres (FR, FL, RR, RL), as of the last
+    /// physics step's forward pass.
+    pub(crate) fn foot_positions(&self) -> [[f64; 3]; 4] {
+        let xpos = self.data.geom_xpos();
+        self.idx.foot_geoms.map(|g| xpos[g as usize])
+    }
+
     /// Joint angles (12).
     pub fn joint_positions(&self) -> &[f64] {
         &self.data.qpos()[7..19]

@@ -3,8 +3,10 @@
 //! [`Trace`] for the gait metrics and plots.
 
 use crate::env::Go1Env;
+use crate::env::observation::QUAT;
 use crate::eval::episodes::Controller;
 use crate::eval::pushes::{Push, heading_yaw, push_force};
+use crate::eval::robustness::{EpisodeSamples, roll_pitch, stance_geometry};
 use common::config::Config;
 use common::mlp::Workspace;
 use common::normalizer::normalize;
@@ -25,6 +27,26 @@ pub(crate) struct Trace {
     pub(crate) base_xy: Vec<[f64; 2]>,
     pub(crate) prior_targets: Vec<[f64; 12]>,
     pub(crate) executed_targets: Vec<[f64; 12]>,
+    /// Trunk roll and pitch, rad.
+    pub(crate) roll_pitch: Vec<[f64; 2]>,
+    /// Trunk height, m.
+    pub(crate) height: Vec<f64>,
+    /// Front width, rear width and length of the stance, m (see `stance_geometry`).
+    pub(crate) stance: Vec<[f64; 3]>,
+    /// The policy's raw output Δa before the step (with a policy only).
+    pub(crate) delta: Vec<[f64; 12]>,
+}
+
+impl Trace {
+    /// The samples the robustness metrics read.
+    pub(crate) fn samples(&self) -> EpisodeSamples<'_> {
+        EpisodeSamples {
+            roll_pitch: &self.roll_pitch,
+            height: &self.height,
+            stance: &self.stance,
+            delta: &self.delta,
+        }
+    }
 }
 
 /// The evaluated controller: the trained policy (or Δa = 0 without one), recording a
@@ -70,6 +92,11 @@ impl<'a> EvalController<'a> {
         self.pushes = pushes;
         self
     }
+
+    /// The pushes that have begun, in order.
+    pub(crate) fn started_pushes(&self) -> &[Push] {
+        &self.pushes[..self.pushes_started]
+    }
 }
 
 impl Controller for EvalController<'_> {
@@ -110,6 +137,9 @@ impl Controller for EvalController<'_> {
             self.stochastic,
             delta,
         );
+        let mut d = [0.0; 12];
+        d.copy_from_slice(&delta[..12]);
+        self.trace.delta.push(d);
     }
 
     fn observe(&mut self, env: &Go1Env) {
@@ -123,5 +153,10 @@ impl Controller for EvalController<'_> {
         let (prior, executed) = env.last_targets();
         t.prior_targets.push(*prior);
         t.executed_targets.push(*executed);
+        let obs = env.obs();
+        t.roll_pitch.push(roll_pitch(&obs[QUAT]));
+        t.height.push(b[2]);
+        t.stance
+            .push(stance_geometry(&env.foot_positions(), heading_yaw(obs)));
     }
 }

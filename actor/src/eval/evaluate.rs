@@ -13,7 +13,10 @@ use crate::env::Go1Env;
 use crate::eval::controller::{EvalController, Trace};
 use crate::eval::episodes::{self, EpisodeSummary, TableStats, cores, run_episode, table_stats};
 use crate::eval::gait_metrics::{GaitMetrics, mean_over_episodes};
-use crate::eval::pushes::push_schedule;
+use crate::eval::pushes::{PushDirection, push_schedule};
+use crate::eval::robustness::{
+    EpisodePushes, OperatingPoint, OperatingSums, PushAttribution, episode_pushes, push_attribution,
+};
 use common::config::{ActionMode, Config};
 use common::plot::gait::{gait_diagram, joint_trajectories};
 use serde::Serialize;
@@ -46,6 +49,10 @@ pub struct EvalArgs {
     /// of 0.2 s every 2–4 s.
     #[arg(long)]
     push_newtons: Option<f64>,
+    /// Direction of every push relative to the trunk's heading, with --push-newtons
+    /// (random: each push draws one of the four; a forced direction keeps the push times).
+    #[arg(long, value_enum, default_value_t = PushDirection::Random)]
+    push_direction: PushDirection,
     /// Evaluate the prior alone (Δa = 0): with --config, or with a checkpoint's config.
     #[arg(long)]
     prior_only: bool,
@@ -72,6 +79,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         seed: args.seed,
         stochastic: args.stochastic,
         push_newtons: args.push_newtons,
+        push_direction: args.push_direction,
         threads: args.threads.unwrap_or_else(cores),
         plots: args.plots.clone(),
     };
@@ -97,6 +105,8 @@ pub struct EvalOptions {
     pub stochastic: bool,
     /// Push force in N; `None`: no pushes.
     pub push_newtons: Option<f64>,
+    /// Which way the pushes point (heading-relative); `Random` by default.
+    pub push_direction: PushDirection,
     pub threads: usize,
     /// Write gait_diagram.png and joint_trajectories.png of episode 0 here.
     pub plots: Option<PathBuf>,
@@ -107,6 +117,8 @@ struct EpisodeResult {
     summary: EpisodeSummary,
     gait: GaitMetrics,
     pushes: usize,
+    operating: OperatingSums,
+    attribution: EpisodePushes,
     /// Kept for episode 0 only (the plots).
     trace: Option<Trace>,
 }
@@ -167,6 +179,12 @@ pub struct EvalReport {
     /// Fraction of episodes that did not fall, with pushes.
     pub push_survival_rate: Option<f64>,
     pub mean_pushes_per_episode: Option<f64>,
+    /// With pushes: the direction option (`random`, or the one forced).
+    pub push_direction: Option<PushDirection>,
+    /// With pushes: which push preceded each fall, and survival per push direction.
+    pub push_attribution: Option<PushAttribution>,
+    /// Trunk height, roll and pitch, stance and residual saturation over all steps.
+    pub operating_point: OperatingPoint,
     /// Training iterations and env steps of the checkpoint (none for the prior alone).
     pub checkpoint_iteration: Option<u64>,
     pub checkpoint_env_steps: Option<u64>,
@@ -190,23 +208,44 @@ pub fn evaluate(
         ));
     }
     let dt = cfg.control_dt();
+    let alpha =
+        (policy.is_some() && cfg.policy.mode == ActionMode::Residual).then_some(cfg.policy.alpha);
     let t0 = std::time::Instant::now();
     let results = episodes::spread(opts.episodes, opts.threads, |k| {
         let episode_seed = opts.seed.wrapping_add(k as u64);
         let mut env = Go1Env::new(cfg, episode_seed)?;
         let pushes = opts.push_newtons.map_or_else(Vec::new, |f| {
-            push_schedule(episode_seed, cfg.sim.episode_steps, dt, f)
+            push_schedule(
+                episode_seed,
+                cfg.sim.episode_steps,
+                dt,
+                f,
+                opts.push_direction,
+            )
         });
         let mut ctrl =
             EvalController::new(cfg, policy, opts.stochastic, episode_seed).with_pushes(pushes);
         let summary = run_episode(&mut env, &mut ctrl);
         let pushes = ctrl.pushes_started;
+        let samples = ctrl.trace.samples();
+        let operating = OperatingSums::of(&samples, alpha);
+        let attribution = episode_pushes(
+            episode_seed,
+            ctrl.started_pushes(),
+            summary.steps,
+            summary.fell,
+            &samples,
+            dt,
+            alpha,
+        );
         let t = ctrl.trace;
         let gait = GaitMetrics::of_episode(&t.contacts, &t.joint_pos, &t.base_xy, dt);
         Ok(EpisodeResult {
             summary,
             gait,
             pushes,
+            operating,
+            attribution,
             trace: (k == 0).then_some(t),
         })
     })?;
@@ -216,6 +255,11 @@ pub fn evaluate(
     let steps: usize = summaries.iter().map(|s| s.steps).sum();
     let table = table_stats(&summaries);
     let n = results.len() as f64;
+    let mut operating = OperatingSums::default();
+    for r in &results {
+        operating.add(&r.operating);
+    }
+    let attribution: Vec<EpisodePushes> = results.iter().map(|r| r.attribution.clone()).collect();
     if let Some(dir) = &opts.plots
         && let Some(trace) = results[0].trace.as_ref()
     {
@@ -234,6 +278,11 @@ pub fn evaluate(
             .push_newtons
             .map(|_| results.iter().map(|r| r.pushes).sum::<usize>() as f64 / n),
         push_newtons: opts.push_newtons,
+        push_direction: opts.push_newtons.map(|_| opts.push_direction),
+        push_attribution: opts
+            .push_newtons
+            .map(|_| push_attribution(&attribution, dt)),
+        operating_point: operating.finish(),
         table,
         gait: mean_over_episodes(&gaits).expect("at least one episode"),
         diverged: summaries.iter().filter(|s| s.diverged).count(),

@@ -5,6 +5,7 @@
 //! - `controller.rs`: the evaluated policy (or the prior alone) driving an episode, with
 //!   its pushes (`pushes.rs`: when, which way, how hard) and a per-step trace;
 //! - [`gait_metrics`]: the gait qualities of one episode as numbers;
+//! - [`robustness`]: which push preceded each fall, and the policy's operating point;
 //! - [`evaluate`](mod@evaluate): `actor eval`, all of the above for a checkpoint or the prior;
 //! - [`render`]: `actor render`, one episode filmed to MP4 or GIF.
 
@@ -13,8 +14,9 @@ pub mod episodes;
 pub mod evaluate;
 pub mod gait_metrics;
 pub mod prior;
-mod pushes;
+pub mod pushes;
 pub mod render;
+pub mod robustness;
 
 pub use evaluate::{
     EvalOptions, EvalReport, TrainedPolicy, evaluate, evaluate_both, load_policy, resolve,

@@ -2,8 +2,8 @@
 //! episode, the first push starts at a uniform random time in [`PUSH_INTERVAL_S`] and each
 //! next one that long again after the previous start; a push holds a horizontal force of the
 //! given magnitude on the trunk for [`PUSH_DURATION_S`], pointing forward, backward, left or
-//! right of the trunk's heading at the push's start (one of the four, uniformly). An episode
-//! survives if it does not fall.
+//! right of the trunk's heading at the push's start (one of the four, uniformly, or the one
+//! [`PushDirection`] forces). An episode survives if it does not fall.
 
 use crate::env::observation::QUAT;
 use nalgebra::{Rotation2, Vector2};
@@ -19,26 +19,76 @@ pub(crate) const PUSH_DURATION_S: f64 = 0.2;
 /// environment seeds with the plain episode seed.
 const PUSH_SALT: u64 = 0xbb67_ae85_84ca_a73b;
 
+/// Which way the pushes of an evaluation point, relative to the trunk's heading at each
+/// push's start: one of the four for every push, or `Random` (each push draws one of the four
+/// uniformly).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PushDirection {
+    Forward,
+    Backward,
+    Left,
+    Right,
+    #[default]
+    Random,
+}
+
+impl PushDirection {
+    /// The four directions a push can take, in the order the random draw indexes them.
+    pub const FOUR: [PushDirection; 4] = [
+        PushDirection::Forward,
+        PushDirection::Backward,
+        PushDirection::Left,
+        PushDirection::Right,
+    ];
+
+    /// Unit vector in the heading frame (x forward, y left); `None` for `Random`.
+    pub fn unit(self) -> Option<[f64; 2]> {
+        match self {
+            PushDirection::Forward => Some([1.0, 0.0]),
+            PushDirection::Backward => Some([-1.0, 0.0]),
+            PushDirection::Left => Some([0.0, 1.0]),
+            PushDirection::Right => Some([0.0, -1.0]),
+            PushDirection::Random => None,
+        }
+    }
+
+    /// The name used in reports (`forward`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            PushDirection::Forward => "forward",
+            PushDirection::Backward => "backward",
+            PushDirection::Left => "left",
+            PushDirection::Right => "right",
+            PushDirection::Random => "random",
+        }
+    }
+}
+
 /// One push: the force (world frame, N) is applied from control step `start` up to, not
 /// including, step `end`. `heading_relative` is the direction in the trunk's heading frame
-/// (x forward, y left); the world force is fixed when the push starts.
+/// (x forward, y left); the world force is fixed when the push starts. `direction` is the
+/// one of the four that `heading_relative` points along.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Push {
     pub(crate) start: usize,
     pub(crate) end: usize,
     pub(crate) heading_relative: [f64; 2],
+    pub(crate) direction: PushDirection,
 }
 
 /// The push schedule of one episode of `episode_steps` control steps of `dt` seconds.
+/// A forced `direction` keeps the random draws (so the push times are those of the random
+/// schedule of the same seed) and replaces only the direction of every push.
 pub(crate) fn push_schedule(
     episode_seed: u64,
     episode_steps: usize,
     dt: f64,
     force: f64,
+    direction: PushDirection,
 ) -> Vec<Push> {
     let mut rng = ChaCha8Rng::seed_from_u64(episode_seed ^ PUSH_SALT);
     let duration = ((PUSH_DURATION_S / dt).round() as usize).max(1);
-    let directions = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]];
     let mut pushes = Vec::new();
     let mut t = 0.0;
     loop {
@@ -47,11 +97,18 @@ pub(crate) fn push_schedule(
         if start >= episode_steps {
             break;
         }
-        let d = directions[rng.random_range(0..directions.len())];
+        let drawn = PushDirection::FOUR[rng.random_range(0..PushDirection::FOUR.len())];
+        let dir = if direction == PushDirection::Random {
+            drawn
+        } else {
+            direction
+        };
+        let d = dir.unit().expect("one of the four");
         pushes.push(Push {
             start,
             end: (start + duration).min(episode_steps),
             heading_relative: [force * d[0], force * d[1]],
+            direction: dir,
         });
     }
     pushes
@@ -149,9 +206,10 @@ mod tests {
     #[test]
     fn push_schedule_spacing_duration_force_and_seed() {
         let dt = 0.05;
-        let a = push_schedule(7, 1000, dt, 25.0);
-        assert_eq!(a, push_schedule(7, 1000, dt, 25.0));
-        assert_ne!(a, push_schedule(8, 1000, dt, 25.0));
+        let random = PushDirection::Random;
+        let a = push_schedule(7, 1000, dt, 25.0, random);
+        assert_eq!(a, push_schedule(7, 1000, dt, 25.0, random));
+        assert_ne!(a, push_schedule(8, 1000, dt, 25.0, random));
         // 50 s with 2-4 s between pushes: 12 to 25 pushes
         assert!((12..=25).contains(&a.len()), "{} pushes", a.len());
         let (lo, hi) = (
@@ -173,7 +231,60 @@ mod tests {
             assert!((f.hypot(l) - 25.0).abs() < 1e-12);
             assert!(f == 0.0 || l == 0.0, "longitudinal or lateral only");
             dirs.insert(((f / 25.0) as i32, (l / 25.0) as i32));
+            let u = p.direction.unit().unwrap();
+            assert_eq!([25.0 * u[0], 25.0 * u[1]], p.heading_relative);
         }
         assert_eq!(dirs.len(), 4, "all four directions occur: {dirs:?}");
+    }
+
+    /// The random schedule of a seed (seed 7, 1000 steps of 0.05 s, 25 N: starts and
+    /// heading-relative forces), pinned when the direction option was added; the evaluation
+    /// reports of the binaries before and after that agreed bit for bit.
+    const SEED_7_SCHEDULE: [(usize, [f64; 2]); 16] = [
+        (71, [0.0, -25.0]),
+        (132, [0.0, 25.0]),
+        (180, [25.0, 0.0]),
+        (222, [0.0, -25.0]),
+        (265, [-25.0, 0.0]),
+        (333, [25.0, 0.0]),
+        (394, [25.0, 0.0]),
+        (456, [0.0, 25.0]),
+        (507, [-25.0, 0.0]),
+        (571, [0.0, -25.0]),
+        (646, [0.0, 25.0]),
+        (724, [0.0, 25.0]),
+        (794, [0.0, -25.0]),
+        (874, [25.0, 0.0]),
+        (914, [-25.0, 0.0]),
+        (991, [0.0, -25.0]),
+    ];
+
+    #[test]
+    fn random_schedule_of_a_seed_is_unchanged() {
+        let a = push_schedule(7, 1000, 0.05, 25.0, PushDirection::Random);
+        let got: Vec<(usize, [f64; 2])> = a.iter().map(|p| (p.start, p.heading_relative)).collect();
+        assert_eq!(got, SEED_7_SCHEDULE.to_vec());
+    }
+
+    #[test]
+    fn a_forced_direction_keeps_the_times_and_pushes_only_that_way() {
+        let dt = 0.05;
+        for seed in [0, 7, 123] {
+            let random = push_schedule(seed, 1000, dt, 20.0, PushDirection::Random);
+            for dir in PushDirection::FOUR {
+                let forced = push_schedule(seed, 1000, dt, 20.0, dir);
+                assert_eq!(forced.len(), random.len());
+                let u = dir.unit().unwrap();
+                for (f, r) in forced.iter().zip(&random) {
+                    assert_eq!((f.start, f.end), (r.start, r.end));
+                    assert_eq!(f.direction, dir);
+                    assert_eq!(f.heading_relative, [20.0 * u[0], 20.0 * u[1]]);
+                }
+            }
+        }
+        // heading-relative: a forced left push at heading +x points to +y in the world
+        let left = push_schedule(0, 1000, dt, 20.0, PushDirection::Left)[0];
+        let f = push_force(left.heading_relative, 0.0);
+        assert!(f[0].abs() < 1e-12 && (f[1] - 20.0).abs() < 1e-12);
     }
 }

@@ -16,7 +16,7 @@ use crate::env::Go1Env;
 use crate::eval::controller::EvalController;
 use crate::eval::episodes::Controller;
 use crate::eval::evaluate::resolve;
-use crate::eval::pushes::push_schedule;
+use crate::eval::pushes::{PushDirection, push_schedule};
 use common::config::Config;
 use common::policy_snapshot::TrainedPolicy;
 use mujoco_rs::prelude::*;
@@ -486,7 +486,13 @@ pub(crate) fn render(
     let mut camera = Camera::new(&mut env, opts.width, opts.height)?;
     let steps_total = ((opts.seconds / cfg.control_dt()).round() as usize).max(1);
     let pushes = opts.push_newtons.map_or_else(Vec::new, |f| {
-        push_schedule(opts.seed, cfg.sim.episode_steps, cfg.control_dt(), f)
+        push_schedule(
+            opts.seed,
+            cfg.sim.episode_steps,
+            cfg.control_dt(),
+            f,
+            PushDirection::Random,
+        )
     });
     let mut ctrl = EvalController::new(cfg, policy, false, opts.seed).with_pushes(pushes);
     let mut out = sink(&opts.out, opts.width, opts.height, fps)?;
