@@ -192,6 +192,31 @@ fn sigterm_checkpoints_and_resume_continues_the_count() {
 }
 
 #[test]
+fn sighup_checkpoints_like_sigterm_and_the_run_resumes() {
+    let (_dir, cfg, run) = fresh_run("sighup", 200);
+    let mut p = train(&cfg, &run, 1, 1000);
+    p.until(T, || metrics_rows(&run).len() >= 2);
+    signal(p.child.id(), Signal::SIGHUP);
+    assert_eq!(
+        p.wait(Duration::from_secs(20)),
+        0,
+        "stderr:\n{}",
+        p.stderr_text()
+    );
+    let s = p.summary();
+    assert_eq!(s["interrupted"], true);
+    let done = s["iterations"].as_u64().unwrap();
+    assert!(run.join("checkpoint.ckpt").exists());
+    for pid in p.actor_pids() {
+        assert!(!alive(pid), "actor {pid} left running");
+    }
+    let mut r = resume(&run, 1, done + 1);
+    assert_eq!(r.wait(T), 0, "stderr:\n{}", r.stderr_text());
+    assert_eq!(r.summary()["iterations"].as_u64().unwrap(), done + 1);
+    assert_each_iteration_once(&run, done + 1);
+}
+
+#[test]
 fn kill_9_of_the_learner_then_resume_starts_cleanly() {
     let (_dir, cfg, run) = fresh_run("kill-learner", 400);
     let mut p = train(&cfg, &run, 2, 1000);

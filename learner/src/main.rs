@@ -61,14 +61,15 @@ fn main() {
     }
 }
 
-/// SIGINT/SIGTERM: the first finishes or abandons the iteration in flight, writes a
-/// checkpoint and stops the actors; a second exits at once.
+/// SIGINT/SIGTERM/SIGHUP (a closed terminal or an ended session must not lose the run):
+/// the first finishes or abandons the iteration in flight, writes a checkpoint and stops
+/// the actors; a second exits at once.
 fn train(args: &learner::train::TrainArgs) -> anyhow::Result<()> {
-    use signal_hook::consts::{SIGINT, SIGTERM};
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
     use std::sync::Arc;
     use std::sync::atomic::AtomicBool;
     let term = Arc::new(AtomicBool::new(false));
-    for sig in [SIGINT, SIGTERM] {
+    for sig in [SIGINT, SIGTERM, SIGHUP] {
         signal_hook::flag::register_conditional_shutdown(sig, 130, term.clone())?;
         signal_hook::flag::register(sig, term.clone())?;
     }

@@ -36,7 +36,7 @@ impl SynthArgs {
     }
 }
 
-/// `actor synth`: loads the config, stops on SIGINT/SIGTERM, and sends chunks until the
+/// `actor synth`: loads the config, stops on SIGINT/SIGTERM/SIGHUP, and sends chunks until the
 /// learner stops or goes away.
 pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     let path = args

@@ -33,7 +33,7 @@ pub struct RunArgs {
     envs: Option<usize>,
 }
 
-/// `actor run`: loads the config, stops on SIGINT/SIGTERM, and works until the learner
+/// `actor run`: loads the config, stops on SIGINT/SIGTERM/SIGHUP, and works until the learner
 /// stops or goes away. `GO1TRPO_FAIL_AFTER_CHUNKS=N` makes it panic after N chunks (the
 /// crash-recovery tests).
 impl RunArgs {
@@ -63,10 +63,18 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A flag that SIGINT and SIGTERM set.
+/// The signals that stop an actor cleanly: SIGHUP too (a closed terminal, or a session
+/// ending), which would otherwise kill it mid-chunk.
+pub(crate) const STOP_SIGNALS: [i32; 3] = [
+    signal_hook::consts::SIGINT,
+    signal_hook::consts::SIGTERM,
+    signal_hook::consts::SIGHUP,
+];
+
+/// A flag that SIGINT, SIGTERM and SIGHUP set.
 pub(crate) fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+    for sig in STOP_SIGNALS {
         signal_hook::flag::register(sig, stop.clone())?;
     }
     Ok(stop)
@@ -103,7 +111,7 @@ impl Weights {
 /// Why the worker stopped.
 #[derive(Debug, PartialEq, Eq)]
 pub(crate) enum WorkerExit {
-    /// SIGINT/SIGTERM.
+    /// SIGINT/SIGTERM/SIGHUP.
     Signal,
     /// The learner published the stop flag.
     LearnerStopped,
@@ -276,5 +284,20 @@ pub(crate) fn run_worker(
                 "actor {id}: injected failure after {chunks_sent} chunks (GO1TRPO_FAIL_AFTER_CHUNKS)"
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::Ordering;
+
+    #[test]
+    fn sighup_sets_the_stop_flag_instead_of_killing_the_actor() {
+        let stop = stop_on_signals().unwrap();
+        assert!(!stop.load(Ordering::SeqCst));
+        // without a handler SIGHUP's default action ends this test process
+        signal_hook::low_level::raise(signal_hook::consts::SIGHUP).unwrap();
+        assert!(stop.load(Ordering::SeqCst));
     }
 }
