@@ -9,7 +9,8 @@ pub(crate) const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(2);
 /// Arguments of `learner train`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
-    /// Experiment config (TOML). With --resume, the checkpoint's config is used.
+    /// Experiment config (TOML). With --resume, the checkpoint's config is used; a --config
+    /// given with it is refused unless it gives that config.
     #[arg(long, required_unless_present = "resume")]
     pub config: Option<PathBuf>,
     /// Actor processes to start and supervise (default: the number of cores; 0: only
@@ -17,8 +18,8 @@ pub struct TrainArgs {
     /// are sized for them and 16 more started by hand.
     #[arg(long)]
     pub actors: Option<usize>,
-    /// Total iterations of the run (default: the config's trpo.iterations).
-    #[arg(long)]
+    /// Total iterations of the run (default: the config's trpo.iterations; at least 1).
+    #[arg(long, value_parser = at_least_one_iteration)]
     pub iterations: Option<usize>,
     /// Where metrics.csv, checkpoint.ckpt, config.toml and actor logs go.
     #[arg(long, default_value = "runs/default")]
@@ -26,7 +27,8 @@ pub struct TrainArgs {
     /// Continue from DIR/checkpoint.ckpt.
     #[arg(long)]
     pub resume: bool,
-    /// Seed (overrides run.seed of the config; ignored with --resume).
+    /// Seed (overrides run.seed of the config; with --resume, refused unless it is the
+    /// checkpoint's).
     #[arg(long)]
     pub seed: Option<u64>,
     /// Write progress only every this many seconds (0: every iteration).
@@ -61,3 +63,45 @@ pub struct TrainArgs {
 
 /// Default of `--min-share`.
 pub(crate) const MIN_SHARE: usize = 32;
+
+/// `--iterations`: a positive count. 0 would start the actors for nothing and leave an
+/// iteration-0 checkpoint that refuses a fresh run in the directory.
+fn at_least_one_iteration(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1 (0 would train nothing)".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("not a count of iterations: {e}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: TrainArgs,
+    }
+
+    fn parse(extra: &[&str]) -> Result<TrainArgs, String> {
+        let mut argv = vec!["learner", "--config", "c.toml"];
+        argv.extend(extra);
+        Cli::try_parse_from(argv)
+            .map(|c| c.args)
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn zero_iterations_are_refused_at_parsing() {
+        let e = parse(&["--iterations", "0"]).unwrap_err();
+        assert!(
+            e.contains("--iterations") && e.contains("at least 1"),
+            "{e}"
+        );
+        assert!(parse(&["--iterations", "x"]).is_err());
+        assert_eq!(parse(&["--iterations", "3"]).unwrap().iterations, Some(3));
+        assert_eq!(parse(&[]).unwrap().iterations, None);
+    }
+}
