@@ -2,16 +2,21 @@
 //! for the life of the process. The kernel drops the lock when the process dies, however
 //! it dies (kill -9 included), so a stale lock never blocks a resume. The file keeps the
 //! holder's pid so that a refused learner can name it. The descriptor is close-on-exec,
-//! so the actor children never hold the lock.
+//! so the actor children never hold the lock. The file is the owner's alone (mode 0600,
+//! an existing one tightened): `flock` needs only a descriptor open for reading, so a
+//! readable lock file would let any local user hold it and refuse the owner's resume.
 
 use nix::errno::Errno;
 use nix::fcntl::{Flock, FlockArg};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 /// Name of the lock file inside the run directory.
 pub(crate) const LOCK_FILE: &str = "learner.lock";
+/// Permissions of the lock file: read and write for its owner only.
+const LOCK_MODE: u32 = 0o600;
 
 /// Why the lock of a run directory was not taken.
 #[derive(Debug, thiserror::Error)]
@@ -56,8 +61,12 @@ impl RunLock {
             .write(true)
             .create(true)
             .truncate(false)
+            .mode(LOCK_MODE)
             .open(&path)
             .map_err(|e| err("cannot open the lock file", e))?;
+        // `mode` applies to a new file only: tighten one left by an older build
+        file.set_permissions(std::fs::Permissions::from_mode(LOCK_MODE))
+            .map_err(|e| err("cannot make the lock file private", e))?;
         let mut file = match Flock::lock(file, FlockArg::LockExclusiveNonblock) {
             Ok(locked) => locked,
             Err((mut file, errno)) => {
@@ -106,6 +115,26 @@ mod tests {
         drop(first);
         let again = RunLock::acquire(&dir).unwrap();
         drop(again);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    fn mode(p: &Path) -> u32 {
+        std::fs::metadata(p).unwrap().permissions().mode() & 0o777
+    }
+
+    #[test]
+    fn the_lock_file_is_private_new_or_old() {
+        let dir = std::env::temp_dir().join(format!("go1trpo-lock-mode-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let lock = dir.join(LOCK_FILE);
+        drop(RunLock::acquire(&dir).unwrap());
+        assert_eq!(mode(&lock), 0o600);
+        // a world-readable one, as older builds left it, is tightened
+        std::fs::set_permissions(&lock, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let held = RunLock::acquire(&dir).unwrap();
+        assert_eq!(mode(&lock), 0o600);
+        drop(held);
         std::fs::remove_dir_all(&dir).ok();
     }
 }
