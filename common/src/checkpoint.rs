@@ -14,15 +14,20 @@
 //! text of a config file (`policy_snapshot`), so a new config key changes neither the format
 //! nor the reader; older formats are converted by `policy_snapshot`'s `legacy` module.
 //!
-//! Writes are atomic: a temporary file in the same directory is written and fsynced, renamed over
-//! the target, then the directory is fsynced. Loading refuses, with an error naming the file, any
-//! file that is truncated, has trailing bytes, a wrong magic, another format version, a checksum
-//! mismatch or a payload that does not decode.
+//! Writes are atomic: a temporary file in the same directory (`.NAME.tmp.PID`) is written and
+//! fsynced, renamed over the target, then the directory is fsynced; a writer killed meanwhile
+//! leaves its temporary behind, which [`remove_stale_temporaries`] removes. Loading refuses,
+//! with an error naming the file, anything that is not a regular file (a device or a FIFO, which
+//! would never end or never start), and any file that is truncated, has trailing bytes, a wrong
+//! magic, another format version, a checksum mismatch or a payload that does not decode. The
+//! header is read first and its payload length checked against the file's size, so no more is
+//! ever allocated than the file holds.
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use std::fs::{self, File};
-use std::io::Write;
+use std::io::{Read, Write};
+use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 
 /// Magic bytes at the start of every checkpoint.
@@ -54,6 +59,14 @@ pub enum CheckpointError {
         op: &'static str,
         /// The OS error.
         source: std::io::Error,
+    },
+    /// Not a regular file (a directory, a device such as /dev/zero, a FIFO, a socket).
+    #[error("checkpoint {path}: not a regular file ({kind})")]
+    NotAFile {
+        /// The file.
+        path: PathBuf,
+        /// What it is.
+        kind: &'static str,
     },
     /// The file is shorter than its header says.
     #[error("checkpoint {path}: truncated: {got} bytes, header and payload need {needed}")]
@@ -119,6 +132,51 @@ pub enum CheckpointError {
     },
 }
 
+/// Between the target's name and the writer's pid in a temporary file's name
+/// (`.NAME.tmp.PID`).
+const TMP_INFIX: &str = ".tmp.";
+
+/// Removes the temporary files that [`save_atomic`] writers left in `dir` when they died
+/// mid-write (kill -9, power loss): `.NAME.tmp.PID` whose process PID is gone. Files of a
+/// live pid (this process's included) are kept. Returns the files removed.
+pub fn remove_stale_temporaries(dir: &Path) -> Result<Vec<PathBuf>, CheckpointError> {
+    let io = |op: &'static str, p: &Path| {
+        let p = p.to_owned();
+        move |source| CheckpointError::Io {
+            path: p,
+            op,
+            source,
+        }
+    };
+    let mut removed = Vec::new();
+    for entry in fs::read_dir(dir).map_err(io("list directory", dir))? {
+        let entry = entry.map_err(io("list directory", dir))?;
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let Some(pid) = name
+            .strip_prefix('.')
+            .and_then(|n| n.rsplit_once(TMP_INFIX))
+            .filter(|(target, _)| !target.is_empty())
+            .and_then(|(_, pid)| pid.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        let path = entry.path();
+        if !entry.file_type().is_ok_and(|t| t.is_file()) {
+            continue;
+        }
+        match fs::remove_file(&path) {
+            Ok(()) => removed.push(path),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(io("remove stale temporary file", &path)(e)),
+        }
+    }
+    Ok(removed)
+}
+
 /// Writes `value` to `path` atomically with the current [`FORMAT_VERSION`].
 pub fn save_atomic<T: Serialize>(path: &Path, value: &T) -> Result<(), CheckpointError> {
     save_atomic_with_version(path, value, FORMAT_VERSION)
@@ -173,7 +231,7 @@ pub fn save_atomic_with_version<T: Serialize>(
         })?
         .to_string_lossy()
         .into_owned();
-    let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
+    let tmp = dir.join(format!(".{name}{TMP_INFIX}{}", std::process::id()));
     let result = (|| {
         let mut f = File::create(&tmp).map_err(io("create temporary file", &tmp))?;
         f.write_all(&bytes).map_err(io("write", &tmp))?;
@@ -218,16 +276,61 @@ pub fn load_prefix_of_version<T: DeserializeOwned>(
     load_impl(path, &[version], true)
 }
 
+/// What a file that is not a regular one is, for [`CheckpointError::NotAFile`].
+fn kind_of(t: fs::FileType) -> &'static str {
+    if t.is_dir() {
+        "a directory"
+    } else if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "not a file"
+    }
+}
+
+/// The open regular file at `path` and its size. Opened without blocking (a FIFO would
+/// wait for a writer) and refused unless regular (a device never ends).
+fn open_regular(path: &Path) -> Result<(File, u64), CheckpointError> {
+    let io = |op: &'static str| {
+        move |source| CheckpointError::Io {
+            path: path.to_owned(),
+            op,
+            source,
+        }
+    };
+    let file = fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(io("read"))?;
+    let meta = file.metadata().map_err(io("read"))?;
+    if !meta.is_file() {
+        return Err(CheckpointError::NotAFile {
+            path: path.to_owned(),
+            kind: kind_of(meta.file_type()),
+        });
+    }
+    Ok((file, meta.len()))
+}
+
 fn load_impl<T: DeserializeOwned>(
     path: &Path,
     versions: &[u32],
     allow_trailing: bool,
 ) -> Result<T, CheckpointError> {
-    let bytes = fs::read(path).map_err(|source| CheckpointError::Io {
+    let (mut file, size) = open_regular(path)?;
+    let read_err = |source| CheckpointError::Io {
         path: path.to_owned(),
         op: "read",
         source,
-    })?;
+    };
+    let mut bytes = vec![0u8; size.min(HEADER_LEN as u64) as usize];
+    file.read_exact(&mut bytes).map_err(read_err)?;
     let p = || path.to_owned();
     if bytes.len() < MAGIC.len() || bytes[..MAGIC.len()] != MAGIC {
         // A short file that starts like a checkpoint is truncated, anything else is foreign.
@@ -266,7 +369,8 @@ fn load_impl<T: DeserializeOwned>(
     let len = u64::from_le_bytes(bytes[12..20].try_into().expect("8 bytes"));
     let stored = u32_at(20);
     let needed = (HEADER_LEN as u64).saturating_add(len);
-    let got = bytes.len() as u64;
+    // the header's length against the file's size, before the payload is allocated
+    let got = size;
     if got < needed {
         return Err(CheckpointError::Truncated {
             path: p(),
@@ -280,7 +384,27 @@ fn load_impl<T: DeserializeOwned>(
             extra: got - needed,
         });
     }
-    let payload = &bytes[HEADER_LEN..];
+    // `len` is at most the file's size now; a failed allocation is an error, not an abort
+    let mut payload = Vec::new();
+    payload
+        .try_reserve_exact(len as usize)
+        .map_err(|e| CheckpointError::Decode {
+            path: p(),
+            reason: format!("cannot allocate the {len}-byte payload: {e}"),
+        })?;
+    (&mut file)
+        .take(len)
+        .read_to_end(&mut payload)
+        .map_err(read_err)?;
+    if payload.len() as u64 != len {
+        // it shrank since its size was taken
+        return Err(CheckpointError::Truncated {
+            path: p(),
+            got: HEADER_LEN as u64 + payload.len() as u64,
+            needed,
+        });
+    }
+    let payload = &payload[..];
     let computed = crc32fast::hash(payload);
     if computed != stored {
         return Err(CheckpointError::Checksum {
@@ -440,5 +564,103 @@ mod tests {
         let missing = path.with_file_name("absent.bin");
         let m = msg(load::<State>(&missing).unwrap_err());
         assert!(m.contains("absent.bin") && m.contains("read"), "{m}");
+    }
+
+    #[test]
+    fn devices_fifos_and_directories_are_refused_at_once() {
+        let d = tmpdir("notfile");
+        let fifo = d.join("fifo.ckpt");
+        let ok = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(ok.success());
+        for (path, kind) in [
+            (Path::new("/dev/zero"), "character device"),
+            (fifo.as_path(), "FIFO"),
+            (d.as_path(), "directory"),
+        ] {
+            let e = load::<State>(path).unwrap_err();
+            assert!(matches!(e, CheckpointError::NotAFile { .. }), "{e}");
+            let m = msg(e);
+            assert!(
+                m.contains(&path.display().to_string()) && m.contains(kind),
+                "{m}"
+            );
+            let e = load_prefix::<State>(path).unwrap_err();
+            assert!(matches!(e, CheckpointError::NotAFile { .. }), "{e}");
+        }
+        let _ = fs::remove_dir_all(&d);
+    }
+
+    /// The peak resident memory of this process, from /proc/self/status.
+    fn peak_rss_bytes() -> u64 {
+        let s = fs::read_to_string("/proc/self/status").unwrap();
+        let kb: u64 = s
+            .lines()
+            .find_map(|l| l.strip_prefix("VmHWM:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .unwrap();
+        kb * 1024
+    }
+
+    #[test]
+    fn a_header_longer_than_the_file_is_refused_before_the_payload_is_read() {
+        let (path, bytes) = saved("huge");
+        // a header that claims more than any file could hold
+        let mut b = bytes.clone();
+        b[12..20].copy_from_slice(&(u64::MAX / 2).to_le_bytes());
+        fs::write(&path, &b).unwrap();
+        let e = load::<State>(&path).unwrap_err();
+        assert!(matches!(e, CheckpointError::Truncated { .. }), "{e}");
+        // a sparse file of 1 GiB whose header claims a byte more: refused from its header
+        // and size, without reading (and holding) the gigabyte
+        const SIZE: u64 = 1 << 30;
+        let mut b = bytes[..HEADER_LEN].to_vec();
+        b[12..20].copy_from_slice(&(SIZE - HEADER_LEN as u64 + 1).to_le_bytes());
+        fs::write(&path, &b).unwrap();
+        File::options()
+            .write(true)
+            .open(&path)
+            .unwrap()
+            .set_len(SIZE)
+            .unwrap();
+        let e = load::<State>(&path).unwrap_err();
+        assert!(
+            matches!(e, CheckpointError::Truncated { got: SIZE, .. }),
+            "{e}"
+        );
+        let peak = peak_rss_bytes();
+        assert!(peak < SIZE / 2, "peak resident memory {peak} bytes");
+        let _ = fs::remove_dir_all(path.parent().unwrap());
+    }
+
+    #[test]
+    fn stale_temporaries_of_dead_writers_are_removed_and_live_ones_kept() {
+        let d = tmpdir("stale");
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let dead = child.id();
+        child.wait().unwrap();
+        let stale = d.join(format!(".checkpoint.ckpt.tmp.{dead}"));
+        let own = d.join(format!(".checkpoint.ckpt.tmp.{}", std::process::id()));
+        let other = d.join(".checkpoint.ckpt.tmp.notapid");
+        let target = d.join("checkpoint.ckpt");
+        for f in [&stale, &own, &other, &target] {
+            fs::write(f, b"x").unwrap();
+        }
+        assert_eq!(remove_stale_temporaries(&d).unwrap(), vec![stale.clone()]);
+        assert!(!stale.exists());
+        assert!(own.exists() && other.exists() && target.exists());
+        // what save_atomic names its temporary is what is found
+        let (path, _) = saved("stale-name");
+        let name = path.file_name().unwrap().to_str().unwrap();
+        let tmp = path.with_file_name(format!(".{name}{TMP_INFIX}{dead}"));
+        fs::write(&tmp, b"x").unwrap();
+        assert_eq!(
+            remove_stale_temporaries(path.parent().unwrap()).unwrap(),
+            vec![tmp]
+        );
+        let _ = fs::remove_dir_all(&d);
+        let _ = fs::remove_dir_all(path.parent().unwrap());
     }
 }

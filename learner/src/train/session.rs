@@ -101,8 +101,8 @@ pub(crate) struct Session {
 }
 
 impl Session {
-    /// Lock the run directory, publish the config for the actors, clean up after dead
-    /// processes of this run, open the ports and the metrics files (a resume drops the
+    /// Lock the run directory, remove the temporary files of checkpoint writes that died,
+    /// publish the config for the actors, clean up after dead processes of this run, open the ports and the metrics files (a resume drops the
     /// rows past its checkpoint), then start `actors` supervised actors.
     pub(crate) fn open(
         args: &TrainArgs,
@@ -117,6 +117,13 @@ impl Session {
             .map_err(|e| anyhow::anyhow!("{}: {e}", run_dir.display()))?;
         // one learner per run directory, from here until the process ends
         let lock = RunLock::acquire(run_dir)?;
+        // a learner killed mid-write left its checkpoint's temporary file
+        for stale in common::checkpoint::remove_stale_temporaries(run_dir)? {
+            tracing::info!(
+                "removed {}, left by a checkpoint write that never finished",
+                stale.display()
+            );
+        }
         if !args.resume && ckpt_path.exists() {
             return Err(anyhow::anyhow!(
                 "{} already holds a checkpoint",
