@@ -464,13 +464,40 @@ pub struct Config {
 }
 
 impl Config {
-    /// Read, parse and validate a TOML file.
+    /// Read, parse and validate a TOML file, and check that its model file
+    /// ([`Config::check_model`]) exists here.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             file: path.to_path_buf(),
             source,
         })?;
-        Self::from_toml(&text, path)
+        let cfg = Self::from_toml(&text, path)?;
+        cfg.check_model(path)?;
+        Ok(cfg)
+    }
+
+    /// The model file ([`Config::model_path`]) is a file on this machine; `file` names the
+    /// config's source in errors. Not part of [`Config::validate`]: a checkpoint keeps its
+    /// config, written on whatever machine trained it, and needs the model only to be run.
+    pub fn check_model(&self, file: &Path) -> Result<(), ConfigError> {
+        let model = self.model_path();
+        if model.is_file() {
+            return Ok(());
+        }
+        let what = if model.exists() {
+            "is not a file"
+        } else {
+            "does not exist"
+        };
+        Err(ConfigError::Invalid {
+            file: file.to_path_buf(),
+            key: "sim.model".into(),
+            message: format!(
+                "model file {} {what} (\"{}\"; a relative path is taken from the workspace root)",
+                model.display(),
+                self.sim.model
+            ),
+        })
     }
 
     /// Parse and validate TOML text; `file` names the source in errors.
@@ -803,6 +830,38 @@ mod tests {
         }
         let e = parse("[actor]\nenvs = -1\n").unwrap_err().to_string();
         assert!(e.contains("envs"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_model_file_is_refused_at_load_with_key_and_path() {
+        let dir = std::env::temp_dir().join(format!("go1trpo-cfg-model-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("c.toml");
+        std::fs::write(&file, "[sim]\nmodel = \"assets/go1/no_such_scene.xml\"\n").unwrap();
+        let e = Config::load(&file).unwrap_err().to_string();
+        assert!(
+            e.contains("c.toml")
+                && e.contains("sim.model")
+                && e.contains(
+                    &workspace_root()
+                        .join("assets/go1/no_such_scene.xml")
+                        .display()
+                        .to_string()
+                )
+                && e.contains("does not exist"),
+            "{e}"
+        );
+        // a directory is no model either
+        std::fs::write(&file, "[sim]\nmodel = \"assets/go1\"\n").unwrap();
+        let e = Config::load(&file).unwrap_err().to_string();
+        assert!(
+            e.contains("sim.model") && e.contains("is not a file"),
+            "{e}"
+        );
+        // the default resolves from the workspace root
+        std::fs::write(&file, "").unwrap();
+        Config::load(&file).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! How a run starts: fresh from a config file and a seed, or resumed from its checkpoint
 //! (with the policy versions continuing from a new block), refused before anything is
-//! touched when the two do not fit the run directory.
+//! touched when the two do not fit the run directory, or when a resume is given a config
+//! or a seed other than its checkpoint's.
 
 use crate::algo::Learner;
 use crate::train::checkpoint::load_checkpoint;
@@ -8,15 +9,37 @@ use crate::train::progress::Progress;
 use common::config::Config;
 use std::path::Path;
 
+/// `--run-dir` names a directory, or nothing yet (it is created later).
+pub(crate) fn check_run_dir(dir: &Path) -> anyhow::Result<()> {
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => Ok(()),
+        Ok(m) => Err(anyhow::anyhow!(
+            "--run-dir {} is {}, not a directory",
+            dir.display(),
+            if m.is_file() {
+                "a file"
+            } else {
+                "something else"
+            }
+        )),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(anyhow::anyhow!("--run-dir {}: {e}", dir.display())),
+    }
+}
+
 /// Config, learner and counters a run starts from: those of `ckpt_path` when resuming (the
 /// policy versions continue from a new block, see [`resumed_version`]), else a fresh
 /// learner for the config at `config` with `seed` as its run seed. Refuses a resume
-/// without a checkpoint and a fresh run over one, before anything is written.
+/// without a checkpoint and a fresh run over one, before anything is written. A resume
+/// keeps its checkpoint's config and seed: a `config` or `seed` given with it is refused
+/// unless it gives the same (`steps_per_actor`, the `--steps-per-actor` a resume may
+/// change, counts as part of the given config).
 pub(crate) fn start(
     ckpt_path: &Path,
     resume: bool,
     config: Option<&Path>,
     seed: Option<u64>,
+    steps_per_actor: Option<usize>,
 ) -> anyhow::Result<(Config, Learner, Progress)> {
     if resume {
         if !ckpt_path.exists() {
@@ -27,6 +50,8 @@ pub(crate) fn start(
         }
         let ck = load_checkpoint(ckpt_path)?;
         let cfg = ck.policy.config.clone();
+        same_as_checkpoint(&cfg, config, seed, steps_per_actor)?;
+        cfg.check_model(ckpt_path)?;
         let learner = Learner::from_state(&cfg, ck.learner)
             .map_err(|e| anyhow::anyhow!("checkpoint {}: {e}", ckpt_path.display()))?;
         let mut progress = ck.progress;
@@ -47,6 +72,92 @@ pub(crate) fn start(
         let learner = Learner::new(&cfg);
         Ok((cfg.clone(), learner, Progress::fresh(&cfg)))
     }
+}
+
+/// Refuses a `--seed` or `--config` given with `--resume` that differs from the
+/// checkpoint's, naming both values.
+fn same_as_checkpoint(
+    ck: &Config,
+    config: Option<&Path>,
+    seed: Option<u64>,
+    steps_per_actor: Option<usize>,
+) -> anyhow::Result<()> {
+    const HOW: &str = "a resume continues with its checkpoint's config and seed: drop the \
+                       option, or start a fresh run in another --run-dir";
+    if let Some(s) = seed
+        && s != ck.run.seed
+    {
+        return Err(anyhow::anyhow!(
+            "--resume: --seed {s} differs from the checkpoint's seed {}; {HOW}",
+            ck.run.seed
+        ));
+    }
+    let Some(path) = config else { return Ok(()) };
+    // what a fresh run would have made of this file and these options
+    let mut given = Config::load(path)?;
+    if let Some(s) = seed {
+        given.run.seed = s;
+    }
+    if let Some(s) = steps_per_actor {
+        given.trpo.steps_per_actor = Some(s);
+    }
+    if given.trpo.steps_per_actor.is_some() && given.trpo.steps_per_actor == ck.trpo.steps_per_actor
+    {
+        // the batch follows from the actors, the checkpoint's from its run's
+        given.trpo.batch_steps = ck.trpo.batch_steps;
+    }
+    let diffs = config_diffs(ck, &given)?;
+    if diffs.is_empty() {
+        return Ok(());
+    }
+    let name = path.display();
+    let shown: Vec<String> = diffs
+        .iter()
+        .take(5)
+        .map(|(k, c, g)| format!("{k}: checkpoint {c}, {name} {g}"))
+        .collect();
+    let more = match diffs.len() {
+        n if n > 5 => format!("; and {} more", n - 5),
+        _ => String::new(),
+    };
+    Err(anyhow::anyhow!(
+        "--resume: --config {name} differs from the checkpoint's config ({}{more}); {HOW}",
+        shown.join("; ")
+    ))
+}
+
+/// The keys whose values differ between two configs, with the values of `a` and of `b`
+/// (`unset` where a key is absent), in key order.
+fn config_diffs(a: &Config, b: &Config) -> anyhow::Result<Vec<(String, String, String)>> {
+    fn walk(
+        prefix: &str,
+        a: Option<&toml::Value>,
+        b: Option<&toml::Value>,
+        out: &mut Vec<(String, String, String)>,
+    ) {
+        match (a, b) {
+            (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
+                let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+                for k in keys {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    walk(&key, x.get(k), y.get(k), out);
+                }
+            }
+            (x, y) if x != y => {
+                let show = |v: Option<&toml::Value>| v.map_or("unset".into(), |v| v.to_string());
+                out.push((prefix.to_string(), show(x), show(y)));
+            }
+            _ => {}
+        }
+    }
+    let (a, b) = (toml::Value::try_from(a)?, toml::Value::try_from(b)?);
+    let mut out = Vec::new();
+    walk("", Some(&a), Some(&b), &mut out);
+    Ok(out)
 }
 
 /// The first policy version of a resumed learner: the start of the next block of 2³²
@@ -80,10 +191,10 @@ mod tests {
     fn a_fresh_run_takes_the_seed_and_a_resume_continues_the_saved_run() {
         let dir = scratch("start");
         let ck = dir.join("checkpoint.ckpt");
-        let err = start(&ck, true, None, None).unwrap_err().to_string();
+        let err = start(&ck, true, None, None, None).unwrap_err().to_string();
         assert!(err.contains("no checkpoint"), "{err}");
         let (cfg, mut learner, mut progress) =
-            start(&ck, false, Some(&config_file()), Some(3)).unwrap();
+            start(&ck, false, Some(&config_file()), Some(3), None).unwrap();
         assert_eq!(cfg.run.seed, 3);
         assert_eq!(progress, Progress::fresh(&cfg));
         assert_eq!(progress.actor_seed_next, 3001);
@@ -92,11 +203,11 @@ mod tests {
         progress.env_steps = 5600;
         progress.policy_version = 9;
         save(&ck, &cfg, &learner, &progress).unwrap();
-        let err = start(&ck, false, Some(&config_file()), None)
+        let err = start(&ck, false, Some(&config_file()), None, None)
             .unwrap_err()
             .to_string();
         assert!(err.contains("already holds a checkpoint"), "{err}");
-        let (cfg2, learner2, progress2) = start(&ck, true, None, Some(99)).unwrap();
+        let (cfg2, learner2, progress2) = start(&ck, true, None, Some(3), None).unwrap();
         assert_eq!(cfg2, cfg, "a resume keeps the checkpoint's config and seed");
         assert_eq!(learner2.state, learner.state);
         assert_eq!(progress2.iteration, 7);
@@ -105,6 +216,81 @@ mod tests {
         assert_eq!(back, TrainCheckpoint::of(&cfg, &learner, &progress));
         assert_eq!(back.policy.iteration, 7);
         assert_eq!(back.policy.env_steps, 5600);
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_resume_refuses_another_seed_or_config_naming_both_values() {
+        let dir = scratch("resume-args");
+        let ck = dir.join("checkpoint.ckpt");
+        let (cfg, learner, progress) =
+            start(&ck, false, Some(&config_file()), Some(3), None).unwrap();
+        save(&ck, &cfg, &learner, &progress).unwrap();
+        let err = start(&ck, true, None, Some(4), None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("--seed 4") && err.contains("checkpoint's seed 3"),
+            "{err}"
+        );
+        // the same file and seed are the checkpoint's config: accepted
+        start(&ck, true, Some(&config_file()), Some(3), None).unwrap();
+        // the file alone has run.seed 0, not the checkpoint's 3
+        let err = start(&ck, true, Some(&config_file()), None, None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("run.seed: checkpoint 3") && err.contains("residual_trpo.toml 0"),
+            "{err}"
+        );
+        let other = dir.join("other.toml");
+        let text = std::fs::read_to_string(config_file()).unwrap();
+        let max_kl = cfg.trpo.max_kl;
+        let changed = text.replacen("max_kl = 0.01", "max_kl = 0.5", 1);
+        assert_ne!(changed, text);
+        std::fs::write(&other, changed).unwrap();
+        let err = start(&ck, true, Some(&other), Some(3), None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains(&format!("trpo.max_kl: checkpoint {max_kl}, "))
+                && err.contains("other.toml 0.5")
+                && !err.contains("run.seed"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_resume_refuses_a_checkpoint_whose_model_is_missing_here() {
+        let dir = scratch("resume-model");
+        let ck = dir.join("checkpoint.ckpt");
+        let (mut cfg, learner, progress) =
+            start(&ck, false, Some(&config_file()), None, None).unwrap();
+        cfg.sim.model = "assets/go1/moved_away.xml".into();
+        save(&ck, &cfg, &learner, &progress).unwrap();
+        let err = start(&ck, true, None, None, None).unwrap_err().to_string();
+        assert!(
+            err.contains("checkpoint.ckpt")
+                && err.contains("sim.model")
+                && err.contains("moved_away.xml"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_run_dir_that_is_a_file_is_named_as_such() {
+        let dir = scratch("run-dir-file");
+        let file = dir.join("runfile");
+        std::fs::write(&file, b"").unwrap();
+        let err = check_run_dir(&file).unwrap_err().to_string();
+        assert_eq!(
+            err,
+            format!("--run-dir {} is a file, not a directory", file.display())
+        );
+        check_run_dir(&dir).unwrap();
+        check_run_dir(&dir.join("not-yet")).unwrap();
         std::fs::remove_dir_all(dir).ok();
     }
 

@@ -15,7 +15,7 @@ use crate::train::collect::{Collected, Collector};
 use crate::train::log::{Timings, metrics_row, window_stats};
 use crate::train::progress::Progress;
 use crate::train::session::Session;
-use crate::train::start::start;
+use crate::train::start::{check_run_dir, start};
 use common::config::Config;
 use common::metrics::Row as MetricsRow;
 use common::transport::Capacity;
@@ -62,7 +62,7 @@ pub struct Trainer {
     progress: Progress,
     session: Session,
     buffer: RolloutBuffer,
-    /// Set by SIGINT/SIGTERM.
+    /// Set by SIGINT/SIGTERM/SIGHUP.
     term: Arc<AtomicBool>,
     run_dir: PathBuf,
     ckpt_path: PathBuf,
@@ -119,8 +119,14 @@ impl Trainer {
         Capacity::for_children(actors)?;
         let ckpt_path = args.run_dir.join("checkpoint.ckpt");
         // config and state: fresh or resumed; refuse before touching anything
-        let (mut cfg, mut learner, progress) =
-            start(&ckpt_path, args.resume, args.config.as_deref(), args.seed)?;
+        check_run_dir(&args.run_dir)?;
+        let (mut cfg, mut learner, progress) = start(
+            &ckpt_path,
+            args.resume,
+            args.config.as_deref(),
+            args.seed,
+            args.steps_per_actor,
+        )?;
         // the batch: trpo.batch_steps, or actors × trpo.steps_per_actor
         if let Some(s) = args.steps_per_actor {
             cfg.trpo.steps_per_actor = Some(s);
