@@ -415,3 +415,134 @@ fn an_actor_binary_that_cannot_start_ends_the_run_with_the_cause() {
         assert!(!e.contains("panicked"), "{e}");
     }
 }
+
+/// `learner train` of `cfg` in `run` with one actor and these extra arguments.
+fn train_with(cfg: &Path, run: &Path, extra: &[&str]) -> Proc {
+    let mut a = vec![
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--actors",
+        "1",
+        "--run-dir",
+        run.to_str().unwrap(),
+    ];
+    a.extend(extra);
+    Proc::learner(&a)
+}
+
+/// Refused quickly with rc ≠ 0, no panic and no actor started; the stderr.
+fn refused_at_once(p: &mut Proc) -> String {
+    let t0 = Instant::now();
+    let code = p.wait(Duration::from_secs(15));
+    let e = p.stderr_text();
+    assert_ne!(code, 0, "{e}");
+    assert!(t0.elapsed() < Duration::from_secs(10), "{:?}", t0.elapsed());
+    assert!(
+        !e.contains("panicked") && !e.contains("started actor"),
+        "{e}"
+    );
+    e
+}
+
+#[test]
+fn zero_iterations_are_refused_before_anything_starts() {
+    let (_dir, cfg, run) = fresh_run("zero-iterations", 400);
+    let e = refused_at_once(&mut train_with(&cfg, &run, &["--iterations", "0"]));
+    assert!(
+        e.contains("--iterations") && e.contains("at least 1"),
+        "{e}"
+    );
+    assert!(!run.exists(), "nothing is written");
+}
+
+#[test]
+fn a_run_dir_that_is_a_file_is_named_as_such() {
+    let (_dir, cfg, run) = fresh_run("run-dir-file", 400);
+    std::fs::write(&run, b"not a directory").unwrap();
+    let e = refused_at_once(&mut train_with(&cfg, &run, &["--iterations", "1"]));
+    assert!(
+        e.contains(&format!(
+            "--run-dir {} is a file, not a directory",
+            run.display()
+        )),
+        "{e}"
+    );
+    assert!(!e.contains("os error"), "{e}");
+    assert_eq!(std::fs::read(&run).unwrap(), b"not a directory");
+}
+
+#[test]
+fn a_missing_model_file_is_refused_before_any_actor_starts() {
+    let (_dir, cfg, run) = fresh_run("missing-model", 400);
+    edit_config(&cfg, |doc| {
+        doc["sim"]["model"] = toml_edit::value("assets/go1/no_such_scene.xml");
+    });
+    let e = refused_at_once(&mut train_with(&cfg, &run, &["--iterations", "1"]));
+    assert!(
+        e.contains("sim.model") && e.contains("no_such_scene.xml") && e.contains("small.toml"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_fifo_or_a_device_as_checkpoint_is_refused_at_once() {
+    let dir = temp_dir("not-a-file");
+    let fifo = dir.join("fifo.ckpt");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let out = dir.join("export");
+    // the FIFO first: without the check it waits for a writer forever; /dev/zero would
+    // grow the reader's memory without bound
+    for (file, kind) in [
+        (fifo.to_str().unwrap(), "FIFO"),
+        ("/dev/zero", "character device"),
+    ] {
+        for mut p in [
+            Proc::actor(&["eval", "--checkpoint", file, "--episodes", "1"]),
+            Proc::learner(&[
+                "export",
+                "--checkpoint",
+                file,
+                "--out",
+                out.to_str().unwrap(),
+            ]),
+        ] {
+            let e = refused_at_once(&mut p);
+            assert!(
+                e.contains(file) && e.contains("not a regular file") && e.contains(kind),
+                "{e}"
+            );
+        }
+    }
+    assert!(!out.join("policy.onnx").exists());
+}
+
+#[test]
+fn a_temporary_file_of_a_checkpoint_write_killed_midway_is_removed_on_start() {
+    let (_dir, cfg, run) = fresh_run("stale-tmp", 200);
+    std::fs::create_dir_all(&run).unwrap();
+    // the pid of a process that has exited, as a learner killed mid-write leaves it
+    let mut gone = std::process::Command::new("true").spawn().unwrap();
+    let pid = gone.id();
+    gone.wait().unwrap();
+    let stale = run.join(format!(".checkpoint.ckpt.tmp.{pid}"));
+    std::fs::write(&stale, vec![0u8; 4096]).unwrap();
+    let mut p = train_with(&cfg, &run, &["--iterations", "1"]);
+    assert_eq!(p.wait(T), 0, "{}", p.stderr_text());
+    assert!(!stale.exists(), "{}", p.stderr_text());
+    assert!(
+        p.stderr_text().contains("never finished"),
+        "{}",
+        p.stderr_text()
+    );
+    let left: Vec<_> = std::fs::read_dir(&run)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".tmp."))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
