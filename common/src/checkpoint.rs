@@ -136,21 +136,19 @@ pub enum CheckpointError {
 /// (`.NAME.tmp.PID`).
 const TMP_INFIX: &str = ".tmp.";
 
+/// The error of the file operation `op` on `p`, for `map_err`.
+fn io_err(op: &'static str, p: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError {
+    let path = p.to_owned();
+    move |source| CheckpointError::Io { path, op, source }
+}
+
 /// Removes the temporary files that [`save_atomic`] writers left in `dir` when they died
 /// mid-write (kill -9, power loss): `.NAME.tmp.PID` whose process PID is gone. Files of a
 /// live pid (this process's included) are kept. Returns the files removed.
 pub fn remove_stale_temporaries(dir: &Path) -> Result<Vec<PathBuf>, CheckpointError> {
-    let io = |op: &'static str, p: &Path| {
-        let p = p.to_owned();
-        move |source| CheckpointError::Io {
-            path: p,
-            op,
-            source,
-        }
-    };
     let mut removed = Vec::new();
-    for entry in fs::read_dir(dir).map_err(io("list directory", dir))? {
-        let entry = entry.map_err(io("list directory", dir))?;
+    for entry in fs::read_dir(dir).map_err(io_err("list directory", dir))? {
+        let entry = entry.map_err(io_err("list directory", dir))?;
         let name = entry.file_name();
         let Some(name) = name.to_str() else { continue };
         let Some(pid) = name
@@ -171,7 +169,7 @@ pub fn remove_stale_temporaries(dir: &Path) -> Result<Vec<PathBuf>, CheckpointEr
         match fs::remove_file(&path) {
             Ok(()) => removed.push(path),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => return Err(io("remove stale temporary file", &path)(e)),
+            Err(e) => return Err(io_err("remove stale temporary file", &path)(e)),
         }
     }
     Ok(removed)
@@ -210,14 +208,6 @@ pub fn save_atomic_with_version<T: Serialize>(
     bytes.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
     bytes.extend_from_slice(&payload);
 
-    let io = |op: &'static str, p: &Path| {
-        let p = p.to_owned();
-        move |source| CheckpointError::Io {
-            path: p,
-            op,
-            source,
-        }
-    };
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
         _ => PathBuf::from("."),
@@ -233,14 +223,14 @@ pub fn save_atomic_with_version<T: Serialize>(
         .into_owned();
     let tmp = dir.join(format!(".{name}{TMP_INFIX}{}", std::process::id()));
     let result = (|| {
-        let mut f = File::create(&tmp).map_err(io("create temporary file", &tmp))?;
-        f.write_all(&bytes).map_err(io("write", &tmp))?;
-        f.sync_all().map_err(io("fsync", &tmp))?;
+        let mut f = File::create(&tmp).map_err(io_err("create temporary file", &tmp))?;
+        f.write_all(&bytes).map_err(io_err("write", &tmp))?;
+        f.sync_all().map_err(io_err("fsync", &tmp))?;
         drop(f);
-        fs::rename(&tmp, path).map_err(io("rename temporary file over", path))?;
+        fs::rename(&tmp, path).map_err(io_err("rename temporary file over", path))?;
         File::open(&dir)
             .and_then(|d| d.sync_all())
-            .map_err(io("fsync directory", &dir))
+            .map_err(io_err("fsync directory", &dir))
     })();
     if result.is_err() {
         let _ = fs::remove_file(&tmp);
@@ -296,19 +286,12 @@ fn kind_of(t: fs::FileType) -> &'static str {
 /// The open regular file at `path` and its size. Opened without blocking (a FIFO would
 /// wait for a writer) and refused unless regular (a device never ends).
 fn open_regular(path: &Path) -> Result<(File, u64), CheckpointError> {
-    let io = |op: &'static str| {
-        move |source| CheckpointError::Io {
-            path: path.to_owned(),
-            op,
-            source,
-        }
-    };
     let file = fs::OpenOptions::new()
         .read(true)
         .custom_flags(libc::O_NONBLOCK)
         .open(path)
-        .map_err(io("read"))?;
-    let meta = file.metadata().map_err(io("read"))?;
+        .map_err(io_err("read", path))?;
+    let meta = file.metadata().map_err(io_err("read", path))?;
     if !meta.is_file() {
         return Err(CheckpointError::NotAFile {
             path: path.to_owned(),

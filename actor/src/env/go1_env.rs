@@ -4,6 +4,7 @@
 
 use super::action::joint_targets;
 use super::model::{EnvError, Go1Indices, load_go1};
+use super::mujoco_log::{LOG_EVERY, logged};
 use super::observation::write_observation;
 use super::pd::pd_torques;
 use super::reward::reward;
@@ -58,15 +59,6 @@ pub struct Go1Env {
     physics_steps: usize,
     /// Episodes ended by a diverged simulation since the environment was built.
     divergences: u64,
-}
-
-/// After the first three, one diverged episode in this many is logged: a simulation that
-/// blows up at every step must not fill the actor's log.
-pub(crate) const DIVERGENCE_LOG_EVERY: u64 = 1000;
-
-/// Whether the `n`-th diverged episode (from 1) is logged.
-pub(crate) fn divergence_logged(n: u64) -> bool {
-    n <= 3 || n.is_multiple_of(DIVERGENCE_LOG_EVERY)
 }
 
 impl Go1Env {
@@ -271,9 +263,9 @@ impl Go1Env {
         };
         if diverged {
             self.divergences += 1;
-            if divergence_logged(self.divergences) {
+            if logged(self.divergences) {
                 tracing::warn!(
-                    "simulation diverged at episode step {} (non-finite or exploding state); ending the episode ({} so far; said for the first 3, then every {DIVERGENCE_LOG_EVERY}th)",
+                    "simulation diverged at episode step {} (non-finite or exploding state); ending the episode ({} so far; said for the first 3, then every {LOG_EVERY}th)",
                     self.step_count,
                     self.divergences
                 );
@@ -366,16 +358,5 @@ impl Go1Env {
     /// Time spent inside mj_step since the timer was enabled.
     pub(crate) fn physics_time(&self) -> std::time::Duration {
         self.physics_timer.unwrap_or_default()
-    }
-}
-
-#[cfg(test)]
-mod divergence_log_tests {
-    use super::*;
-
-    #[test]
-    fn a_diverging_simulation_logs_the_first_three_then_one_in_a_thousand() {
-        let logged: Vec<u64> = (1..=3000).filter(|&n| divergence_logged(n)).collect();
-        assert_eq!(logged, vec![1, 2, 3, 1000, 2000, 3000]);
     }
 }

@@ -1,14 +1,15 @@
 //! MuJoCo's warnings ("Nan, Inf or huge value in QACC…") through `tracing`, rate-limited:
 //! MuJoCo prints one for every diverged step, which a simulation that blows up at every
 //! step turns into an actor log growing without bound. The first three are logged, then
-//! one in [`MUJOCO_WARNING_LOG_EVERY`], with the count so far.
+//! one in [`LOG_EVERY`], with the count so far; [`logged`] is the rule, also for the
+//! environment's own diverged-episode message.
 
 use std::ffi::{CStr, c_char};
 use std::sync::Once;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// After the first three, one MuJoCo warning in this many is logged.
-pub(crate) const MUJOCO_WARNING_LOG_EVERY: u64 = 1000;
+/// After the first three, one repeated warning in this many is logged.
+pub(crate) const LOG_EVERY: u64 = 1000;
 
 static WARNINGS: AtomicU64 = AtomicU64::new(0);
 static INSTALL: Once = Once::new();
@@ -23,9 +24,9 @@ pub(crate) fn install() {
     });
 }
 
-/// Whether the `n`-th warning (from 1) is logged.
+/// Whether the `n`-th occurrence (from 1) of a repeated warning is logged.
 pub(crate) fn logged(n: u64) -> bool {
-    n <= 3 || n.is_multiple_of(MUJOCO_WARNING_LOG_EVERY)
+    n <= 3 || n.is_multiple_of(LOG_EVERY)
 }
 
 unsafe extern "C" fn on_warning(msg: *const c_char) {
@@ -36,7 +37,7 @@ unsafe extern "C" fn on_warning(msg: *const c_char) {
     // SAFETY: MuJoCo passes a NUL-terminated message that lives for the call.
     let text = unsafe { CStr::from_ptr(msg) }.to_string_lossy();
     tracing::warn!(
-        "MuJoCo: {} ({n} MuJoCo warnings so far; said for the first 3, then every {MUJOCO_WARNING_LOG_EVERY}th)",
+        "MuJoCo: {} ({n} MuJoCo warnings so far; said for the first 3, then every {LOG_EVERY}th)",
         text.trim()
     );
 }
