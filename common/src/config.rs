@@ -253,6 +253,11 @@ pub struct TrpoConfig {
     /// gradient, the surrogate and the line search's KL check stay f64 on the whole batch,
     /// so the accepted step still meets the KL limit as computed in f64).
     pub fisher_precision: Precision,
+    /// Ours: the float type of the network passes of the surrogate's gradient g (eq. 2):
+    /// "f64", or "f32" (the forward and backward passes on the whole batch in f32; the
+    /// ratios, weights, log σ gradient and sums stay f64, and so do the line search's
+    /// surrogate and KL check, so the accepted step still meets the KL limit in f64).
+    pub gradient_precision: Precision,
     /// How the KL of eq. 3 is averaged. `false`: the KL of the 12-dimensional Gaussians (a
     /// sum over action dimensions), averaged over the batch. `true`: also averaged over the
     /// action dimensions, as sb3-contrib's TRPO does (`kl_divergence(...).mean()` over a
@@ -281,6 +286,7 @@ impl Default for TrpoConfig {
             fisher_subsample: 5,
             fisher_max_states: None,
             fisher_precision: Precision::F64,
+            gradient_precision: Precision::F64,
             kl_mean_over_action_dims: false,
             line_search_shrink: 0.5,
         }

@@ -144,6 +144,7 @@ fn trpo_with_the_scale_learner_settings_reaches_the_lqr_optimum() {
         cfg.trpo.fisher_subsample = scale.trpo.fisher_subsample;
         cfg.trpo.fisher_max_states = Some(250); // every 4th of the 1000-step batch
         cfg.trpo.fisher_precision = scale.trpo.fisher_precision;
+        cfg.trpo.gradient_precision = scale.trpo.gradient_precision;
         cfg.trpo.line_search_shrink = scale.trpo.line_search_shrink;
         cfg.trpo.kl_mean_over_action_dims = scale.trpo.kl_mean_over_action_dims;
         cfg.value.steps = Some(160); // the 10 epochs of 64 rows of lqr_config

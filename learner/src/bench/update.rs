@@ -188,7 +188,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let cand: Vec<f64> = old.iter().map(|p| p * (1.0 + 1e-3)).collect();
     for _ in 0..args.repeats {
         let mut shards = crate::algo::trpo::shards::Shards::new(&pool, &fresh.policy, &pb);
-        time(|| shards.surrogate_and_grad(&old, &mut g));
+        time(|| shards.surrogate_and_grad_in(&old, &mut g, cfg.trpo.gradient_precision));
         c_grad.push(last_cpu());
         let stride = cfg.trpo.fisher_stride(args.batch);
         time(|| {

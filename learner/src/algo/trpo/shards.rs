@@ -105,6 +105,10 @@ struct Part<'a> {
     old_mean: Mat<f64>,
     /// Σ over its rows of (μ_old − μ_new)², per action dimension (last candidate).
     sq: Vec<f64>,
+    /// Its rows' observations, tape and network gradient in f32 (an f32 gradient pass).
+    x32: Mat<f32>,
+    tape32: Tape<f32>,
+    grad32: Vec<f32>,
 }
 
 /// The batch of one TRPO step, split over `threads` shards.
@@ -114,6 +118,9 @@ pub(crate) struct Shards<'a> {
     n: usize,
     obs: MatRef<'a, f64>,
     parts: Vec<Part<'a>>,
+    /// The parts' f32 (f64) tapes hold the forward pass of the last gradient, at its θ_old.
+    f32_tapes_at_old: bool,
+    f64_tapes_at_old: bool,
 }
 
 impl<'a> Shards<'a> {
@@ -134,6 +141,9 @@ impl<'a> Shards<'a> {
                 grad: vec![0.0; policy.num_params()],
                 old_mean: Mat::new(),
                 sq: vec![0.0; policy.act_dim()],
+                x32: Mat::new(),
+                tape32: Tape::default(),
+                grad32: Vec::new(),
             })
             .collect();
         Self {
@@ -142,13 +152,59 @@ impl<'a> Shards<'a> {
             n,
             obs: batch.obs,
             parts,
+            f32_tapes_at_old: false,
+            f64_tapes_at_old: false,
         }
     }
 
     /// L(θ_old) of eq. 2 and its gradient into `grad`, at θ_old = `old`; keeps π_old's means
     /// for [`Shards::candidate`].
+    #[cfg(test)]
     pub(crate) fn surrogate_and_grad(&mut self, old: &[f64], grad: &mut [f64]) -> f64 {
+        self.surrogate_and_grad_in(old, grad, Precision::F64)
+    }
+
+    /// [`Shards::surrogate_and_grad`] with the network's forward and backward passes in
+    /// `precision` (`trpo.gradient_precision`); the ratios, weights, log σ gradient and the
+    /// sums over shards stay f64, and π_old's means are kept in f64.
+    pub(crate) fn surrogate_and_grad_in(
+        &mut self,
+        old: &[f64],
+        grad: &mut [f64],
+        precision: Precision,
+    ) -> f64 {
         let (policy, n) = (self.policy, self.n);
+        self.f32_tapes_at_old = precision == Precision::F32;
+        self.f64_tapes_at_old = precision == Precision::F64;
+        if precision == Precision::F32 {
+            let net: Vec<f32> = policy.split(old).0.iter().map(|&x| x as f32).collect();
+            let k = policy.mlp().num_params();
+            self.pool.run_parts(&mut self.parts, |p| {
+                let obs = p.batch.obs;
+                if p.x32.nrows() != obs.nrows() {
+                    p.x32 = Mat::from_fn(obs.nrows(), obs.ncols(), |i, j| obs[(i, j)] as f32);
+                }
+                p.grad32.resize(k, 0.0);
+                let (_, g_ls) = p.grad.split_at_mut(k);
+                p.ratio_sum = crate::algo::trpo::surrogate::surrogate_and_grad_part_in(
+                    policy,
+                    old,
+                    &net,
+                    &p.batch,
+                    p.x32.as_ref(),
+                    n,
+                    &mut p.tape32,
+                    &mut p.grad32,
+                    g_ls,
+                );
+                for (g, &x) in p.grad.iter_mut().zip(&p.grad32) {
+                    *g = x as f64;
+                }
+                let out = policy.mlp().output(&p.tape32);
+                p.old_mean = Mat::from_fn(out.nrows(), out.ncols(), |i, j| out[(i, j)] as f64);
+            });
+            return self.sum_grads(grad);
+        }
         self.pool.run_parts(&mut self.parts, |p| {
             p.ratio_sum = crate::algo::trpo::surrogate::surrogate_and_grad_part(
                 policy,
@@ -160,6 +216,12 @@ impl<'a> Shards<'a> {
             );
             p.old_mean = policy.mlp().output(&p.tape).to_owned();
         });
+        self.sum_grads(grad)
+    }
+
+    /// The parts' gradients summed in shard order into `grad`; returns L of eq. 2.
+    fn sum_grads(&self, grad: &mut [f64]) -> f64 {
+        let n = self.n;
         grad.copy_from_slice(&self.parts[0].grad);
         for p in &self.parts[1..] {
             grad.iter_mut().zip(&p.grad).for_each(|(g, x)| *g += x);
@@ -176,8 +238,9 @@ impl<'a> Shards<'a> {
     }
 
     /// The undamped Fisher of the mean KL at `old` (eq. 4), on every `k`-th state of the
-    /// batch, its passes in `precision` (f64 with k = 1: on the tapes of the last
-    /// [`Shards::surrogate_and_grad`], which must have been at `old`).
+    /// batch, its passes in `precision`. With k = 1 it reuses the forward passes of the last
+    /// [`Shards::surrogate_and_grad_in`] when that ran in the same precision (it must have
+    /// been at `old`); otherwise it runs its own.
     pub fn fisher<'b>(
         &mut self,
         old: &'b [f64],
@@ -190,6 +253,21 @@ impl<'a> Shards<'a> {
         let policy: &'b GaussianPolicy = self.policy;
         let net = policy.mlp().num_params();
         let pool = self.pool;
+        if precision == Precision::F32 && k == 1 && self.f32_tapes_at_old {
+            // The f32 gradient pass already ran the forward pass on these rows at `old`.
+            self.f32_tapes_at_old = false;
+            let parts = self
+                .parts
+                .iter_mut()
+                .map(|p| Fisher::for_shard(policy, old, std::mem::take(&mut p.tape32), self.n))
+                .collect();
+            return ShardedFisher::F32(Summed {
+                pool,
+                parts,
+                net,
+                out: Vec::new(),
+            });
+        }
         if precision == Precision::F32 {
             let sub;
             let rows = if k == 1 {
@@ -214,7 +292,8 @@ impl<'a> Shards<'a> {
                 out: Vec::new(),
             });
         }
-        let parts = if k == 1 {
+        let parts = if k == 1 && self.f64_tapes_at_old {
+            self.f64_tapes_at_old = false;
             self.parts
                 .iter_mut()
                 .map(|p| Fisher::for_shard(policy, old, std::mem::take(&mut p.tape), self.n))
@@ -400,6 +479,54 @@ mod tests {
                     "k {k}, {t} threads: {err} vs norm {norm}"
                 );
             }
+        }
+    }
+
+    /// The f32 gradient pass agrees with the f64 one to f32 rounding on any thread count,
+    /// is deterministic for a thread count, keeps π_old's means for the KL check (a
+    /// candidate at θ_old has KL ≈ 0) and leaves the f32 Fisher the same products, bit for
+    /// bit, as a Fisher that runs its own f32 forward pass.
+    #[test]
+    fn f32_gradient_follows_the_f64_gradient() {
+        let f = fixture(12, 41);
+        let pol = &f.policy;
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let v: Vec<f64> = (0..pol.num_params())
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let batch = f.batch();
+        let run = |threads: usize, precision: Precision| {
+            let pool = Pool::new(threads).unwrap();
+            let mut s = Shards::new(&pool, pol, &batch);
+            let mut g = vec![0.0; pol.num_params()];
+            let l = s.surrogate_and_grad_in(&f.params, &mut g, precision);
+            let mut fv = vec![0.0; v.len()];
+            s.fisher(&f.params, 1, Precision::F32).apply(&v, &mut fv);
+            let (_, ls) = pol.split(&f.params);
+            let (c, kl) = s.candidate(&f.params, ls);
+            (l, g, fv, c, kl)
+        };
+        let (l64, g64, _, _, _) = run(1, Precision::F64);
+        let norm = g64.iter().map(|x| x * x).sum::<f64>().sqrt();
+        for t in [1, 2, 5] {
+            let (l, g, fv, c, kl) = run(t, Precision::F32);
+            assert_eq!(g, run(t, Precision::F32).1, "deterministic for {t} threads");
+            let err = g
+                .iter()
+                .zip(&g64)
+                .map(|(x, y)| (x - y).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            assert!(err < 1e-5 * norm, "{t} threads: {err} vs norm {norm}");
+            assert!(err > 0.0, "the f32 pass ran in f32");
+            assert!((l - l64).abs() < 1e-5 * (1.0 + l64.abs()), "{l} vs {l64}");
+            assert!(
+                (c - l).abs() < 1e-5 * (1.0 + l.abs()) && kl < 1e-10,
+                "{c} {kl}"
+            );
+            // the reused f32 tapes give the Fisher of an f64 gradient pass's own f32 pass
+            let own = run(t, Precision::F64).2;
+            assert_eq!(fv, own, "{t} threads");
         }
     }
 

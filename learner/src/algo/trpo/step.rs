@@ -79,7 +79,7 @@ pub(crate) fn trpo_step_in(
     let mut shards = Shards::new(pool, policy, batch);
     let mut g = vec![0.0; n_params];
     // Step 1: L(θ_old) of eq. 2 and g = ∇L (π_old's means kept for the KL).
-    let surr_before = shards.surrogate_and_grad(&old, &mut g);
+    let surr_before = shards.surrogate_and_grad_in(&old, &mut g, cfg.gradient_precision);
     let (_, old_log_std) = policy.split(&old);
     let grad_norm = dot(&g, &g).sqrt();
     let mut stats = TrpoStats {
@@ -323,6 +323,59 @@ mod tests {
             accepted > 10,
             "too few accepted steps to compare: {accepted}"
         );
+    }
+
+    /// An f32 gradient pass changes the step by no more than the f32 Fisher (shipped in the
+    /// scale config) does: the same candidates are accepted, the accepted KL (checked in
+    /// f64) stays within δ, and the parameters move by under 1 % of the step from the f64
+    /// gradient's (CG's 10 truncated iterations amplify g's f32 rounding of about 1e-7),
+    /// at most as much as the f32 Fisher moves them from the f64 one.
+    #[test]
+    fn an_f32_gradient_changes_the_step_no_more_than_the_f32_fisher() {
+        use common::config::Precision::{F32, F64};
+        let dist = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let (mut accepted, mut worst_grad, mut worst_fisher) = (0, 0.0f64, 0.0f64);
+        for seed in 0..10 {
+            let mut f = fixture(300 + seed, 48);
+            f.old_logp = on_policy_logp(&f);
+            let cfg = |gradient_precision, fisher_precision| TrpoConfig {
+                kl_mean_over_action_dims: true,
+                fisher_subsample: 1,
+                gradient_precision,
+                fisher_precision,
+                ..TrpoConfig::default()
+            };
+            let step = |c: &TrpoConfig| {
+                let mut p = f.params.clone();
+                let s = trpo_step(&f.policy, &mut p, &f.batch(), c);
+                (p, s)
+            };
+            let (exact, se) = step(&cfg(F64, F64));
+            let (f32_fisher, sf) = step(&cfg(F64, F32));
+            let (f32_both, sb) = step(&cfg(F32, F32));
+            assert_eq!(sf.accepted, sb.accepted, "seed {seed}");
+            assert_eq!(sf.line_search_steps, sb.line_search_steps, "seed {seed}");
+            if se.accepted && sb.accepted {
+                accepted += 1;
+                assert!(sb.kl <= cfg(F32, F32).max_kl);
+                let rel_grad = dist(&f32_both, &f32_fisher) / sf.step_norm;
+                let rel_fisher = dist(&f32_fisher, &exact) / se.step_norm;
+                assert!(rel_grad < 1e-2, "seed {seed}: {rel_grad}");
+                worst_grad = worst_grad.max(rel_grad);
+                worst_fisher = worst_fisher.max(rel_fisher);
+            }
+        }
+        assert!(
+            accepted > 5,
+            "too few accepted steps to compare: {accepted}"
+        );
+        assert!(worst_grad <= worst_fisher, "{worst_grad} vs {worst_fisher}");
     }
 
     #[test]

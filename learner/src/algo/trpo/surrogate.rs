@@ -2,7 +2,7 @@
 //! and its gradient by hand-written backpropagation through the Gaussian and the MLP.
 
 use common::gaussian::{GaussianPolicy, LN_2PI};
-use common::mlp::Tape;
+use common::mlp::{Real, Tape};
 use faer::{Mat, MatRef};
 
 /// What the policy update needs from a batch. Rows of `obs` and `actions` are samples.
@@ -47,6 +47,16 @@ pub(crate) fn log_probs(
     actions: MatRef<'_, f64>,
     out: &mut [f64],
 ) {
+    log_probs_in(mean, log_std, actions, out)
+}
+
+/// [`log_probs`] of means in `T` (each read as f64; the sums are f64).
+fn log_probs_in<T: Real>(
+    mean: MatRef<'_, T>,
+    log_std: &[f64],
+    actions: MatRef<'_, f64>,
+    out: &mut [f64],
+) {
     let n = mean.nrows();
     assert_eq!(out.len(), n);
     let norm: f64 = log_std.iter().map(|ls| -ls - 0.5 * LN_2PI).sum();
@@ -55,7 +65,7 @@ pub(crate) fn log_probs(
         let inv = (-ls).exp();
         let (m, a) = (mean.col(j), actions.col(j));
         for i in 0..n {
-            let z = (a[i] - m[i]) * inv;
+            let z = (a[i] - m[i].to_f64()) * inv;
             out[i] -= 0.5 * z * z;
         }
     }
@@ -118,13 +128,36 @@ pub(crate) fn surrogate_and_grad_part(
     tape: &mut Tape,
     grad: &mut [f64],
 ) -> f64 {
+    let (net, _) = policy.split(params);
+    let (g_net, g_ls) = grad.split_at_mut(policy.mlp().num_params());
+    surrogate_and_grad_part_in(
+        policy, params, net, batch, batch.obs, n_total, tape, g_net, g_ls,
+    )
+}
+
+/// [`surrogate_and_grad_part`] with the network's passes in `T`: `net` is the network part
+/// of `params` in `T`, `x` the batch's observations in `T`; the log-probabilities, ratios
+/// and weights stay f64 and ∇L's network part comes out in `T` (into `g_net`), its log σ
+/// part in f64 (into `g_ls`). For `T` = f64 this is exactly the f64 computation.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn surrogate_and_grad_part_in<T: Real>(
+    policy: &GaussianPolicy,
+    params: &[f64],
+    net: &[T],
+    batch: &PolicyBatch<'_>,
+    x: MatRef<'_, T>,
+    n_total: usize,
+    tape: &mut Tape<T>,
+    g_net: &mut [T],
+    g_ls: &mut [f64],
+) -> f64 {
     batch.check(policy);
     let n = batch.len();
-    let (net, log_std) = policy.split(params);
+    let (_, log_std) = policy.split(params);
     let mlp = policy.mlp();
-    let mean = mlp.forward(net, batch.obs, tape);
+    let mean = mlp.forward(net, x, tape);
     let mut lp = vec![0.0; n];
-    log_probs(mean, log_std, batch.actions, &mut lp);
+    log_probs_in(mean, log_std, batch.actions, &mut lp);
     let value = ratio_sum(&lp, batch);
     let w: Vec<f64> = lp
         .iter()
@@ -133,16 +166,15 @@ pub(crate) fn surrogate_and_grad_part(
         .map(|((l, o), a)| (l - o).exp() * a / n_total as f64)
         .collect();
     let act_dim = policy.act_dim();
-    let mut d_mean = Mat::<f64>::zeros(n, act_dim);
-    let (g_net, g_ls) = grad.split_at_mut(mlp.num_params());
+    let mut d_mean = Mat::<T>::zeros(n, act_dim);
     for (j, &ls) in log_std.iter().enumerate() {
         let inv_var = (-2.0 * ls).exp();
         let (m, a) = (mean.col(j), batch.actions.col(j));
         let dcol = d_mean.col_as_slice_mut(j);
         let mut gls = 0.0;
         for i in 0..n {
-            let e = a[i] - m[i];
-            dcol[i] = w[i] * e * inv_var;
+            let e = a[i] - m[i].to_f64();
+            dcol[i] = T::from_f64(w[i] * e * inv_var);
             gls += w[i] * (e * e * inv_var - 1.0);
         }
         g_ls[j] = gls;
