@@ -149,6 +149,51 @@ fn a_starved_actor_is_not_killed_and_a_stopped_one_still_is() {
     assert_on_policy(&run);
 }
 
+/// A share that takes longer than the top-up's 10 s (an actor starved beside busy loops)
+/// is not a stalled batch while the actor's heartbeats count its steps: nothing is asked
+/// again and the run stays reproducible.
+#[test]
+fn a_slow_share_that_is_still_being_stepped_is_not_topped_up() {
+    let (_dir, cfg, run) = fresh_run("slow-share", 1500);
+    let mut p = train(&cfg, &run, 1, 100_000);
+    p.until(T, || metrics_rows(&run).len() >= 2);
+    let pid = p.actor_pids()[0];
+    let st = std::process::Command::new("renice")
+        .args(["-n", "19", "-p", &pid.to_string()])
+        .stdout(std::process::Stdio::null())
+        .status()
+        .expect("renice");
+    assert!(st.success());
+    let rows = metrics_rows(&run).len();
+    let busy = BusyLoops::start();
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs(14));
+    let starved_rows = metrics_rows(&run).len() - rows;
+    drop(busy);
+    p.until(T, || metrics_rows(&run).len() >= rows + starved_rows + 2);
+    let collect = column(&run, "collect_s");
+    let slowest = metrics_rows(&run)
+        .iter()
+        .map(|r| r[collect].parse::<f64>().unwrap())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "{starved_rows} rows in {:?} starved; slowest collection {slowest} s",
+        t0.elapsed()
+    );
+    let text = stderr_of(&p)();
+    assert!(!text.contains("stopped growing"), "{text}");
+    assert!(!text.contains("missed its"), "{text}");
+    signal(p.child.id(), Signal::SIGTERM);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let reproducible = column(&run, "reproducible");
+    assert!(metrics_rows(&run).iter().all(|r| r[reproducible] == "1"));
+    // the test means something only if one share did take longer than the top-up's wait
+    assert!(
+        slowest > 10.0,
+        "no collection took over 10 s ({slowest} s): not starved enough"
+    );
+}
+
 #[test]
 fn a_stopped_actor_started_by_hand_wakes_up_to_find_its_late_chunk_dropped() {
     // big shares, so that the actor is most likely collecting when it is stopped

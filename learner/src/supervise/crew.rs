@@ -20,6 +20,8 @@ pub(crate) struct Crew {
     run: String,
     /// Chunks and heartbeats lost in transit since [`Crew::take_losses`] was last called.
     losses: MessageLosses,
+    /// The env steps of each process's latest heartbeat.
+    steps_heard: std::collections::HashMap<u32, u64>,
 }
 
 /// Messages that never reached the learner (see `transport::SeqGaps`).
@@ -42,6 +44,9 @@ pub(crate) struct Tended {
     pub actors_joined: u64,
     /// Children that exited by themselves (part of `actor_restarts`).
     pub children_died: u64,
+    /// Some actor's heartbeat counted more env steps than its last one: the batch is being
+    /// collected even when no chunk has come yet (a long share on a starved machine).
+    pub stepped: bool,
 }
 
 impl Tended {
@@ -60,6 +65,7 @@ impl Crew {
             sched: ProcSched::default(),
             run: run.to_string(),
             losses: MessageLosses::default(),
+            steps_heard: Default::default(),
         }
     }
 
@@ -155,6 +161,7 @@ impl Crew {
             match &e {
                 ActorEvent::Died { pid, .. } => {
                     self.judge.child_exited(*pid, policy_version);
+                    self.steps_heard.remove(pid);
                     ports.forget_process(*pid);
                     counted.actor_restarts += 1;
                     counted.children_died += 1;
@@ -168,9 +175,12 @@ impl Crew {
             }
             self.note(&e, now);
         }
-        let (judge, sup) = (&mut self.judge, &mut self.sup);
+        let (judge, sup, heard) = (&mut self.judge, &mut self.sup, &mut self.steps_heard);
         ports
-            .drain_heartbeats(|hb| match judge.heartbeat(hb.pid, hb.actor_id, now) {
+            .drain_heartbeats(|hb| {
+                let last = heard.insert(hb.pid, hb.env_steps);
+                counted.stepped |= last.is_some_and(|s| hb.env_steps > s);
+                match judge.heartbeat(hb.pid, hb.actor_id, now) {
                 Beat::Known => sup.mark_up(hb.pid),
                 Beat::Joined => {
                     counted.actors_joined += 1;
@@ -189,6 +199,7 @@ impl Crew {
                     )
                 }
                 Beat::Ignored => {}
+                }
             })?;
         self.note_losses(ports);
         let lost = self.judge.check(now, policy_version, &mut self.sched);

@@ -16,7 +16,10 @@ use std::ops::RangeInclusive;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// A batch that has not grown for this long is asked for again (top-up).
+/// A batch that has not grown for this long is asked for again (top-up). It grows with every
+/// chunk taken in, and with every heartbeat that counts more env steps than the actor's
+/// last one: an actor still stepping a long share (3200 steps at a few hundred steps/s on a
+/// starved machine) is not a stalled batch.
 pub(crate) const STALL_TOP_UP: Duration = Duration::from_secs(10);
 
 /// How a collection ended.
@@ -107,6 +110,10 @@ impl Collector<'_> {
             let tended = self.crew.tend(self.ports, self.progress.policy_version)?;
             self.progress.count_supervision(&tended);
             let lost_actor = tended.lost_actor();
+            if tended.stepped {
+                // an actor is still stepping its share: the batch is growing
+                last_progress = Instant::now();
+            }
             // A lost actor's share (what the actors still counted on were not asked for), or
             // all that is missing of a batch that stopped growing, is asked for again.
             let stalled = last_progress.elapsed() >= STALL_TOP_UP;
