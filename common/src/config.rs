@@ -461,6 +461,9 @@ pub struct Config {
     pub run: RunConfig,
     pub actor: ActorConfig,
     pub learner: LearnerConfig,
+    /// Ours: perturbations during training (pushes, domain randomization, observation
+    /// noise); all off unless set (`crate::perturb`).
+    pub perturb: crate::perturb::PerturbConfig,
 }
 
 impl Config {
@@ -716,6 +719,9 @@ impl Config {
                 ),
             ));
         }
+        self.perturb
+            .check(self.sim.frame_skip)
+            .map_err(|(key, message)| bad(&key, message))?;
         Ok(())
     }
 }
@@ -744,6 +750,32 @@ mod tests {
 
     fn parse(text: &str) -> Result<Config, ConfigError> {
         Config::from_toml(text, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn perturbations_are_off_by_default_and_round_trip() {
+        assert!(parse("").unwrap().perturb.is_off());
+        let text = "[perturb]\nfriction = [0.5, 1.25]\nlatency_substeps = [0, 8]\n\
+                    [perturb.pushes]\nstart_newtons = 10.0\nend_newtons = 60.0\nramp_iterations = 500\n\
+                    [perturb.obs_noise]\njoint_vel = 0.5\n";
+        let c = parse(text).unwrap();
+        assert_eq!(c.perturb.friction, Some([0.5, 1.25]));
+        assert_eq!(c.perturb.pushes.as_ref().unwrap().max_newtons(250), 35.0);
+        assert_eq!(c.perturb.obs_noise.as_ref().unwrap().joint_vel, 0.5);
+        // kept in run directories and checkpoints as TOML text
+        let back = Config::from_toml(&toml::to_string(&c).unwrap(), Path::new("x")).unwrap();
+        assert_eq!(back, c);
+        let e = parse("[perturb]\nlatency_substeps = [0, 20]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("perturb.latency_substeps") && e.contains("test.toml"),
+            "{e}"
+        );
+        let e = parse("[perturb]\nfrictions = [0.5, 1.0]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("frictions"), "{e}");
     }
 
     #[test]

@@ -12,6 +12,7 @@ pub mod metrics;
 pub mod mlp;
 pub mod msg;
 pub mod normalizer;
+pub mod perturb;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod policy_snapshot;

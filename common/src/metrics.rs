@@ -71,6 +71,16 @@ pub struct Row {
     /// Episodes of this iteration's batch that ended because the simulation diverged
     /// (non-finite or exploding state; counted among the falls). 0 in a healthy run.
     pub diverged_episodes: u64,
+    /// With `[perturb.pushes]` only (the column is absent otherwise): the push curriculum's
+    /// largest push of this iteration's batch, N.
+    #[serde(
+        serialize_with = "shortest_or_empty",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub push_max_newtons: Option<f64>,
+    /// With `[perturb.pushes]` only: training pushes started in this iteration's batch.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pushes: Option<u64>,
 }
 
 fn shortest<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -112,10 +122,24 @@ fn read_flag<'de, D: Deserializer<'de>>(d: D) -> Result<bool, D::Error> {
 }
 
 impl Row {
-    /// The column names, in order.
+    /// The column names, in order (without the `[perturb.pushes]` columns).
     pub fn columns() -> Vec<String> {
+        Self::columns_of(&Row::default())
+    }
+
+    /// The column names of a run with (`true`) or without `[perturb.pushes]`.
+    pub fn columns_for(pushes: bool) -> Vec<String> {
+        Self::columns_of(&Row {
+            push_max_newtons: pushes.then_some(0.0),
+            pushes: pushes.then_some(0),
+            ..Row::default()
+        })
+    }
+
+    /// The column names `row` is written with.
+    fn columns_of(row: &Row) -> Vec<String> {
         let mut w = csv::Writer::from_writer(Vec::new());
-        w.serialize(Row::default()).expect("a row serializes");
+        w.serialize(row).expect("a row serializes");
         let bytes = w.into_inner().expect("in memory");
         let mut r = csv::Reader::from_reader(bytes.as_slice());
         r.headers()
@@ -187,6 +211,7 @@ mod tests {
             heartbeats_lost: 6,
             reproducible: true,
             diverged_episodes: 2,
+            ..Row::default()
         };
         assert_eq!(
             row.cells().join(","),
@@ -194,6 +219,32 @@ mod tests {
              0.000000000000001,1,1,10,-2.5,NaN,800,1,0,0,0,0,\
              0.00000000000001709743457922741,1.2346,0.0200,0,4,5,6,1,2"
         );
+    }
+
+    /// `[perturb.pushes]` adds two columns at the end; without it the file is as before.
+    #[test]
+    fn push_columns_only_with_training_pushes_and_they_read_back() {
+        assert_eq!(Row::columns_for(false), Row::columns());
+        let with = Row::columns_for(true);
+        assert_eq!(with.len(), Row::columns().len() + 2);
+        assert_eq!(with[with.len() - 2..], ["push_max_newtons", "pushes"]);
+        let row = Row {
+            iteration: 7,
+            push_max_newtons: Some(22.5),
+            pushes: Some(31),
+            ..Row::default()
+        };
+        let cells = row.cells();
+        assert_eq!(cells.len(), with.len());
+        assert_eq!(cells[cells.len() - 2..], ["22.5", "31"]);
+        let text = format!("{}\n{}\n", with.join(","), cells.join(","));
+        let back: Row = csv::Reader::from_reader(text.as_bytes())
+            .deserialize()
+            .next()
+            .unwrap()
+            .unwrap();
+        assert_eq!((back.push_max_newtons, back.pushes), (Some(22.5), Some(31)));
+        assert_eq!(Row::default().cells().len(), Row::columns().len());
     }
 
     #[test]

@@ -1,19 +1,22 @@
 //! The Go1 trotting environment: reset, the 20 Hz control step (10 physics steps of
 //! 5 ms with the PD law at every one), reward (eq. 15), fall termination, truncation
-//! at the episode length, and divergence handling.
+//! at the episode length, and divergence handling; with `[perturb]`, the per-episode
+//! randomization, the training pushes and the observation noise.
 
 use super::action::joint_targets;
 use super::model::{EnvError, Go1Indices, load_go1};
 use super::mujoco_log::{LOG_EVERY, logged};
+use super::obs_noise::add_obs_noise;
 use super::observation::write_observation;
 use super::pd::pd_torques;
+use super::randomization::{EpisodeDraw, NominalTrunk, apply_to_model};
 use super::reward::reward;
+use super::training_pushes::TrainingPushes;
 use common::config::Config;
 use common::prior::TrotPrior;
 use mujoco_rs::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::sync::Arc;
 
 pub use common::go1::HOME_HEIGHT;
 use common::go1::HOME_LEG;
@@ -42,8 +45,8 @@ impl StepOutcome {
 pub struct Go1Env {
     cfg: Config,
     prior: TrotPrior,
-    idx: Go1Indices,
-    data: MjData<Arc<MjModel>>,
+    pub(super) idx: Go1Indices,
+    data: MjData<Box<MjModel>>,
     is_trunk_geom: Vec<bool>,
     home: [f64; 12],
     rng: ChaCha8Rng,
@@ -53,13 +56,24 @@ pub struct Go1Env {
     targets: [f64; 12],
     tau: [f64; 12],
     contacts: [bool; 4],
-    push: [f64; 3],
+    pub(super) push: [f64; 3],
     /// With `Some`, time spent inside mj_step is accumulated (for `actor bench`).
     physics_timer: Option<std::time::Duration>,
     physics_steps: usize,
     /// Episodes ended by a diverged simulation since the environment was built.
     divergences: u64,
+    /// `[perturb]`: the generator of its draws (independent of the reset noise's), this
+    /// episode's draw, the trunk as loaded, the training pushes, and the targets of the
+    /// previous control step (for the latency; `None` at an episode's first step).
+    perturb_rng: ChaCha8Rng,
+    draw: EpisodeDraw,
+    trunk: NominalTrunk,
+    training_pushes: Option<TrainingPushes>,
+    prev_targets: Option<[f64; 12]>,
 }
+
+/// Salt of the `[perturb]` generator, against the plain seed of the reset noise.
+const PERTURB_SALT: u64 = 0x3c6e_f372_fe94_f82b;
 
 impl Go1Env {
     /// Build the environment from a config; `seed` drives the reset noise.
@@ -75,8 +89,8 @@ impl Go1Env {
             .iter()
             .map(|&b| b == idx.trunk_body)
             .collect();
-        let model = Arc::new(model);
-        let data = MjData::new(model.clone());
+        let trunk = NominalTrunk::of(&model, &idx);
+        let data = MjData::new(Box::new(model));
         let mut home = [0.0; 12];
         for leg in 0..4 {
             home[3 * leg..3 * leg + 3].copy_from_slice(&HOME_LEG);
@@ -99,6 +113,11 @@ impl Go1Env {
             physics_timer: None,
             physics_steps: 0,
             divergences: 0,
+            perturb_rng: ChaCha8Rng::seed_from_u64(seed ^ PERTURB_SALT),
+            draw: EpisodeDraw::nominal(&cfg.sim),
+            trunk,
+            training_pushes: cfg.perturb.pushes.as_ref().map(TrainingPushes::new),
+            prev_targets: None,
         };
         env.reset();
         Ok(env)
@@ -109,8 +128,21 @@ impl Go1Env {
     }
 
     /// Reset to the home pose with uniform noise of ±reset_noise on the joint angles
-    /// and joint velocities. Returns the first observation.
+    /// and joint velocities (and, with `[perturb]`, a new draw of the episode's physics and
+    /// training pushes). Returns the first observation.
     pub fn reset(&mut self) -> &[f64] {
+        if self.cfg.perturb.randomizes() {
+            self.draw = EpisodeDraw::draw(&self.cfg.perturb, &self.cfg.sim, &mut self.perturb_rng);
+            // SAFETY: only values change (friction, a body's mass and inertia); no size, index
+            // or address of the model does.
+            let model = unsafe { self.data.model_mut() };
+            apply_to_model(&self.draw, model, &self.idx, &self.trunk);
+        }
+        if let Some(tp) = self.training_pushes.as_mut() {
+            let dt = self.cfg.control_dt();
+            tp.reset(&mut self.perturb_rng, self.cfg.sim.episode_steps, dt);
+        }
+        self.prev_targets = None;
         self.data.reset();
         let noise = self.cfg.sim.reset_noise;
         let jitter = |rng: &mut ChaCha8Rng| {
@@ -187,13 +219,33 @@ impl Go1Env {
     }
 
     /// The simulator state, for rendering (MuJoCo's scene update takes it mutably).
-    pub(crate) fn mj_data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+    pub(crate) fn mj_data_mut(&mut self) -> &mut MjData<Box<MjModel>> {
         &mut self.data
     }
 
     /// A constant external force on the trunk (world frame, N) until changed or reset.
     pub(crate) fn set_push(&mut self, force: [f64; 3]) {
         self.push = force;
+    }
+
+    /// This episode's physics parameters (nominal without `[perturb]`).
+    pub fn episode_draw(&self) -> &EpisodeDraw {
+        &self.draw
+    }
+
+    /// The curriculum's largest training push (N) from the next push on; no-op without
+    /// `[perturb.pushes]`.
+    pub fn set_push_max_newtons(&mut self, newtons: f64) {
+        if let Some(tp) = self.training_pushes.as_mut() {
+            tp.max_newtons = newtons;
+        }
+    }
+
+    /// Training pushes started since the last call.
+    pub fn take_pushes_started(&mut self) -> u64 {
+        self.training_pushes
+            .as_mut()
+            .map_or(0, |tp| std::mem::take(&mut tp.started))
     }
 
     /// Overwrite the simulator state (for tests: e.g. drop the trunk onto the floor or
@@ -219,19 +271,32 @@ impl Go1Env {
         );
         let x_before = self.data.qpos()[0];
         let t_before = self.data.ffi().time;
+        if let Some(tp) = self.training_pushes.as_mut()
+            && let Some(force) = tp.before_step(self.step_count, &self.data.qpos()[3..7])
+        {
+            self.push = force;
+        }
         let trunk = self.idx.trunk_body as usize;
         self.data.xfrc_applied_mut()[trunk] =
             [self.push[0], self.push[1], self.push[2], 0.0, 0.0, 0.0];
         let warnings_before = self.instability_warnings();
         let mut fell = false;
-        for _ in 0..self.cfg.sim.frame_skip {
+        let d = self.draw;
+        let (kp, kd) = (self.cfg.sim.kp * d.kp_factor, self.cfg.sim.kd * d.kd_factor);
+        for sub in 0..self.cfg.sim.frame_skip {
             {
                 let qpos = self.data.qpos();
                 let qvel = self.data.qvel();
+                // action latency: the first substeps still track the previous targets
+                let targets = match &self.prev_targets {
+                    Some(prev) if sub < d.latency_substeps => prev,
+                    _ => &self.targets,
+                };
                 pd_torques(
-                    self.cfg.sim.kp,
-                    self.cfg.sim.kd,
-                    &self.targets,
+                    kp,
+                    kd,
+                    d.motor_strength,
+                    targets,
                     &qpos[7..19],
                     &qvel[6..18],
                     &mut self.tau,
@@ -275,6 +340,7 @@ impl Go1Env {
             self.data.reset();
         }
         let terminated = fell || diverged;
+        self.prev_targets = Some(self.targets);
         self.step_count += 1;
         let truncated = !terminated && self.step_count >= self.cfg.sim.episode_steps;
         self.update_contacts();
@@ -343,6 +409,9 @@ impl Go1Env {
     fn write_obs(&mut self) {
         let phase = self.cfg.policy.phase_in_state.then(|| self.phase());
         write_observation(self.data.qpos(), self.data.qvel(), phase, &mut self.obs);
+        if let Some(n) = &self.cfg.perturb.obs_noise {
+            add_obs_noise(n, &mut self.perturb_rng, &mut self.obs);
+        }
     }
 
     /// Start accumulating the time spent inside mj_step (benchmark only).

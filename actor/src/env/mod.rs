@@ -6,15 +6,26 @@
 //! - `action.rs`: policy output Δa to joint targets (the residual law, eq. 14);
 //! - `pd.rs`: the PD law, joint targets to clipped motor torques;
 //! - [`observation`]: the state vector;
-//! - `reward.rs`: the reward, eq. 15.
+//! - `reward.rs`: the reward, eq. 15;
+//! - [`pushes`]: push schedules on the trunk (evaluation and training);
+//! - `randomization.rs`: the per-episode draw of `[perturb]` and applying it to the model;
+//! - `obs_noise.rs`: observation noise of `[perturb.obs_noise]`;
+//! - `training_pushes.rs`: the training pushes of `[perturb.pushes]`, sized by the curriculum.
 
 mod action;
 mod go1_env;
 mod model;
 mod mujoco_log;
+mod obs_noise;
 pub mod observation;
 mod pd;
+#[cfg(test)]
+mod perturbed_env_tests;
+pub mod pushes;
+mod randomization;
 mod reward;
+mod training_pushes;
 
 pub use go1_env::{Go1Env, HOME_HEIGHT, StepOutcome};
 pub use model::EnvError;
+pub use randomization::EpisodeDraw;

@@ -5,7 +5,7 @@
 use crate::env::Go1Env;
 use crate::env::observation::QUAT;
 use crate::eval::episodes::Controller;
-use crate::eval::pushes::{Push, heading_yaw, push_force};
+use crate::eval::pushes::{Push, PushChange, PushRunner, heading_yaw, push_force};
 use crate::eval::robustness::{EpisodeSamples, roll_pitch, stance_geometry};
 use common::config::Config;
 use common::mlp::Workspace;
@@ -59,10 +59,9 @@ pub(crate) struct EvalController<'a> {
     ws: Option<Workspace>,
     norm_obs: Vec<f64>,
     pub(crate) trace: Trace,
-    /// Pushes of this episode, sorted by start; `pushes_started` of them have begun.
-    pushes: Vec<Push>,
+    /// Pushes of this episode; `pushes_started` of them have begun.
+    pushes: PushRunner,
     pub(crate) pushes_started: usize,
-    active: Option<Push>,
 }
 
 impl<'a> EvalController<'a> {
@@ -81,21 +80,20 @@ impl<'a> EvalController<'a> {
             ws: policy.map(|p| p.policy.workspace()),
             norm_obs: vec![0.0; cfg.obs_dim()],
             trace: Trace::default(),
-            pushes: Vec::new(),
+            pushes: PushRunner::default(),
             pushes_started: 0,
-            active: None,
         }
     }
 
     /// Apply these pushes (sorted by start) during the episode.
     pub(crate) fn with_pushes(mut self, pushes: Vec<Push>) -> Self {
-        self.pushes = pushes;
+        self.pushes = PushRunner::new(pushes);
         self
     }
 
     /// The pushes that have begun, in order.
     pub(crate) fn started_pushes(&self) -> &[Push] {
-        &self.pushes[..self.pushes_started]
+        self.pushes.started()
     }
 }
 
@@ -103,17 +101,14 @@ impl Controller for EvalController<'_> {
     /// Starts and ends the scheduled pushes; each points along the trunk's heading at
     /// its start (forward/backward/left/right).
     fn before_step(&mut self, env: &mut Go1Env, obs: &[f64]) {
-        let step = env.step_count();
-        if self.active.is_some_and(|p| step >= p.end) {
-            env.set_push([0.0; 3]);
-            self.active = None;
-        }
-        let next = self.pushes_started;
-        if self.active.is_none() && next < self.pushes.len() && step >= self.pushes[next].start {
-            let p = self.pushes[next];
-            env.set_push(push_force(p.heading_relative, heading_yaw(obs)));
-            self.active = Some(p);
-            self.pushes_started += 1;
+        match self.pushes.before_step(env.step_count()) {
+            None => {}
+            Some(PushChange::Stop) => env.set_push([0.0; 3]),
+            Some(PushChange::Start(k)) => {
+                let p = self.pushes.push(k);
+                env.set_push(push_force(p.heading_relative, heading_yaw(obs)));
+                self.pushes_started += 1;
+            }
         }
     }
 

@@ -317,8 +317,20 @@ pub(crate) fn write_plots(dir: &Path, trace: &Trace, dt: f64) -> anyhow::Result<
 }
 
 /// Config and policy of an `actor eval` invocation: from the checkpoint, or the prior alone
-/// (mode [`ActionMode::PriorOnly`]) under the checkpoint's or the given config.
+/// (mode [`ActionMode::PriorOnly`]) under the checkpoint's or the given config. The config's
+/// training perturbations (`[perturb]`) are dropped: an evaluation is of the nominal robot,
+/// with only the pushes it is asked for (`actor robustness` sets one perturbation at a time).
 pub fn resolve(
+    checkpoint: Option<&Path>,
+    config: Option<&Path>,
+    prior_only: bool,
+) -> anyhow::Result<(Config, Option<TrainedPolicy>)> {
+    let (mut cfg, policy) = resolve_as_trained(checkpoint, config, prior_only)?;
+    cfg.perturb = Default::default();
+    Ok((cfg, policy))
+}
+
+fn resolve_as_trained(
     checkpoint: Option<&Path>,
     config: Option<&Path>,
     prior_only: bool,

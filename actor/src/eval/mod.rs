@@ -14,9 +14,11 @@ pub mod episodes;
 pub mod evaluate;
 pub mod gait_metrics;
 pub mod prior;
-pub mod pushes;
 pub mod render;
 pub mod robustness;
+
+/// The push schedules, shared with training (`crate::env::pushes`).
+pub use crate::env::pushes;
 
 pub use evaluate::{
     EvalOptions, EvalReport, TrainedPolicy, evaluate, evaluate_both, load_policy, resolve,

@@ -61,6 +61,8 @@ pub struct ChunkCounts {
     pub segments: u32,
     /// Falls that were a diverged simulation.
     pub diverged: u32,
+    /// Training pushes that started.
+    pub pushes: u32,
 }
 
 /// The E environments of an actor and the buffers of their batched forward pass.
@@ -111,6 +113,13 @@ impl Rollout {
             slots,
             next_extra: 0,
         })
+    }
+
+    /// The push curriculum's largest training push for the next chunks (`[perturb.pushes]`).
+    pub fn set_push_max_newtons(&mut self, newtons: f64) {
+        for s in &mut self.slots {
+            s.env.set_push_max_newtons(newtons);
+        }
     }
 
     /// E.
@@ -228,6 +237,9 @@ impl Rollout {
                 }
             }
             done += active.len();
+        }
+        for s in &mut self.slots {
+            counts.pushes += s.env.take_pushes_started() as u32;
         }
         Ok(counts)
     }

@@ -254,6 +254,7 @@ pub(crate) fn run_worker(
                 w.obs_m2(),
             ),
         };
+        rollout.set_push_max_newtons(w.header().push_max_newtons);
         let mut chunk = ports.loan_chunk(cur.steps)?;
         let counts = {
             let mut b = chunk.blocks_mut();
@@ -276,6 +277,7 @@ pub(crate) fn run_worker(
         h.truncations = counts.truncations;
         h.segments = counts.segments;
         h.diverged = counts.diverged;
+        h.pushes = counts.pushes;
         ports.send_chunk(chunk)?;
         ports.heartbeat(cur.version, env_steps)?;
         chunks_sent += 1;

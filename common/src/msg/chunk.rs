@@ -24,7 +24,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// User header of a trajectory chunk. Body: see [`ChunkLayout`].
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::ChunkHeader.v3")]
+#[type_name("go1trpo::ChunkHeader.v4")]
 #[repr(C)]
 pub struct ChunkHeader {
     /// Policy version the actions were sampled with.
@@ -53,6 +53,8 @@ pub struct ChunkHeader {
     pub segments: u32,
     /// Episodes that ended because the simulation diverged (part of `falls`).
     pub diverged: u32,
+    /// Training pushes (`[perturb.pushes]`) that started in this chunk's steps.
+    pub pushes: u32,
 }
 
 /// One contiguous block of a chunk body.

@@ -12,7 +12,7 @@ pub const WEIGHTS_FLAG_STOP: u32 = 1;
 /// statistics exactly (`normalizer::RunningNorm::with_stats`); then the share table,
 /// `n_shares` pairs `(pid, steps)`: the steps each listed actor process is asked for.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::WeightsHeader.v3")]
+#[type_name("go1trpo::WeightsHeader.v4")]
 #[repr(C)]
 pub struct WeightsHeader {
     /// Policy version; chunks collected with these weights carry it back.
@@ -38,6 +38,9 @@ pub struct WeightsHeader {
     pub learner_pid: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// The push curriculum's largest training push (N) for this version (0 without
+    /// `[perturb.pushes]`).
+    pub push_max_newtons: f64,
 }
 
 /// Layout of a weights body: `params | mean | m2`.

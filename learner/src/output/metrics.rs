@@ -36,7 +36,12 @@ impl MetricsWriter {
     /// past `resume_from` (iterations written after the checkpoint it resumes from) so
     /// that every iteration appears once. A row that does not read (the cut last line of
     /// a killed run) is dropped too.
-    pub(crate) fn open(path: &Path, resume_from: Option<u64>) -> Result<Self, MetricsError> {
+    /// `pushes`: the run has `[perturb.pushes]`, whose two columns follow the others.
+    pub(crate) fn open(
+        path: &Path,
+        resume_from: Option<u64>,
+        pushes: bool,
+    ) -> Result<Self, MetricsError> {
         let err = |source| MetricsError::Io {
             path: path.to_path_buf(),
             source,
@@ -66,7 +71,7 @@ impl MetricsWriter {
         let mut csv = csv::WriterBuilder::new()
             .has_headers(false)
             .from_writer(file);
-        let columns = Row::columns();
+        let columns = Row::columns_for(pushes);
         csv.write_record(&columns).map_err(csv_err)?;
         for row in &keep {
             csv.serialize(row).map_err(csv_err)?;
@@ -121,7 +126,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("go1trpo-metrics-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("metrics.csv");
-        let mut w = MetricsWriter::open(&p, None).unwrap();
+        let mut w = MetricsWriter::open(&p, None, false).unwrap();
         for it in 1..=5 {
             w.append(&Row {
                 iteration: it,
@@ -130,7 +135,7 @@ mod tests {
             .unwrap();
         }
         drop(w);
-        let mut w = MetricsWriter::open(&p, Some(3)).unwrap();
+        let mut w = MetricsWriter::open(&p, Some(3), false).unwrap();
         w.append(&Row {
             iteration: 4,
             mean_return: Some(1.5),

@@ -70,6 +70,14 @@ impl Collector<'_> {
     pub(crate) fn publish(&mut self, need: usize) -> anyhow::Result<u64> {
         self.progress.policy_version += 1;
         let version = self.progress.policy_version;
+        // the push curriculum at the iteration being collected (0-based)
+        let push_max = self
+            .cfg
+            .perturb
+            .pushes
+            .as_ref()
+            .map(|c| c.max_newtons(self.progress.iteration));
+        self.progress.batch_push_max_newtons = push_max;
         let norm = &self.state.obs_norm;
         let plan = self.crew.plan(version, need, self.min_share);
         self.ports.publish_weights_shared(
@@ -77,6 +85,7 @@ impl Collector<'_> {
                 version,
                 steps_per_actor: steps_per_actor(need, 1) as u32,
                 obs_count: norm.count(),
+                push_max_newtons: push_max.unwrap_or(0.0),
                 ..Default::default()
             },
             &self.state.policy_params,
@@ -155,14 +164,16 @@ impl Collector<'_> {
                 act_dim,
                 max_steps: batch_steps,
             };
-            let (finished, diverged) = (
+            let (finished, diverged, pushes) = (
                 chunk.header().episodes_finished as u64,
                 chunk.header().diverged as u64,
+                chunk.header().pushes as u64,
             );
             match chunk.validate(&expect) {
                 Ok(view) => {
                     self.progress.batch_episodes += finished;
                     self.progress.batch_diverged += diverged;
+                    self.progress.batch_pushes += pushes;
                     self.buffer.push_from(chunk.header().actor_id, &view);
                     self.crew.delivered(pid, got, view.layout.steps);
                     last_progress = Instant::now();

@@ -71,6 +71,10 @@ pub(crate) fn metrics_row(
         heartbeats_lost: 0,
         reproducible: progress.reproducible(),
         diverged_episodes: progress.last_batch_diverged,
+        push_max_newtons: progress.last_batch_push_max_newtons,
+        pushes: progress
+            .last_batch_push_max_newtons
+            .map(|_| progress.last_batch_pushes),
     }
 }
 

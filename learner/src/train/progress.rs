@@ -44,6 +44,17 @@ pub struct Progress {
     /// (batches that finished no episode leave it as it is). Not stored in checkpoints.
     #[serde(skip)]
     pub diverged_streak: u32,
+    /// With `[perturb.pushes]`: the curriculum's largest push of the batch being gathered
+    /// (set when it is published), and the training pushes its chunks report.
+    #[serde(skip)]
+    pub batch_push_max_newtons: Option<f64>,
+    #[serde(skip)]
+    pub batch_pushes: u64,
+    /// The same of the last recorded batch.
+    #[serde(skip)]
+    pub last_batch_push_max_newtons: Option<f64>,
+    #[serde(skip)]
+    pub last_batch_pushes: u64,
 }
 
 impl Progress {
@@ -109,6 +120,8 @@ impl Progress {
         }
         self.last_batch_diverged = self.batch_diverged;
         (self.batch_episodes, self.batch_diverged) = (0, 0);
+        self.last_batch_pushes = std::mem::take(&mut self.batch_pushes);
+        self.last_batch_push_max_newtons = self.batch_push_max_newtons;
         for e in &batch.episodes {
             self.recent_episodes.push(e);
         }

@@ -159,6 +159,7 @@ impl Session {
         let mut metrics = MetricsWriter::open(
             &run_dir.join("metrics.csv"),
             args.resume.then_some(progress.iteration),
+            cfg.perturb.pushes.is_some(),
         )?;
         metrics.attach_tensorboard(
             &run_dir.join("tb"),

@@ -1,11 +1,11 @@
-//! Pushes during evaluation (our definition; the paper only says "gentle pushes"): in each
-//! episode, the first push starts at a uniform random time in [`PUSH_INTERVAL_S`] and each
+//! Pushes on the trunk, for evaluation and (`[perturb.pushes]`) training (our definition;
+//! the paper only says "gentle pushes"): in each episode, the first push starts at a uniform random time in [`PUSH_INTERVAL_S`] and each
 //! next one that long again after the previous start; a push holds a horizontal force of the
 //! given magnitude on the trunk for [`PUSH_DURATION_S`], pointing forward, backward, left or
 //! right of the trunk's heading at the push's start (one of the four, uniformly, or the one
 //! [`PushDirection`] forces). An episode survives if it does not fall.
 
-use crate::env::observation::QUAT;
+use super::observation::QUAT;
 use nalgebra::{Rotation2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -114,6 +114,62 @@ pub(crate) fn push_schedule(
     pushes
 }
 
+/// What [`PushRunner::before_step`] asks of the environment at a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum PushChange {
+    /// The active push ended: no force from this step on.
+    Stop,
+    /// Push `k` of the schedule starts at this step (replacing any that just ended).
+    Start(usize),
+}
+
+/// Walks a push schedule step by step: which push starts and which ends. Shared by the
+/// evaluation's controller and the training environment.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PushRunner {
+    pushes: Vec<Push>,
+    /// Pushes that have begun.
+    started: usize,
+    active: Option<Push>,
+}
+
+impl PushRunner {
+    /// Run these pushes (sorted by start).
+    pub(crate) fn new(pushes: Vec<Push>) -> Self {
+        Self {
+            pushes,
+            started: 0,
+            active: None,
+        }
+    }
+
+    /// The change at control step `step` (called once before each step, in order).
+    pub(crate) fn before_step(&mut self, step: usize) -> Option<PushChange> {
+        let mut change = None;
+        if self.active.is_some_and(|p| step >= p.end) {
+            self.active = None;
+            change = Some(PushChange::Stop);
+        }
+        let next = self.started;
+        if self.active.is_none() && next < self.pushes.len() && step >= self.pushes[next].start {
+            self.active = Some(self.pushes[next]);
+            self.started += 1;
+            change = Some(PushChange::Start(next));
+        }
+        change
+    }
+
+    /// Push `k` of the schedule.
+    pub(crate) fn push(&self, k: usize) -> Push {
+        self.pushes[k]
+    }
+
+    /// The pushes that have begun, in order.
+    pub(crate) fn started(&self) -> &[Push] {
+        &self.pushes[..self.started]
+    }
+}
+
 /// Heading (yaw, rad) of the trunk from the quaternion (w, x, y, z) of the observation:
 /// the z-y-x Euler yaw, atan2(R₁₀, R₀₀), the direction of its x axis projected on the
 /// floor. Written out, with nalgebra's `UnitQuaternion::euler_angles` as the test oracle,
@@ -135,6 +191,37 @@ pub(crate) fn push_force(heading_relative: [f64; 2], yaw: f64) -> [f64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_runner_starts_and_stops_each_push_once() {
+        let p = |start, end| Push {
+            start,
+            end,
+            heading_relative: [1.0, 0.0],
+            direction: PushDirection::Forward,
+        };
+        // the second push starts the step the first ends
+        let mut r = PushRunner::new(vec![p(2, 4), p(4, 5), p(8, 9)]);
+        let got: Vec<_> = (0..10).map(|s| r.before_step(s)).collect();
+        use PushChange::{Start, Stop};
+        assert_eq!(
+            got,
+            [
+                None,
+                None,
+                Some(Start(0)),
+                None,
+                Some(Start(1)),
+                Some(Stop),
+                None,
+                None,
+                Some(Start(2)),
+                Some(Stop)
+            ]
+        );
+        assert_eq!(r.started().len(), 3);
+        assert_eq!(r.push(1).start, 4);
+    }
 
     #[test]
     fn heading_yaw_of_a_rotation_about_z() {
