@@ -501,3 +501,135 @@ fn bench_train_reports_training_speed_against_the_physics_limit() {
         .count();
     assert_eq!(left, 0);
 }
+
+#[test]
+fn training_pushes_and_randomization_reach_metrics_and_the_checkpoint() {
+    // the robust config: the curriculum's push size and the pushes of each batch are two
+    // extra metrics.csv columns; the checkpoint keeps the [perturb] section
+    let (_dir, cfg, run) = fresh_run("perturb", 400);
+    let robust = common::config::workspace_root().join("configs/residual_trpo_robust.toml");
+    std::fs::copy(&robust, &cfg).unwrap();
+    edit_config(&cfg, |doc| {
+        doc["trpo"]["batch_steps"] = toml_edit::value(400);
+        doc["run"]["checkpoint_every"] = toml_edit::value(2);
+    });
+    let mut p = train(&cfg, &run, 2, 4);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let (max_col, pushes_col) = (column(&run, "push_max_newtons"), column(&run, "pushes"));
+    let rows = metrics_rows(&run);
+    assert_eq!(rows.len(), 4);
+    let want = common::config::Config::load(&cfg).unwrap().perturb;
+    let curriculum = want.pushes.clone().unwrap();
+    let mut pushes = 0;
+    for (i, r) in rows.iter().enumerate() {
+        let max: f64 = r[max_col].parse().unwrap();
+        assert_eq!(max, curriculum.max_newtons(i as u64), "iteration {}", i + 1);
+        pushes += r[pushes_col].parse::<u64>().unwrap();
+    }
+    // 4 x 400 steps of 0.05 s = 80 s of simulation, a push every 2-4 s
+    assert!((15..=45).contains(&pushes), "{pushes} pushes");
+    let (kept, _) = common::policy_snapshot::load_policy(&run.join("checkpoint.ckpt")).unwrap();
+    assert_eq!(kept.perturb, want);
+    assert!(!kept.perturb.is_off());
+    // a paper config has neither column
+    let (_dir2, cfg2, run2) = fresh_run("perturb-off", 400);
+    let mut p = train(&cfg2, &run2, 1, 1);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let header = std::fs::read_to_string(run2.join("metrics.csv")).unwrap();
+    let header = header.lines().next().unwrap();
+    assert!(
+        header.ends_with(",diverged_episodes") && !header.contains("push"),
+        "{header}"
+    );
+}
+
+#[test]
+fn robustness_command_prints_a_row_per_perturbation_and_writes_json() {
+    let dir = temp_dir("robustness");
+    let json = dir.join("r.json");
+    let ck = common::config::workspace_root().join("results/checkpoints/residual_trpo.ckpt");
+    let mut a = Proc::actor(&[
+        "robustness",
+        "--checkpoint",
+        ck.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--episode-steps",
+        "100",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(a.wait(T), 0, "stderr:\n{}", a.stderr_text());
+    let table: Vec<String> = a
+        .stdout_lines()
+        .into_iter()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| perturbation"))
+        .collect();
+    assert_eq!(table.len(), 26, "{table:?}");
+    assert!(
+        a.stderr_text().contains("[26/26] latency 40 ms"),
+        "{}",
+        a.stderr_text()
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = r["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 26);
+    let row = |name: &str| {
+        rows.iter()
+            .find(|x| x["name"] == name)
+            .unwrap_or_else(|| panic!("no row {name}"))
+    };
+    for x in rows {
+        let s = x["survival"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&s), "{x}");
+        assert_eq!(x["episodes"], 2);
+        if x["group"] == "push" {
+            // a push every 2-4 s: one or two in 5 s
+            assert!(x["mean_pushes_per_episode"].as_f64().unwrap() >= 1.0, "{x}");
+        }
+    }
+    // the nominal rows are the same episodes
+    let nominal = row("friction 0.9")["mean_return"].as_f64().unwrap();
+    assert_eq!(
+        row("payload +0 kg")["mean_return"].as_f64().unwrap(),
+        nominal
+    );
+    assert_eq!(
+        row("latency 0 ms")["mean_return"].as_f64().unwrap(),
+        nominal
+    );
+    // and each perturbation changes them
+    for name in [
+        "friction 0.4",
+        "payload +4 kg",
+        "latency 40 ms",
+        "push 60 N right",
+    ] {
+        assert_ne!(
+            row(name)["mean_return"].as_f64().unwrap(),
+            nominal,
+            "{name}"
+        );
+    }
+    // --only picks groups
+    let mut a = Proc::actor(&[
+        "robustness",
+        "--checkpoint",
+        ck.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--episode-steps",
+        "20",
+        "--only",
+        "payload,latency",
+    ]);
+    assert_eq!(a.wait(T), 0, "stderr:\n{}", a.stderr_text());
+    let n = a
+        .stdout_lines()
+        .iter()
+        .filter(|l| l.starts_with("| payload") || l.starts_with("| latency"))
+        .count();
+    assert_eq!(n, 6);
+    assert!(!a.stdout_lines().iter().any(|l| l.starts_with("| push")));
+}

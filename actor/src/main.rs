@@ -37,6 +37,10 @@ enum Cmd {
     /// alone with --prior-only: Table I statistics, gait metrics and, with
     /// --push-newtons, the push survival rate; the last line printed is one JSON object.
     Eval(eval::evaluate::EvalArgs),
+    /// Each perturbation alone on the same episodes (pushes of 10/20/40/60 N from four
+    /// directions, friction 0.4-1.2, payload +0/+2/+4 kg, latency 0/20/40 ms): survival,
+    /// speed and return per row; a table on stdout, progress on stderr, JSON with --json.
+    Robustness(eval::robustness_suite::RobustnessArgs),
 }
 
 fn main() -> ExitCode {
@@ -53,6 +57,7 @@ fn main() -> ExitCode {
         Cmd::Render(args) => eval::render::run(&args),
         Cmd::Bench(args) => bench::run(&args),
         Cmd::Eval(args) => eval::evaluate::run(&args),
+        Cmd::Robustness(args) => eval::robustness_suite::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -6,6 +6,7 @@
 //!   its pushes (`pushes.rs`: when, which way, how hard) and a per-step trace;
 //! - [`gait_metrics`]: the gait qualities of one episode as numbers;
 //! - [`robustness`]: which push preceded each fall, and the policy's operating point;
+//! - [`robustness_suite`]: `actor robustness`, each perturbation alone, a row each;
 //! - [`evaluate`](mod@evaluate): `actor eval`, all of the above for a checkpoint or the prior;
 //! - [`render`]: `actor render`, one episode filmed to MP4 or GIF.
 
@@ -16,6 +17,7 @@ pub mod gait_metrics;
 pub mod prior;
 pub mod render;
 pub mod robustness;
+pub mod robustness_suite;
 
 /// The push schedules, shared with training (`crate::env::pushes`).
 pub use crate::env::pushes;
