@@ -35,6 +35,8 @@ pub(crate) struct Trace {
     pub(crate) stance: Vec<[f64; 3]>,
     /// The policy's raw output Δa before the step (with a policy only).
     pub(crate) delta: Vec<[f64; 12]>,
+    /// Height of each foot geom's centre (FR, FL, RR, RL), m.
+    pub(crate) foot_z: Vec<[f64; 4]>,
 }
 
 impl Trace {
@@ -151,7 +153,8 @@ impl Controller for EvalController<'_> {
         let obs = env.obs();
         t.roll_pitch.push(roll_pitch(&obs[QUAT]));
         t.height.push(b[2]);
-        t.stance
-            .push(stance_geometry(&env.foot_positions(), heading_yaw(obs)));
+        let feet = env.foot_positions();
+        t.stance.push(stance_geometry(&feet, heading_yaw(obs)));
+        t.foot_z.push(feet.map(|f| f[2]));
     }
 }

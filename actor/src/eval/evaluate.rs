@@ -239,7 +239,7 @@ pub fn evaluate(
             alpha,
         );
         let t = ctrl.trace;
-        let gait = GaitMetrics::of_episode(&t.contacts, &t.joint_pos, &t.base_xy, dt);
+        let gait = GaitMetrics::of_episode(&t.contacts, &t.joint_pos, &t.base_xy, &t.foot_z, dt);
         Ok(EpisodeResult {
             summary,
             gait,

@@ -37,15 +37,19 @@ pub struct GaitMetrics {
     pub lateral_drift_m: f64,
     /// See the function `duty_factor` of this module.
     pub duty_factor: f64,
+    /// See the function `foot_clearance_m` of this module.
+    pub foot_clearance_m: f64,
 }
 
 impl GaitMetrics {
-    /// All metrics of one episode. The three slices are per control step; they need not have the
-    /// same length (each metric uses only its own input).
+    /// All metrics of one episode. The slices are per control step; they need not have the
+    /// same length (each metric uses only its own input, the clearance contacts and foot
+    /// heights together).
     pub(crate) fn of_episode(
         contacts: &[[bool; 4]],
         joint_pos: &[[f64; 12]],
         base_xy: &[[f64; 2]],
+        foot_z: &[[f64; 4]],
         dt: f64,
     ) -> Self {
         GaitMetrics {
@@ -55,6 +59,7 @@ impl GaitMetrics {
             mean_abs_jerk: mean_abs_jerk(joint_pos, dt),
             lateral_drift_m: lateral_drift_m(base_xy),
             duty_factor: duty_factor(contacts),
+            foot_clearance_m: foot_clearance_m(contacts, foot_z),
         }
     }
 }
@@ -80,6 +85,7 @@ pub(crate) fn mean_over_episodes(episodes: &[GaitMetrics]) -> Option<GaitMetrics
         mean_abs_jerk: mean(|m| m.mean_abs_jerk),
         lateral_drift_m: mean(|m| m.lateral_drift_m),
         duty_factor: mean(|m| m.duty_factor),
+        foot_clearance_m: mean(|m| m.foot_clearance_m),
     })
 }
 
@@ -235,6 +241,47 @@ pub(crate) fn duty_factor(contacts: &[[bool; 4]]) -> f64 {
     (0..4).map(|leg| leg_duty(contacts, leg)).sum::<f64>() / 4.0
 }
 
+/// Foot clearance (m): for every complete swing phase of a leg (a run of control steps
+/// without floor contact with a contact step before and after it), the highest foot-centre
+/// height in it minus that leg's mean foot-centre height over its contact steps; the mean
+/// over all such swings of the four legs. Sampled at the control rate (20 Hz), so the true
+/// peak may be missed by up to one step. `NaN` without a complete swing.
+pub(crate) fn foot_clearance_m(contacts: &[[bool; 4]], foot_z: &[[f64; 4]]) -> f64 {
+    let n = contacts.len().min(foot_z.len());
+    let (mut sum, mut swings) = (0.0, 0usize);
+    for leg in 0..4 {
+        let stance: Vec<f64> = (0..n)
+            .filter(|&t| contacts[t][leg])
+            .map(|t| foot_z[t][leg])
+            .collect();
+        if stance.is_empty() {
+            continue;
+        }
+        let ground = stance.iter().sum::<f64>() / stance.len() as f64;
+        let mut peak: Option<f64> = None;
+        let mut seen_contact = false;
+        for t in 0..n {
+            if contacts[t][leg] {
+                if let Some(p) = peak.take()
+                    && seen_contact
+                {
+                    sum += p - ground;
+                    swings += 1;
+                }
+                seen_contact = true;
+            } else if seen_contact {
+                let z = foot_z[t][leg];
+                peak = Some(peak.map_or(z, |p: f64| p.max(z)));
+            }
+        }
+    }
+    if swings == 0 {
+        f64::NAN
+    } else {
+        sum / swings as f64
+    }
+}
+
 /// Robinson symmetry index |L - R| / ((L + R) / 2) of two non-negative values; 0 when both are 0.
 fn robinson(left: f64, right: f64) -> f64 {
     let mid = 0.5 * (left + right);
@@ -325,6 +372,34 @@ mod tests {
     const TROT: [f64; 4] = [0.0, 0.5, 0.5, 0.0];
     const PACE: [f64; 4] = [0.0, 0.5, 0.0, 0.5];
     const BOUND: [f64; 4] = [0.0, 0.0, 0.5, 0.5];
+
+    #[test]
+    fn foot_clearance_is_the_mean_swing_peak_above_stance_height() {
+        // one leg: stance at 0.02 m, swings peaking 0.08 and 0.06 m; a swing cut by the
+        // episode's start or end does not count
+        let pattern = [
+            (false, 0.5),
+            (true, 0.02),
+            (false, 0.05),
+            (false, 0.08),
+            (true, 0.02),
+            (false, 0.06),
+            (true, 0.02),
+            (false, 0.3),
+        ];
+        let contacts: Vec<[bool; 4]> = pattern
+            .iter()
+            .map(|&(c, _)| [c, true, true, true])
+            .collect();
+        let z: Vec<[f64; 4]> = pattern
+            .iter()
+            .map(|&(_, h)| [h, 0.02, 0.02, 0.02])
+            .collect();
+        assert!((foot_clearance_m(&contacts, &z) - 0.05).abs() < 1e-12);
+        // never lifted: no swing
+        assert!(foot_clearance_m(&[[true; 4]; 5], &[[0.02; 4]; 5]).is_nan());
+        assert!(foot_clearance_m(&[], &[]).is_nan());
+    }
 
     #[test]
     fn perfect_trot_pairs_to_one_at_any_duty() {
@@ -508,7 +583,16 @@ mod tests {
         let xy: Vec<[f64; 2]> = (0..200)
             .map(|t| [0.035 * t as f64, 0.001 * t as f64])
             .collect();
-        let m = GaitMetrics::of_episode(&c, &q, &xy, DT);
+        let z: Vec<[f64; 4]> = c
+            .iter()
+            .map(|k| k.map(|on| if on { 0.02 } else { 0.07 }))
+            .collect();
+        let m = GaitMetrics::of_episode(&c, &q, &xy, &z, DT);
+        assert!(
+            (m.foot_clearance_m - 0.05).abs() < 1e-12,
+            "{}",
+            m.foot_clearance_m
+        );
         assert!((m.gait_frequency_hz - 1.5).abs() < 0.01);
         assert!((m.diagonal_pairing - 1.0).abs() < 1e-9);
         assert!(m.symmetry_index.abs() < 1e-9);
@@ -531,6 +615,7 @@ mod tests {
             "mean_abs_jerk",
             "lateral_drift_m",
             "duty_factor",
+            "foot_clearance_m",
         ] {
             assert!(json.get(key).is_some(), "missing {key}");
         }
