@@ -1,8 +1,10 @@
 //! System tests of faults that are not crashes: a hung (SIGSTOPped) child actor, a
 //! starved one (niced beside busy loops) that is not hung, a
 //! hand-started actor that is stopped and wakes up late, a second learner on a live run
-//! directory, kill -9 of the learner and the lock, and crafted checkpoints that pass
-//! their checksum but carry a bad config or wrong lengths.
+//! directory, kill -9 of the learner and the lock, crafted checkpoints that pass
+//! their checksum but carry a bad config or wrong lengths, and what a hostile local user
+//! would try (a swapped config, planted links and directories, open permissions) and the
+//! shared memory left by a double SIGINT or a killed run.
 #![forbid(unsafe_code)]
 
 use std::path::Path;
@@ -577,4 +579,245 @@ fn a_temporary_file_of_a_checkpoint_write_killed_midway_is_removed_on_start() {
         .filter(|n| n.contains(".tmp."))
         .collect();
     assert!(left.is_empty(), "{left:?}");
+}
+
+// ---- a hostile local user (issue 22): poisoned configs, planted files, open permissions ----
+
+#[test]
+fn a_hand_started_actor_of_a_swapped_config_is_refused_and_counted() {
+    let (dir, cfg, run) = fresh_run("swapped-config", 400);
+    let mut p = train(&cfg, &run, 1, 1000);
+    p.until(T, || !metrics_rows(&run).is_empty());
+    // the same config but a reward that would poison the run (mean_return 210 -> 186874
+    // when such chunks were accepted)
+    let swapped = dir.join("swapped.toml");
+    std::fs::copy(&cfg, &swapped).unwrap();
+    edit_config(&swapped, |doc| {
+        doc["reward"]["alive_bonus"] = toml_edit::value(500.0);
+    });
+    let name = learner::train::run_name(&run);
+    let mut a = Proc::actor(&[
+        "run",
+        "--run",
+        &name,
+        "--id",
+        "9",
+        "--seed",
+        "99",
+        "--config",
+        swapped.to_str().unwrap(),
+    ]);
+    p.until(T, || last(&run, "foreign_config_chunks") >= 2);
+    let n = metrics_rows(&run).len();
+    p.until(T, || metrics_rows(&run).len() >= n + 2);
+    signal(a.child.id(), Signal::SIGTERM);
+    a.wait(Duration::from_secs(30));
+    signal(p.child.id(), Signal::SIGTERM);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let e = p.stderr_text();
+    assert!(
+        e.contains("refused a chunk from actor 9") && e.contains("another config"),
+        "{e}"
+    );
+    // warned of for the first 3 only
+    assert!(
+        e.matches("refused a chunk from actor 9").count() <= 3,
+        "{e}"
+    );
+    let s = p.summary();
+    let foreign = s["foreign_config_chunks"].as_u64().unwrap();
+    assert!(foreign >= 2, "{s}");
+    assert!(
+        s["malformed_chunks_dropped"].as_u64().unwrap() >= foreign,
+        "{s}"
+    );
+    // none of its steps reached the batches: no return near 500 per step
+    let ret = column(&run, "mean_return");
+    for r in metrics_rows(&run) {
+        let v: f64 = r[ret].parse().unwrap_or(0.0);
+        assert!(v < 5000.0, "a poisoned mean_return {v}");
+    }
+    assert_on_policy(&run);
+}
+
+/// Mode bits of `p`, links not followed.
+fn mode_of(p: &Path) -> u32 {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::symlink_metadata(p).unwrap().permissions().mode() & 0o777
+}
+
+#[test]
+fn every_file_and_directory_of_a_run_is_its_owners_alone() {
+    let (_dir, cfg, run) = fresh_run("private-run", 400);
+    // a run directory made by hand with the usual umask, and a file of an older build
+    std::fs::create_dir(&run).unwrap();
+    std::fs::write(run.join("notes.txt"), "mine").unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&run, std::fs::Permissions::from_mode(0o755)).unwrap();
+    std::fs::set_permissions(
+        run.join("notes.txt"),
+        std::fs::Permissions::from_mode(0o644),
+    )
+    .unwrap();
+    let mut p = train(&cfg, &run, 1, 3);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    let mut files = 0;
+    let mut todo = vec![run.clone()];
+    while let Some(d) = todo.pop() {
+        assert_eq!(mode_of(&d), 0o700, "{}", d.display());
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                todo.push(path);
+            } else {
+                let m = mode_of(&path);
+                assert_eq!(m & 0o077, 0, "{} has mode {m:o}", path.display());
+                files += 1;
+            }
+        }
+    }
+    // checkpoint, config, lock, metrics, notes, TensorBoard events and an actor log
+    assert!(files >= 7, "{files} files");
+    for f in [
+        "checkpoint.ckpt",
+        "metrics.csv",
+        "learner.lock",
+        "config.toml",
+    ] {
+        assert_eq!(mode_of(&run.join(f)), 0o600, "{f}");
+    }
+}
+
+#[test]
+fn a_link_planted_at_the_published_config_is_not_followed() {
+    let (dir, cfg, run) = fresh_run("planted-link", 400);
+    std::fs::create_dir(&run).unwrap();
+    let name = learner::train::run_name(&run);
+    // a file the learner must never write (root-only in the probe)
+    let victim = dir.join("victim");
+    std::fs::write(&victim, "precious").unwrap();
+    let shared = common::config::run_config_path(&name);
+    let parent = shared.parent().unwrap();
+    {
+        use std::os::unix::fs::DirBuilderExt;
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(parent)
+            .unwrap();
+    }
+    std::os::unix::fs::symlink(&victim, &shared).unwrap();
+    let mut p = train(&cfg, &run, 1, 1000);
+    p.until(T, || !metrics_rows(&run).is_empty());
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious");
+    // the learner's own file, private, in its place
+    let meta = std::fs::symlink_metadata(&shared).unwrap();
+    assert!(meta.is_file(), "{} is no regular file", shared.display());
+    assert_eq!(mode_of(&shared), 0o600);
+    assert!(
+        std::fs::read_to_string(&shared)
+            .unwrap()
+            .contains("alive_bonus")
+    );
+    signal(p.child.id(), Signal::SIGTERM);
+    assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious");
+    assert!(!shared.exists(), "the published config outlived its run");
+}
+
+#[test]
+fn a_private_directory_planted_by_another_user_is_refused() {
+    let (dir, cfg, run) = fresh_run("planted-dir", 400);
+    // what another user could make on a fresh /tmp: this user's directory, theirs and open
+    let tmp = dir.join("tmp");
+    std::fs::create_dir(&tmp).unwrap();
+    let uid = common::private::euid();
+    let planted = tmp.join(format!("go1trpo-{uid}"));
+    std::fs::create_dir(&planted).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&planted, std::fs::Permissions::from_mode(0o777)).unwrap();
+    if std::os::unix::fs::chown(&planted, Some(65534), None).is_err() {
+        eprintln!("skipped: only root can give a directory to another user");
+        return;
+    }
+    let cfg_s = cfg.to_str().unwrap();
+    let run_s = run.to_str().unwrap();
+    let args = [
+        "train",
+        "--config",
+        cfg_s,
+        "--actors",
+        "1",
+        "--iterations",
+        "2",
+        "--run-dir",
+        run_s,
+    ];
+    let mut p = Proc::spawn_env(&bin("learner"), &args, &[("TMPDIR", &tmp)]);
+    assert_eq!(p.wait(T), 1, "stderr:\n{}", p.stderr_text());
+    let e = p.stderr_text();
+    assert!(
+        e.contains(&planted.display().to_string()) && e.contains("belongs to uid 65534"),
+        "{e}"
+    );
+    assert!(p.actor_pids().is_empty(), "{e}");
+    // nothing was written through it
+    assert_eq!(std::fs::read_dir(&planted).unwrap().count(), 0);
+}
+
+#[test]
+fn a_double_sigint_exits_at_once_and_takes_the_runs_shared_memory_along() {
+    let (_dir, cfg, run) = fresh_run("double-sigint", 400);
+    let mut p = train(&cfg, &run, 2, 1000);
+    p.until(T, || !metrics_rows(&run).is_empty());
+    let name = learner::train::run_name(&run);
+    let before = shm_files_of(&name).len();
+    assert!(before > 1, "no shared memory of the run found");
+    let pid = p.child.id();
+    signal(pid, Signal::SIGINT);
+    std::thread::sleep(Duration::from_millis(50));
+    signal(pid, Signal::SIGINT);
+    assert_eq!(p.wait(T), 130, "stderr:\n{}", p.stderr_text());
+    assert!(p.stderr_text().contains("second signal"));
+    // at once: the learner's files, the actors' too, the run's iceoryx2 root and the
+    // published config
+    assert_eq!(shm_files_of(&name), vec![], "left behind (of {before})");
+    assert!(!common::transport::iceoryx2_root(&name).unwrap().exists());
+    assert!(!common::config::run_config_path(&name).exists());
+    // its actors find the learner gone and exit, leaving nothing either
+    let pids = p.actor_pids();
+    assert!(
+        wait_for(Duration::from_secs(30), || pids.iter().all(|&a| !alive(a))),
+        "actors still running: {pids:?}"
+    );
+    assert_eq!(shm_files_of(&name), vec![]);
+}
+
+#[test]
+fn a_learner_start_removes_what_a_killed_run_left_in_shared_memory() {
+    let (_dir, cfg, run) = fresh_run("killed-run", 400);
+    let mut p = train(&cfg, &run, 2, 1000);
+    p.until(T, || !metrics_rows(&run).is_empty());
+    let name = learner::train::run_name(&run);
+    assert!(shm_files_of(&name).len() > 1, "no shared memory of the run");
+    // the whole run dies at once: the learner and its actors
+    let pids = p.actor_pids();
+    signal(p.child.id(), Signal::SIGKILL);
+    for &a in &pids {
+        signal(a, Signal::SIGKILL);
+    }
+    p.wait(T);
+    assert!(wait_for(Duration::from_secs(10), || pids
+        .iter()
+        .all(|&a| !alive(a))));
+    // a new learner, of another run directory
+    let other = run.with_file_name("other");
+    let mut q = train(&cfg, &other, 1, 1);
+    assert_eq!(q.wait(T), 0, "stderr:\n{}", q.stderr_text());
+    assert_eq!(
+        shm_files_of(&name),
+        vec![],
+        "the killed run's files are left"
+    );
+    assert!(!common::transport::iceoryx2_root(&name).unwrap().exists());
 }

@@ -113,11 +113,18 @@ fn collect(r: impl std::io::Read + Send + 'static, into: Arc<Mutex<Vec<String>>>
 
 impl Proc {
     pub fn spawn(program: &Path, args: &[&str]) -> Proc {
-        let mut child = Command::new(program)
-            .args(args)
+        Proc::spawn_env(program, args, &[])
+    }
+
+    /// `program` with `args` and the environment variables `env` set.
+    pub fn spawn_env(program: &Path, args: &[&str], env: &[(&str, &Path)]) -> Proc {
+        let mut cmd = Command::new(program);
+        cmd.args(args)
+            .envs(env.iter().map(|(k, v)| (k, v)))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
+            .stderr(Stdio::piped());
+        let mut child = cmd
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start {}: {e}", program.display()));
         let stdout = Arc::new(Mutex::new(Vec::new()));
@@ -225,6 +232,25 @@ impl Drop for Proc {
             let _ = self.child.wait();
         }
     }
+}
+
+/// The files in /dev/shm of the run named `run` (by its iceoryx2 prefix), with their modes.
+pub fn shm_files_of(run: &str) -> Vec<(PathBuf, u32)> {
+    use std::os::unix::fs::PermissionsExt;
+    let prefix = common::transport::shm_prefix(run).unwrap();
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .filter_map(|e| {
+            let mode = std::fs::symlink_metadata(e.path())
+                .ok()?
+                .permissions()
+                .mode()
+                & 0o777;
+            Some((e.path(), mode))
+        })
+        .collect()
 }
 
 /// Poll `cond` every 50 ms until it holds or `timeout` passes.

@@ -388,7 +388,7 @@ fn main() {
                     obs_dim: cfg.obs_dim(),
                     act_dim: cfg.act_dim(),
                 };
-                bad_ports = ActorPorts::open(&run, 99, layout).ok();
+                bad_ports = ActorPorts::open(&run, 99, layout, cfg.chunk_digest()).ok();
             }
             if let Some(p) = bad_ports.as_mut() {
                 let version = p

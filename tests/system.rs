@@ -310,7 +310,11 @@ fn malformed_chunks_from_a_foreign_process_are_dropped_and_counted() {
         obs_dim: 34,
         act_dim: 12,
     };
-    let mut ports = ActorPorts::open(&name, 77, layout).unwrap();
+    // (with the run's config digest: chunks of another config are another test's)
+    let digest = common::config::Config::load(&cfg_path)
+        .unwrap()
+        .chunk_digest();
+    let mut ports = ActorPorts::open(&name, 77, layout, digest).unwrap();
     let w = ports
         .wait_weights(None, Duration::from_secs(10))
         .unwrap()
@@ -375,19 +379,26 @@ fn shared_memory_segments_are_owner_only() {
     let mut p = train(&cfg, &run, 1, 200);
     p.until(T, || !metrics_rows(&run).is_empty());
     use std::os::unix::fs::PermissionsExt;
+    let name = learner::train::run_name(&run);
     let mut checked = 0;
-    for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        // iceoryx2 0.10's machine-wide 16-byte node-id counter is created 0666 by the
-        // library itself and holds no data of ours
-        if !name.starts_with("iox2_") || name.ends_with(".global_mgmt") {
-            continue;
-        }
-        let mode = e.metadata().unwrap().permissions().mode() & 0o777;
-        assert_eq!(mode & 0o077, 0, "{name} has mode {mode:o}");
+    let mut counter = false;
+    for (path, mode) in shm_files_of(&name) {
+        // iceoryx2 0.10's node counter too (created 0666 by the library, then closed by
+        // the learner: another user could truncate it and hang every new node)
+        assert_eq!(mode & 0o077, 0, "{} has mode {mode:o}", path.display());
+        counter |= path.to_string_lossy().ends_with(".global_mgmt");
         checked += 1;
     }
-    assert!(checked > 0, "no iceoryx2 segments found");
+    assert!(
+        checked > 1 && counter,
+        "no iceoryx2 segments of the run found"
+    );
+    // the run's iceoryx2 root (node files, event sockets) is in a private directory
+    let root = common::transport::iceoryx2_root(&name).unwrap();
+    for d in [root.parent().unwrap().parent().unwrap(), root.as_path()] {
+        let mode = std::fs::symlink_metadata(d).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o700, "{} has mode {mode:o}", d.display());
+    }
     signal(p.child.id(), Signal::SIGTERM);
     assert_eq!(p.wait(Duration::from_secs(20)), 0);
 }

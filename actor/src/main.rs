@@ -46,6 +46,10 @@ fn main() -> ExitCode {
         Cmd::Synth(args) => args.log_name(),
         _ => "actor".to_string(),
     });
+    if matches!(cmd, Cmd::Run(_) | Cmd::Synth(_)) {
+        // what a run's actor creates (iceoryx2's files included) is its owner's alone
+        common::private::owner_only_umask();
+    }
     let result = match cmd {
         Cmd::Prior(args) => eval::prior::run(&args),
         Cmd::Run(args) => rollout::worker::run(&args),

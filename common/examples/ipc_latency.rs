@@ -50,7 +50,7 @@ fn summary(name: &str, mut us: Vec<f64>) {
 }
 
 fn actor(run: &str) {
-    let mut ports = ActorPorts::open(run, 0, chunk_layout()).unwrap();
+    let mut ports = ActorPorts::open(run, 0, chunk_layout(), [0; 20]).unwrap();
     let mut wake = Vec::new();
     let mut write = Vec::new();
     let mut last = None;
@@ -118,6 +118,7 @@ fn main() {
         obs_dim: OBS,
         act_dim: ACT,
         max_steps: STEPS,
+        config_digest: [0; 20],
     };
     let mut receipt = Vec::new();
     let mut round = Vec::new();

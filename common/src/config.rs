@@ -720,11 +720,55 @@ impl Config {
     }
 }
 
+/// A [`Config::chunk_digest`]: SHA-1, 20 bytes.
+pub type ConfigDigest = [u8; 20];
+
+/// The first 8 bytes of a digest in hex, for messages.
+pub fn digest_hex(d: &ConfigDigest) -> String {
+    d[..8].iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The sections of a config that shape what an actor produces: the simulation, the gait
+/// prior, the policy, the reward and the observation normalizer. The others (TRPO, the
+/// value function, the run, the learner, `actor.envs`) are the learner's or the actor
+/// process's own and may differ without changing what a chunk means.
+#[derive(Serialize)]
+struct ChunkShaping<'a> {
+    sim: &'a SimConfig,
+    prior: &'a PriorConfig,
+    policy: &'a PolicyConfig,
+    reward: &'a RewardConfig,
+    obs_norm: &'a NormConfig,
+}
+
+impl Config {
+    /// The digest every chunk carries of the config it was produced under: SHA-1 of the
+    /// TOML text of the sections that shape a chunk (see [`ChunkShaping`]), so a chunk of an
+    /// actor that ran another config (another reward, another model, ...) is told apart.
+    /// Stable across processes and builds: TOML prints each value one way, floats bit for bit.
+    pub fn chunk_digest(&self) -> ConfigDigest {
+        let shaping = ChunkShaping {
+            sim: &self.sim,
+            prior: &self.prior,
+            policy: &self.policy,
+            reward: &self.reward,
+            obs_norm: &self.obs_norm,
+        };
+        // these plain structs always serialize; an error would be a bug in the types
+        let text = toml::to_string(&shaping).expect("a config serializes to TOML");
+        let mut h = sha1_smol::Sha1::new();
+        h.update(b"go1trpo chunk digest v1\n");
+        h.update(text.as_bytes());
+        h.digest().bytes()
+    }
+}
+
 /// Where the learner of run `run` publishes its config for actors that join by hand
-/// (`actor run --run NAME` without `--config`): `$TMPDIR/go1trpo/<run>/config.toml`.
+/// (`actor run --run NAME` without `--config`): `$TMPDIR/go1trpo-<uid>/runs/<run>/config.toml`,
+/// inside the user's private directory ([`crate::private::user_dir`]).
 pub fn run_config_path(run: &str) -> PathBuf {
-    std::env::temp_dir()
-        .join("go1trpo")
+    crate::private::user_dir_path()
+        .join("runs")
         .join(run)
         .join("config.toml")
 }
@@ -744,6 +788,34 @@ mod tests {
 
     fn parse(text: &str) -> Result<Config, ConfigError> {
         Config::from_toml(text, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn chunk_digest_follows_what_shapes_a_chunk_and_survives_a_round_trip() {
+        let base = parse("").unwrap();
+        let d = base.chunk_digest();
+        // the learner writes the config as TOML and its actors read it back
+        let again = parse(&toml::to_string(&base).unwrap()).unwrap();
+        assert_eq!(again.chunk_digest(), d);
+        // a swapped reward, model or policy is another digest
+        for text in [
+            "[reward]\nalive_bonus = 500.0\n",
+            "[sim]\ngravity = 9.0\n",
+            "[sim]\nmodel = \"assets/go1/other_scene.xml\"\n",
+            "[policy]\nalpha = 0.3\n",
+            "[obs_norm]\nclip = 4.0\n",
+        ] {
+            assert_ne!(parse(text).unwrap().chunk_digest(), d, "{text}");
+        }
+        // the learner's and the actor process's own settings are not part of it
+        for text in [
+            "[run]\nseed = 9\n",
+            "[actor]\nenvs = 4\n",
+            "[trpo]\nmax_kl = 0.02\n",
+        ] {
+            assert_eq!(parse(text).unwrap().chunk_digest(), d, "{text}");
+        }
+        assert_eq!(digest_hex(&d).len(), 16);
     }
 
     #[test]

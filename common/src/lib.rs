@@ -16,5 +16,6 @@ pub mod normalizer;
 pub mod plot;
 pub mod policy_snapshot;
 pub mod prior;
+pub mod private;
 pub mod stats;
 pub mod transport;

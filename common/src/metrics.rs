@@ -71,6 +71,10 @@ pub struct Row {
     /// Episodes of this iteration's batch that ended because the simulation diverged
     /// (non-finite or exploding state; counted among the falls). 0 in a healthy run.
     pub diverged_episodes: u64,
+    /// Chunks refused because they were produced under another config than the run's
+    /// (their config digest differs; also counted in `malformed_chunks_dropped`), since this
+    /// learner process started. 0 in a healthy run.
+    pub foreign_config_chunks: u64,
 }
 
 fn shortest<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -154,7 +158,7 @@ mod tests {
              step_accepted,value_loss,entropy,explained_variance,batch_steps,chunks,\
              stale_chunks_dropped,malformed_chunks_dropped,actor_restarts,actors_lost,\
              logp_gap,collect_s,update_s,actors_killed,shares_reassigned,chunks_lost,\
-             heartbeats_lost,reproducible,diverged_episodes"
+             heartbeats_lost,reproducible,diverged_episodes,foreign_config_chunks"
         );
         let row = Row {
             iteration: 3,
@@ -187,12 +191,13 @@ mod tests {
             heartbeats_lost: 6,
             reproducible: true,
             diverged_episodes: 2,
+            foreign_config_chunks: 7,
         };
         assert_eq!(
             row.cells().join(","),
             "3,2400,11.235,224.0,2,121.36640791927339,,1,0.0035764644089754986,\
              0.000000000000001,1,1,10,-2.5,NaN,800,1,0,0,0,0,\
-             0.00000000000001709743457922741,1.2346,0.0200,0,4,5,6,1,2"
+             0.00000000000001709743457922741,1.2346,0.0200,0,4,5,6,1,2,7"
         );
     }
 

@@ -46,12 +46,16 @@ fn params(version: u64) -> Vec<f64> {
     (0..NP).map(|i| version as f64 * 100.0 + i as f64).collect()
 }
 
+/// The config digest the test actors stamp and the test learner expects.
+const DIGEST: [u8; 20] = [3; 20];
+
 fn expect(version: u64) -> ChunkExpect {
     ChunkExpect {
         policy_version: version,
         obs_dim: OBS,
         act_dim: ACT,
         max_steps: 64,
+        config_digest: DIGEST,
     }
 }
 
@@ -71,7 +75,7 @@ fn child_entry() {
         return;
     };
     let (mode, run) = spec.split_once(':').unwrap();
-    let mut ports = ActorPorts::open(run, 7, max_chunk()).unwrap();
+    let mut ports = ActorPorts::open(run, 7, max_chunk(), DIGEST).unwrap();
     match mode {
         "actor" => child_actor(&mut ports),
         "hang" => {
@@ -223,7 +227,7 @@ fn killed_actor_is_seen_dead_and_its_resources_are_cleaned() {
     assert_eq!((cleaned, failed), (1, 0));
     assert!(learner.actor_nodes().unwrap().is_empty());
     // The run still works after the cleanup: a new actor joins and sends.
-    let mut actor = ActorPorts::open(&run, 8, max_chunk()).unwrap();
+    let mut actor = ActorPorts::open(&run, 8, max_chunk(), DIGEST).unwrap();
     let mut c = actor.loan_chunk(1).unwrap();
     c.header_mut().policy_version = 1;
     actor.send_chunk(c).unwrap();
@@ -241,7 +245,7 @@ fn killed_actor_is_seen_dead_and_its_resources_are_cleaned() {
 fn malformed_and_stale_chunks_are_refused_with_reasons() {
     let run = run_name("bad");
     let learner = LearnerPorts::open(&run, weights_layout(), max_chunk(), cap()).unwrap();
-    let mut actor = ActorPorts::open(&run, 1, max_chunk()).unwrap();
+    let mut actor = ActorPorts::open(&run, 1, max_chunk(), DIGEST).unwrap();
 
     let mut c = actor.loan_chunk(3).unwrap();
     c.header_mut().policy_version = 5;
@@ -285,7 +289,7 @@ fn weights_published_before_join_reach_an_in_process_actor() {
     for v in 1..=3 {
         learner.publish_weights(v, &params(v), &mean, &std).unwrap();
     }
-    let mut actor = ActorPorts::open(&run, 2, max_chunk()).unwrap();
+    let mut actor = ActorPorts::open(&run, 2, max_chunk(), DIGEST).unwrap();
     learner.poll().unwrap();
     let w = actor
         .wait_weights(None, Duration::from_secs(5))
@@ -309,44 +313,42 @@ fn weights_published_before_join_reach_an_in_process_actor() {
 }
 
 /// iceoryx2 files under /dev/shm: name → (mode, size).
-fn shm_files() -> std::collections::HashMap<String, (u32, u64)> {
+fn shm_files(run: &str) -> std::collections::HashMap<String, (u32, u64)> {
     use std::os::unix::fs::PermissionsExt;
+    let prefix = common::transport::shm_prefix(run).unwrap();
     std::fs::read_dir("/dev/shm")
         .unwrap()
         .filter_map(|e| {
             let e = e.ok()?;
             let name = e.file_name().to_string_lossy().into_owned();
             let meta = e.metadata().ok()?;
-            name.starts_with("iox2_")
+            name.starts_with(&prefix)
                 .then_some((name, (meta.permissions().mode(), meta.len())))
         })
         .collect()
 }
 
 /// Every segment our services create (data, management, dynamic config, connections, events) is
-/// owner-only. The one exception is iceoryx2's machine-wide node-id counter (`*.global_mgmt`),
-/// which iceoryx2 0.10 always creates world read/write (`enable_global_access(true)`, not
-/// configurable); it holds a counter only, never payload, and this test checks that it stays tiny.
+/// owner-only, and carries the run's prefix. That includes iceoryx2's node-id counter
+/// (`*.global_mgmt`), which iceoryx2 0.10 always creates world read/write
+/// (`enable_global_access(true)`, not configurable) and every node creation closes.
 #[test]
 fn shared_memory_segments_are_owner_only() {
-    let before = shm_files();
     let run = run_name("perm");
     let learner = LearnerPorts::open(&run, weights_layout(), max_chunk(), cap()).unwrap();
-    let mut actor = ActorPorts::open(&run, 3, max_chunk()).unwrap();
+    let mut actor = ActorPorts::open(&run, 3, max_chunk(), DIGEST).unwrap();
     learner
         .publish_weights(1, &params(1), &[0.0; OBS], &[1.0; OBS])
         .unwrap();
     let c = actor.loan_chunk(2).unwrap();
     actor.send_chunk(c).unwrap();
-    let after = shm_files();
+    let after = shm_files(&run);
     let mut checked = 0;
+    let mut counter = false;
     for (name, (mode, size)) in &after {
         if name.ends_with(".global_mgmt") {
             assert!(*size <= 64, "/dev/shm/{name} holds {size} bytes");
-            continue;
-        }
-        if before.contains_key(name) {
-            continue;
+            counter = true;
         }
         assert_eq!(
             mode & 0o077,
@@ -356,6 +358,7 @@ fn shared_memory_segments_are_owner_only() {
         );
         checked += 1;
     }
+    assert!(counter, "no node counter of the run");
     assert!(
         checked >= 4,
         "expected new iceoryx2 segments, saw {checked}"

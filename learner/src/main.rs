@@ -63,16 +63,27 @@ fn main() {
 
 /// SIGINT/SIGTERM/SIGHUP (a closed terminal or an ended session must not lose the run):
 /// the first finishes or abandons the iteration in flight, writes a checkpoint and stops
-/// the actors; a second exits at once.
+/// the actors; a second exits at once (rc 130), removing the run's shared memory first
+/// (its actors then find the learner gone and exit). Every file of the run is the
+/// owner's alone.
 fn train(args: &learner::train::TrainArgs) -> anyhow::Result<()> {
+    common::private::owner_only_umask();
     use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
     use std::sync::Arc;
-    use std::sync::atomic::AtomicBool;
+    use std::sync::atomic::{AtomicBool, Ordering};
     let term = Arc::new(AtomicBool::new(false));
-    for sig in [SIGINT, SIGTERM, SIGHUP] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, term.clone())?;
-        signal_hook::flag::register(sig, term.clone())?;
-    }
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP])?;
+    let flag = term.clone();
+    // a thread blocked on the signals (no polling); the handlers only wake it
+    std::thread::spawn(move || {
+        for _ in signals.forever() {
+            if flag.swap(true, Ordering::SeqCst) {
+                learner::train::remove_shared_files();
+                eprintln!("learner: second signal: exiting at once, no final checkpoint");
+                std::process::exit(130);
+            }
+        }
+    });
     let summary = learner::train::train(args, term)?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

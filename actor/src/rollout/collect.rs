@@ -390,6 +390,7 @@ mod tests {
             obs_dim: c.obs_dim(),
             act_dim: c.act_dim(),
             max_steps: 800,
+            config_digest: [0; 20],
         };
         let seg_lens = |v: &common::msg::ChunkView<'_>| -> Vec<usize> {
             v.segments().map(|r| r.len()).collect()

@@ -81,7 +81,7 @@ pub(crate) fn run_synthetic(
         obs_dim: cfg.obs_dim(),
         act_dim: cfg.act_dim(),
     };
-    let Some(mut ports) = open_ports(run, id, dims, &stop)? else {
+    let Some(mut ports) = open_ports(run, id, dims, cfg, &stop)? else {
         return Ok(WorkerExit::Signal);
     };
     ports.heartbeat(0, 0)?;
@@ -153,6 +153,7 @@ mod tests {
             obs_dim: 34,
             act_dim: 12,
             max_steps: 800,
+            config_digest: [0; 20],
         };
         let view = validate_chunk(&header, &body, &expect).unwrap();
         assert_eq!(view.layout.steps, 3);

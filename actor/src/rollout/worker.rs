@@ -131,17 +131,21 @@ pub(crate) fn pid_alive(pid: u32) -> bool {
 
 /// Opens the actor's ports. The learner creates the run's services (and sizes them); an actor
 /// started by hand before its learner waits for them up to [`LEARNER_GRACE`], sleeping between
-/// tries. `None` when a signal arrived meanwhile.
+/// tries. `None` when a signal arrived meanwhile. Every chunk sent through them carries the
+/// digest of `cfg`, the config this actor really runs (not the one it was pointed at: a
+/// swapped file shows).
 pub(crate) fn open_ports(
     run: &str,
     id: u32,
     max_chunk: ChunkLayout,
+    cfg: &Config,
     stop: &AtomicBool,
 ) -> anyhow::Result<Option<ActorPorts>> {
+    let digest = cfg.chunk_digest();
     let since = Instant::now();
     let mut told = false;
     loop {
-        match ActorPorts::open(run, id, max_chunk) {
+        match ActorPorts::open(run, id, max_chunk, digest) {
             Ok(p) => return Ok(Some(p)),
             Err(e) if e.is_missing_service() && since.elapsed() < LEARNER_GRACE => {
                 if !told {
@@ -181,7 +185,7 @@ pub(crate) fn run_worker(
         obs_dim,
         act_dim,
     };
-    let Some(mut ports) = open_ports(run, id, max_chunk, &stop)? else {
+    let Some(mut ports) = open_ports(run, id, max_chunk, cfg, &stop)? else {
         return Ok(WorkerExit::Signal);
     };
     let mut rollout = Rollout::new(cfg, seed, cfg.actor.envs)?;

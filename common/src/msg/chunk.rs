@@ -24,7 +24,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// User header of a trajectory chunk. Body: see [`ChunkLayout`].
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::ChunkHeader.v3")]
+#[type_name("go1trpo::ChunkHeader.v4")]
 #[repr(C)]
 pub struct ChunkHeader {
     /// Policy version the actions were sampled with.
@@ -53,6 +53,10 @@ pub struct ChunkHeader {
     pub segments: u32,
     /// Episodes that ended because the simulation diverged (part of `falls`).
     pub diverged: u32,
+    /// [`Config::chunk_digest`](crate::config::Config::chunk_digest) of the config the
+    /// actor produced the chunk under; the learner refuses a chunk whose digest is not its
+    /// own.
+    pub config_digest: [u8; 20],
 }
 
 /// One contiguous block of a chunk body.

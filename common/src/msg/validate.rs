@@ -15,6 +15,8 @@ pub struct ChunkExpect {
     pub act_dim: usize,
     /// Largest acceptable step count.
     pub max_steps: usize,
+    /// The learner's [`Config::chunk_digest`](crate::config::Config::chunk_digest).
+    pub config_digest: [u8; 20],
 }
 
 /// Why a received chunk was refused.
@@ -105,9 +107,26 @@ pub enum ChunkError {
         /// What is wrong.
         problem: &'static str,
     },
+    /// Produced under another config than the learner's (another reward, model, prior, ...).
+    #[error(
+        "chunk produced under config digest {}, the learner's is {}",
+        crate::config::digest_hex(got),
+        crate::config::digest_hex(expected)
+    )]
+    ForeignConfig {
+        /// Digest in the header.
+        got: [u8; 20],
+        /// The learner's digest.
+        expected: [u8; 20],
+    },
 }
 
 impl ChunkError {
+    /// True for a chunk produced under another config than the learner's.
+    pub fn is_foreign_config(&self) -> bool {
+        matches!(self, ChunkError::ForeignConfig { .. })
+    }
+
     /// True for a chunk of an older version: a normal event to be counted, not a fault.
     pub fn is_stale(&self) -> bool {
         matches!(self, ChunkError::WrongVersion { got, expected } if got < expected)
@@ -116,7 +135,7 @@ impl ChunkError {
 
 /// Checks a received chunk against the header it carries and what the learner expects, and
 /// returns views over its blocks. Structure is checked first (dims, steps, length), then the
-/// version, then the values (all finite, flags 0/1 and exclusive, statistics consistent).
+/// config digest, then the version, then the values (all finite, flags 0/1 and exclusive, statistics consistent).
 pub fn validate_chunk<'a>(
     header: &ChunkHeader,
     body: &'a [f64],
@@ -147,6 +166,12 @@ pub fn validate_chunk<'a>(
         return Err(ChunkError::LengthMismatch {
             got: body.len(),
             expected: layout.len(),
+        });
+    }
+    if header.config_digest != expect.config_digest {
+        return Err(ChunkError::ForeignConfig {
+            got: header.config_digest,
+            expected: expect.config_digest,
         });
     }
     if header.policy_version != expect.policy_version {
@@ -268,8 +293,11 @@ mod tests {
             obs_dim: 2,
             act_dim: 1,
             max_steps: 10,
+            config_digest: DIGEST,
         }
     }
+
+    const DIGEST: [u8; 20] = [7; 20];
 
     /// A valid chunk: every value encodes its block and position; step 1 falls.
     fn valid() -> (ChunkHeader, Vec<f64>) {
@@ -294,9 +322,21 @@ mod tests {
             episodes_finished: 1,
             falls: 1,
             segments,
+            config_digest: DIGEST,
             ..Default::default()
         };
         (header, body)
+    }
+
+    #[test]
+    fn a_chunk_of_another_config_is_refused_before_its_version_counts() {
+        let (mut h, body) = valid();
+        h.config_digest[19] ^= 1;
+        // even of an old version: a foreign chunk is no stale one
+        h.policy_version = 3;
+        let e = validate_chunk(&h, &body, &expect()).unwrap_err();
+        assert!(e.is_foreign_config() && !e.is_stale(), "{e}");
+        assert!(e.to_string().contains("0707070707070707"), "{e}");
     }
 
     #[test]

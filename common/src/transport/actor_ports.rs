@@ -108,6 +108,8 @@ impl ChunkLoan {
 pub struct ActorPorts {
     names: RunNames,
     actor_id: u32,
+    /// Stamped on every chunk: the digest of the config this actor runs.
+    config_digest: [u8; 20],
     dims: ChunkLayout,
     weights_sub: Subscriber<Ipc, [f64], WeightsHeader>,
     latest: Option<ReceivedWeights>,
@@ -126,8 +128,15 @@ impl ActorPorts {
     /// The run's services must exist (a learner created them; see
     /// [`IpcError::is_missing_service`]) and are taken with the capacity the learner gave them.
     /// `max_chunk` gives the dims and the expected largest chunk (initial max slice length; a
-    /// larger loan grows the allocation).
-    pub fn open(run: &str, actor_id: u32, max_chunk: ChunkLayout) -> Result<Self, IpcError> {
+    /// larger loan grows the allocation). `config_digest`, the
+    /// [`Config::chunk_digest`](crate::config::Config::chunk_digest) of the config the actor
+    /// really runs, is stamped on every chunk it sends.
+    pub fn open(
+        run: &str,
+        actor_id: u32,
+        max_chunk: ChunkLayout,
+        config_digest: [u8; 20],
+    ) -> Result<Self, IpcError> {
         let names = RunNames::new(run)?;
         let node = names.node(&format!("actor/{actor_id}"))?;
         let services = Services::open_existing(&node, &names)?;
@@ -169,6 +178,7 @@ impl ActorPorts {
         Ok(Self {
             names,
             actor_id,
+            config_digest,
             dims: max_chunk,
             weights_sub,
             latest: None,
@@ -256,6 +266,7 @@ impl ActorPorts {
         *sample.user_header_mut() = ChunkHeader {
             actor_id: self.actor_id,
             actor_pid: std::process::id(),
+            config_digest: self.config_digest,
             steps: steps as u32,
             obs_dim: layout.obs_dim as u32,
             act_dim: layout.act_dim as u32,
@@ -293,6 +304,7 @@ impl ActorPorts {
         *sample.user_header_mut() = ChunkHeader {
             actor_id: self.actor_id,
             actor_pid: std::process::id(),
+            config_digest: self.config_digest,
             steps: steps as u32,
             obs_dim: layout.obs_dim as u32,
             act_dim: layout.act_dim as u32,

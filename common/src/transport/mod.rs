@@ -26,10 +26,14 @@
 //! [`LearnerPorts::actor_nodes`] and [`ActorPorts::learner_alive`] expose. Nodes are created with
 //! iceoryx2 signal handling disabled, so SIGINT/SIGTERM stay with the program's own handlers.
 //!
-//! Shared memory is created by iceoryx2 with owner-only permissions (`0600` under `/dev/shm`;
-//! the crate's `dev_permissions` feature, which would open them to everyone, is not enabled).
-//! The exception is iceoryx2's machine-wide node-id counter `/dev/shm/iox2_*_node.*.global_mgmt`,
-//! which iceoryx2 0.10 always creates world read/write; it holds a counter, never payload.
+//! Each run has its own iceoryx2 config (`nodes::run_config`): its root (node files, service
+//! files, event sockets) is `$TMPDIR/go1trpo-<uid>/iox/<key>/` inside the user's private
+//! directory ([`crate::private`]), and its files in `/dev/shm` are named `g1t<key>_…`
+//! ([`shm_prefix`]). Shared memory is created by iceoryx2 with owner-only permissions
+//! (`0600`; the crate's `dev_permissions` feature, which would open them to everyone, is not
+//! enabled). The exception is iceoryx2's node-id counter `/dev/shm/g1t<key>_…global_mgmt`,
+//! which iceoryx2 0.10 always creates world read/write: each node creation is followed by
+//! a chmod to `0600`, and a counter that another user created is refused.
 //!
 //! Modules: `names` (service and node names), `capacity` (a run's size and queue depths),
 //! `services` (the five services), `wait` (event ids, blocking waits), `nodes` (node
@@ -52,8 +56,10 @@ pub use error::IpcError;
 use error::ipc_err;
 pub use learner_ports::{LearnerPorts, ReceivedChunk};
 pub use losses::{Loss, LossKind, SeqGaps};
-pub use names::RunNames;
-pub use nodes::{ActorNode, cleanup_dead_nodes};
+pub use names::{RunNames, iceoryx2_root, run_key, shm_prefix};
+pub use nodes::{
+    ActorNode, cleanup_dead_nodes, cleanup_dead_runs, remove_run_files, remove_run_files_if_idle,
+};
 pub use wait::{EVENT_CHUNK, EVENT_JOIN, EVENT_WEIGHTS};
 
 use iceoryx2::prelude::ipc;

@@ -1,7 +1,7 @@
 //! The names of one run's services and nodes (`go1trpo/<run>/…`) and the creation of a
 //! node under such a name.
 
-use super::nodes::node_config;
+use super::nodes::{run_config, secure_global_mgmt};
 use super::{Ipc, IpcError, ipc_err};
 use iceoryx2::prelude::*;
 
@@ -10,6 +10,38 @@ use iceoryx2::prelude::*;
 pub struct RunNames {
     /// Common prefix `go1trpo/<run>/`.
     pub prefix: String,
+    /// The run's key in iceoryx2's files ([`run_key`]).
+    pub(super) key: String,
+}
+
+/// The key of run `run` in the names of iceoryx2's files: 8 hex digits of SHA-1 of the
+/// user's secret ([`crate::private::user_secret`]), the user id and the run name. Short,
+/// because iceoryx2's socket paths must fit in 108 bytes; secret, so that no other user can
+/// plant files under a run's names before it starts.
+pub fn run_key(run: &str) -> Result<String, IpcError> {
+    let secret = crate::private::user_secret()
+        .map_err(|e| IpcError::new("the user's secret", e.to_string()))?;
+    let mut h = sha1_smol::Sha1::new();
+    h.update(&secret);
+    h.update(format!("go1trpo iceoryx2 {}/{run}", crate::private::euid()).as_bytes());
+    Ok(h.digest().bytes()[..4]
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
+/// The prefix of every file iceoryx2 creates for run `run` in /dev/shm (and in its root):
+/// `g1t<key>_`, so that a run's shared memory is told from every other's.
+pub fn shm_prefix(run: &str) -> Result<String, IpcError> {
+    Ok(format!("g1t{}_", run_key(run)?))
+}
+
+/// iceoryx2's root directory for run `run` (node and service files, event sockets):
+/// `$TMPDIR/go1trpo-<uid>/iox/<key>/`, inside the user's private directory.
+pub fn iceoryx2_root(run: &str) -> Result<std::path::PathBuf, IpcError> {
+    Ok(crate::private::user_dir_path()
+        .join("iox")
+        .join(run_key(run)?))
 }
 
 impl RunNames {
@@ -28,6 +60,7 @@ impl RunNames {
         }
         Ok(Self {
             prefix: format!("go1trpo/{run}/"),
+            key: run_key(run)?,
         })
     }
 
@@ -43,12 +76,18 @@ impl RunNames {
     pub(super) fn node(&self, what: &str) -> Result<Node<Ipc>, IpcError> {
         quiet_logs();
         let name = NodeName::new(&self.name(what)).map_err(ipc_err("node name"))?;
-        NodeBuilder::new()
+        let config = run_config(&self.key)?;
+        // a node counter planted before the first node is refused before it is used
+        secure_global_mgmt(&self.key)?;
+        let node = NodeBuilder::new()
             .name(&name)
-            .config(node_config())
+            .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(ipc_err("create node"))
+            .map_err(ipc_err("create node"))?;
+        // iceoryx2 creates its node counter open to everyone: close it
+        secure_global_mgmt(&self.key)?;
+        Ok(node)
     }
 
     /// Id of an actor node of this run, from its node name.

@@ -323,6 +323,7 @@ mod tests {
             obs_dim: d,
             act_dim: a,
             max_steps: 100,
+            config_digest: [0; 20],
         };
         let view = common::msg::validate_chunk(&header, &body, &expect).unwrap();
         assert_eq!(view.segments().collect::<Vec<_>>(), [0..5, 5..9, 9..13]);

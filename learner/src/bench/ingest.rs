@@ -153,6 +153,7 @@ pub fn run(args: &BenchIngestArgs) -> anyhow::Result<()> {
             obs_dim,
             act_dim,
             max_steps: batch,
+            config_digest: cfg.chunk_digest(),
         };
         match chunk.validate(&expect) {
             Ok(view) => {

@@ -118,6 +118,7 @@ pub fn run(args: &BenchRolloutArgs) -> anyhow::Result<()> {
             obs_dim,
             act_dim,
             max_steps: cfg.trpo.batch_steps,
+            config_digest: cfg.chunk_digest(),
         };
         if let Ok(v) = chunk.validate(&expect) {
             got += v.layout.steps;

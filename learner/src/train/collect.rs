@@ -1,7 +1,8 @@
 //! The "collect" step of the loop (Algorithm 1, line 4): publish the current parameters,
 //! gather one batch of the current policy version from the actors into the rollout
 //! buffer, ask again for the share of a lost actor or of a batch that stopped growing, and
-//! drop stale and malformed chunks. The batch is put in actor order at the end
+//! drop stale and malformed chunks (those produced under another config among them). The
+//! batch is put in actor order at the end
 //! ([`RolloutBuffer::arrange`]), so the same seed gives the same batches as long as every
 //! share came from the actor first asked (see `Progress::not_reproducible`).
 
@@ -93,6 +94,7 @@ impl Collector<'_> {
     pub(crate) fn gather(&mut self, first_version: u64) -> anyhow::Result<Collected> {
         let (obs_dim, act_dim) = (self.cfg.obs_dim(), self.cfg.act_dim());
         let batch_steps = self.cfg.trpo.batch_steps;
+        let config_digest = self.cfg.chunk_digest();
         let mut last_progress = Instant::now();
         self.buffer.clear();
         while self.buffer.len() < batch_steps {
@@ -154,6 +156,7 @@ impl Collector<'_> {
                 obs_dim,
                 act_dim,
                 max_steps: batch_steps,
+                config_digest,
             };
             let (finished, diverged) = (
                 chunk.header().episodes_finished as u64,
@@ -168,6 +171,16 @@ impl Collector<'_> {
                     last_progress = Instant::now();
                 }
                 Err(e) if e.is_stale() => self.progress.stale_chunks_dropped += 1,
+                Err(e) if e.is_foreign_config() => {
+                    let id = chunk.header().actor_id;
+                    if let Some(n) = self.progress.count_foreign_config(id) {
+                        tracing::warn!(
+                            "refused a chunk from actor {id} (pid {pid}) produced under another config: {e}; \
+                             is it running another config file than this run's? \
+                             ({n} refused from it so far; said for the first 3, then every 100th)"
+                        );
+                    }
+                }
                 Err(e) => {
                     self.progress.malformed_chunks_dropped += 1;
                     tracing::warn!(

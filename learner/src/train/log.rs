@@ -71,6 +71,7 @@ pub(crate) fn metrics_row(
         heartbeats_lost: 0,
         reproducible: progress.reproducible(),
         diverged_episodes: progress.last_batch_diverged,
+        foreign_config_chunks: progress.foreign_config_chunks(),
     }
 }
 

@@ -19,5 +19,5 @@ pub(crate) mod trainer;
 pub use checkpoint::TrainCheckpoint;
 pub use episode_window::EpisodeWindow;
 pub use progress::Progress;
-pub use session::run_name;
+pub use session::{remove_shared_files, run_name};
 pub use trainer::{Summary, TrainArgs, Trainer, train};

@@ -24,6 +24,8 @@ pub struct Progress {
     /// Shares of lost actors asked again from the others.
     pub shares_reassigned: u64,
     pub stale_chunks_dropped: u64,
+    /// Chunks refused as malformed, chunks of another config (see `foreign_by_actor`)
+    /// included.
     pub malformed_chunks_dropped: u64,
     /// The most recent finished episodes.
     pub recent_episodes: EpisodeWindow,
@@ -44,6 +46,11 @@ pub struct Progress {
     /// (batches that finished no episode leave it as it is). Not stored in checkpoints.
     #[serde(skip)]
     pub diverged_streak: u32,
+    /// Chunks refused because they were produced under another config (their digest is
+    /// not the learner's), by actor id, since this learner process started. Not stored in
+    /// checkpoints.
+    #[serde(skip)]
+    pub foreign_by_actor: std::collections::BTreeMap<u32, u64>,
 }
 
 impl Progress {
@@ -68,6 +75,20 @@ impl Progress {
         } else if t.actors_joined > 0 {
             self.not_reproducible(|| "an actor started by hand joined".into());
         }
+    }
+
+    /// Count a chunk of actor `actor_id` refused for its config digest (also a malformed
+    /// chunk) and say whether to warn of it: for an actor's first 3, then every 100th.
+    pub(crate) fn count_foreign_config(&mut self, actor_id: u32) -> Option<u64> {
+        self.malformed_chunks_dropped += 1;
+        let n = self.foreign_by_actor.entry(actor_id).or_insert(0);
+        *n += 1;
+        (*n <= 3 || n.is_multiple_of(100)).then_some(*n)
+    }
+
+    /// Chunks refused for their config digest since this process started.
+    pub(crate) fn foreign_config_chunks(&self) -> u64 {
+        self.foreign_by_actor.values().sum()
     }
 
     /// True while the batches so far depend only on the seed (or the checkpoint resumed

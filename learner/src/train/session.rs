@@ -13,7 +13,7 @@ use crate::train::progress::Progress;
 use crate::train::run_lock::RunLock;
 use common::config::{Config, run_config_path};
 use common::msg::{ChunkLayout, WEIGHTS_FLAG_STOP, WeightsHeader, WeightsLayout};
-use common::transport::{Capacity, LearnerPorts, cleanup_dead_nodes};
+use common::transport::{Capacity, LearnerPorts, cleanup_dead_nodes, cleanup_dead_runs};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -40,6 +40,40 @@ pub fn run_name(run_dir: &Path) -> String {
         .take(40)
         .collect();
     format!("{base}-{:08x}", h as u32)
+}
+
+/// The run name of this process's training session, once it has one: what a learner that
+/// exits at once (a second SIGINT) cleans up after ([`remove_shared_files`]).
+static SESSION_RUN: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+/// Removes what this process's training run shares outside its run directory: its
+/// iceoryx2 files (/dev/shm and the run's iceoryx2 root) and the published config. For a
+/// learner about to exit without dropping its ports; nothing before a session opened.
+pub fn remove_shared_files() {
+    if let Some(run) = SESSION_RUN.get() {
+        let _ = common::transport::remove_run_files(run);
+        let cfg = run_config_path(run);
+        let _ = std::fs::remove_file(&cfg);
+        if let Some(d) = cfg.parent() {
+            let _ = std::fs::remove_dir(d);
+        }
+    }
+}
+
+/// Publishes `cfg_text` for the actors of run `run` that are started by hand without
+/// `--config`, at [`run_config_path`]: inside the user's private directory, each directory
+/// on the way private (0700, ours, no symbolic link) and the file created anew (0600) without
+/// following a link. Returns its path.
+pub(crate) fn publish_config(run: &str, cfg_text: &str) -> anyhow::Result<PathBuf> {
+    let path = run_config_path(run);
+    let user = common::private::user_dir()?;
+    let runs = user.join("runs");
+    common::private::private_dir(&runs)?;
+    if let Some(d) = path.parent() {
+        common::private::private_dir(d)?;
+    }
+    common::private::write_new(&path, cfg_text.as_bytes())?;
+    Ok(path)
 }
 
 /// A throw-away run for the benchmarks: a temporary directory `go1trpo-<tag>-<pid>` holding
@@ -113,8 +147,17 @@ impl Session {
     ) -> anyhow::Result<Self> {
         let run_dir = &args.run_dir;
         let ckpt_path = run_dir.join("checkpoint.ckpt");
+        // (the learner's umask makes what it creates 0700/0600)
         std::fs::create_dir_all(run_dir)
             .map_err(|e| anyhow::anyhow!("{}: {e}", run_dir.display()))?;
+        // a run directory of an older build, or made by hand, is closed to other users
+        let opened = common::private::tighten_tree(run_dir)?;
+        if opened > 0 {
+            tracing::info!(
+                "made {opened} file(s) and directories of {} private to their owner",
+                run_dir.display()
+            );
+        }
         // one learner per run directory, from here until the process ends
         let lock = RunLock::acquire(run_dir)?;
         // a learner killed mid-write left its checkpoint's temporary file
@@ -131,22 +174,18 @@ impl Session {
             ));
         }
         let run = run_name(run_dir);
+        let _ = SESSION_RUN.set(run.clone());
 
         // ---- publish the config for actors ----
         let cfg_text =
             toml::to_string(cfg).map_err(|e| anyhow::anyhow!("cannot write the config: {e}"))?;
         let run_cfg = run_dir.join("config.toml");
-        std::fs::write(&run_cfg, &cfg_text)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", run_cfg.display()))?;
-        let shared_cfg = run_config_path(&run);
-        if let Some(d) = shared_cfg.parent() {
-            std::fs::create_dir_all(d).map_err(|e| anyhow::anyhow!("{}: {e}", d.display()))?;
-        }
-        std::fs::write(&shared_cfg, &cfg_text)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", shared_cfg.display()))?;
+        common::private::write_new(&run_cfg, cfg_text.as_bytes())?;
+        let shared_cfg = publish_config(&run, &cfg_text)?;
 
-        // ---- shared memory: clean up after dead processes, then open our ports ----
-        let (cleaned, _) = cleanup_dead_nodes(&run)?;
+        // ---- shared memory: clean up after dead processes (of any run of this user: a run
+        // killed with SIGKILL leaves its shared memory behind), then open our ports ----
+        let (cleaned, _) = cleanup_dead_runs()?;
         if cleaned > 0 {
             tracing::info!("removed stale shared-memory resources of {cleaned} dead node(s)");
         }
@@ -207,6 +246,12 @@ impl Session {
             norm.m2(),
         );
         self.crew.stop_all(Duration::from_secs(3));
+        drop(self.ports);
+        // the node counter and the root of a run whose every node has gone
+        let _ = common::transport::remove_run_files_if_idle(&self.run);
         let _ = std::fs::remove_file(&self.shared_cfg);
+        if let Some(d) = self.shared_cfg.parent() {
+            let _ = std::fs::remove_dir(d);
+        }
     }
 }

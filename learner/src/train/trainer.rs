@@ -45,6 +45,8 @@ pub struct Summary {
     pub shares_reassigned: u64,
     pub stale_chunks_dropped: u64,
     pub malformed_chunks_dropped: u64,
+    /// Chunks refused for another config's digest (part of `malformed_chunks_dropped`).
+    pub foreign_config_chunks: u64,
     pub interrupted: bool,
     pub checkpoint: PathBuf,
 }
@@ -358,6 +360,7 @@ impl Trainer {
             shares_reassigned: progress.shares_reassigned,
             stale_chunks_dropped: progress.stale_chunks_dropped,
             malformed_chunks_dropped: progress.malformed_chunks_dropped,
+            foreign_config_chunks: progress.foreign_config_chunks(),
             interrupted,
             checkpoint: self.ckpt_path,
         })
