@@ -7,7 +7,7 @@
 //! shared memory left by a double SIGINT or a killed run.
 #![forbid(unsafe_code)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use system_tests::*;
 
@@ -607,9 +607,9 @@ fn a_hand_started_actor_of_a_swapped_config_is_refused_and_counted() {
         "--config",
         swapped.to_str().unwrap(),
     ]);
-    p.until(T, || last(&run, "foreign_config_chunks") >= 2);
+    p.until(T, || last(&run, "foreign_config_chunks") >= 1);
     let n = metrics_rows(&run).len();
-    p.until(T, || metrics_rows(&run).len() >= n + 2);
+    p.until(T, || metrics_rows(&run).len() >= n + 3);
     signal(a.child.id(), Signal::SIGTERM);
     a.wait(Duration::from_secs(30));
     signal(p.child.id(), Signal::SIGTERM);
@@ -619,14 +619,25 @@ fn a_hand_started_actor_of_a_swapped_config_is_refused_and_counted() {
         e.contains("refused a chunk from actor 9") && e.contains("another config"),
         "{e}"
     );
-    // warned of for the first 3 only
+    // warned of for the first 3 only, and dropped for good: its share was asked of the
+    // child at once, not after the 10 s stall top-up
     assert!(
         e.matches("refused a chunk from actor 9").count() <= 3,
         "{e}"
     );
+    assert!(
+        e.contains("runs another config: no longer counted on"),
+        "{e}"
+    );
+    assert!(!e.contains("stopped growing"), "{e}");
+    let collect = column(&run, "collect_s");
+    for r in &metrics_rows(&run)[n - 1..] {
+        let s: f64 = r[collect].parse().unwrap();
+        assert!(s < 8.0, "a collection took {s} s");
+    }
     let s = p.summary();
     let foreign = s["foreign_config_chunks"].as_u64().unwrap();
-    assert!(foreign >= 2, "{s}");
+    assert!(foreign >= 1, "{s}");
     assert!(
         s["malformed_chunks_dropped"].as_u64().unwrap() >= foreign,
         "{s}"
@@ -782,7 +793,8 @@ fn a_double_sigint_exits_at_once_and_takes_the_runs_shared_memory_along() {
     // at once: the learner's files, the actors' too, the run's iceoryx2 root and the
     // published config
     assert_eq!(shm_files_of(&name), vec![], "left behind (of {before})");
-    assert!(!common::transport::iceoryx2_root(&name).unwrap().exists());
+    let root = common::transport::iceoryx2_root(&name).unwrap();
+    assert_eq!(files_under(&root), Vec::<PathBuf>::new());
     assert!(!common::config::run_config_path(&name).exists());
     // its actors find the learner gone and exit, leaving nothing either
     let pids = p.actor_pids();
@@ -791,6 +803,25 @@ fn a_double_sigint_exits_at_once_and_takes_the_runs_shared_memory_along() {
         "actors still running: {pids:?}"
     );
     assert_eq!(shm_files_of(&name), vec![]);
+    assert_eq!(files_under(&root), Vec::<PathBuf>::new());
+}
+
+/// Every entry under `dir` that is not a directory (nothing when `dir` is missing): an
+/// exiting actor may leave iceoryx2's empty directories, which the next learner start
+/// removes once they are a minute old.
+fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            if e.file_type().is_ok_and(|t| t.is_dir()) {
+                todo.push(e.path());
+            } else {
+                out.push(e.path());
+            }
+        }
+    }
+    out
 }
 
 #[test]

@@ -4,8 +4,10 @@
 //!    cleanly (SIGINT) after 45 % of the budget; it completed K iterations.
 //! 2. The soak run: the same config and seed trained to K iterations while this driver
 //!    kill -9s random child actors, stops actors (children and one started by hand) for
-//!    0.3–5 s and resumes them, sends malformed chunks, and twice kills the learner with
-//!    -9 and resumes it.
+//!    0.3–5 s and resumes them, sends malformed chunks, twice kills the learner with -9 and
+//!    resumes it, once sends it SIGHUP (a final checkpoint, exit 0) and resumes it, and
+//!    twice starves the actors for 30 s (reniced to 19 beside 3 busy loops at the driver's
+//!    own nice; no other fault meanwhile), counting the actors killed in those windows.
 //! 3. One JSON line on stdout: iterations completed against K, iterations repeated or
 //!    missing in metrics.csv, chunks dropped by cause, the learner's resident memory at
 //!    start and end, the final 20-episode return against the reference's, the faults
@@ -129,6 +131,47 @@ fn rss_kb(pid: u32) -> Option<(u64, u64, u64)> {
     Some((field("VmRSS:")?, field("RssAnon:")?, field("RssShmem:")?))
 }
 
+/// The nice value of this process (field 19 of /proc/self/stat).
+fn own_nice() -> i64 {
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            let rest = s.rsplit_once(')')?.1.to_string();
+            rest.split_whitespace().nth(16)?.parse().ok()
+        })
+        .unwrap_or(0)
+}
+
+/// Sets the nice value of `pids` with renice(1).
+fn renice(pids: &[u32], nice: i64) {
+    if pids.is_empty() {
+        return;
+    }
+    let mut cmd = std::process::Command::new("renice");
+    cmd.args(["-n", &nice.to_string(), "-p"]);
+    cmd.args(pids.iter().map(|p| p.to_string()));
+    let _ = cmd
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status();
+}
+
+/// A starvation window: the actors reniced to 19 beside busy loops, until `until`.
+struct Starve {
+    until: Instant,
+    loops: Vec<std::process::Child>,
+    pids: Vec<u32>,
+    killed_before: u64,
+    iteration_before: u64,
+}
+
+/// The last metrics.csv row's value of column `name` (0 before any row).
+fn last_cell(dir: &Path, name: &str) -> u64 {
+    let rows = metrics_rows(dir);
+    let Some(r) = rows.last() else { return 0 };
+    r[system_tests::column(dir, name)].parse().unwrap_or(0)
+}
+
 /// A memory sample of a learner process.
 struct Rss {
     pid: u32,
@@ -207,6 +250,12 @@ fn main() {
     }
     let _ = std::fs::remove_dir_all(&args.out);
     std::fs::create_dir_all(&args.out).expect("output directory");
+    // absolute, as the learner sees it: the run name (and so every actor the faults aim at)
+    // derives from the run directory's full path
+    let args = Args {
+        out: std::fs::canonicalize(&args.out).expect("output directory"),
+        ..args
+    };
     let started = Instant::now();
     let budget = Duration::from_secs_f64(args.minutes * 60.0);
 
@@ -251,6 +300,15 @@ fn main() {
     // (off the checkpoint period, so that work past the checkpoint is lost and redone)
     let learner_kill_at = [k / 3 + 4, 2 * k / 3 + 7];
     let mut learner_kills = 0usize;
+    // SIGHUP (a closed terminal) once, midway
+    let sighup_at = k / 2 + 2;
+    let mut sighup: Option<Value> = None;
+    // two starvation windows
+    let starve_at = [k / 4 + 1, 3 * k / 5 + 1];
+    let mut starves = 0usize;
+    let mut starving: Option<Starve> = None;
+    let mut starve_report: Vec<Value> = Vec::new();
+    let base_nice = own_nice();
     let mut redone = 0u64;
     let mut hand: Option<Proc> = None;
     let mut hand_starts = 0u64;
@@ -281,6 +339,70 @@ fn main() {
             break;
         }
         let done = rows_done(&dir);
+        // a starvation window: started, and ended when its time is up
+        if let Some(w) = &mut starving {
+            if now >= w.until {
+                for mut c in w.loops.drain(..) {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                }
+                let alive_pids: Vec<u32> = w
+                    .pids
+                    .iter()
+                    .copied()
+                    .filter(|&p| is_our_actor(p, &run))
+                    .collect();
+                renice(&alive_pids, base_nice);
+                let killed = last_cell(&dir, "actors_killed").saturating_sub(w.killed_before);
+                let iterations = done.saturating_sub(w.iteration_before);
+                eprintln!(
+                    "soak: starvation window over: {iterations} iterations, {killed} actors killed"
+                );
+                starve_report.push(json!({
+                    "seconds": 30,
+                    "actors_niced": w.pids.len(),
+                    "iterations": iterations,
+                    "actors_killed": killed,
+                }));
+                starving = None;
+                next_fault = now + Duration::from_secs(3);
+            }
+        } else if starves < starve_at.len() && done >= starve_at[starves] {
+            let mut pids: Vec<u32> = l
+                .actor_pids()
+                .into_iter()
+                .filter(|&p| is_our_actor(p, &run) && !stopped.iter().any(|s| s.0 == p))
+                .collect();
+            if let Some(h) = &hand
+                && is_our_actor(h.child.id(), &run)
+                && !stopped.iter().any(|s| s.0 == h.child.id())
+            {
+                pids.push(h.child.id());
+            }
+            renice(&pids, 19);
+            let loops = (0..3)
+                .filter_map(|_| {
+                    std::process::Command::new("sh")
+                        .args(["-c", "while :; do :; done"])
+                        .stdin(std::process::Stdio::null())
+                        .spawn()
+                        .ok()
+                })
+                .collect();
+            eprintln!(
+                "soak: starvation window: {} actors at nice 19 beside 3 busy loops for 30 s",
+                pids.len()
+            );
+            *faults.entry("starvation_window").or_default() += 1;
+            starves += 1;
+            starving = Some(Starve {
+                until: now + Duration::from_secs(30),
+                loops,
+                pids,
+                killed_before: last_cell(&dir, "actors_killed"),
+                iteration_before: done,
+            });
+        }
         // resident memory of the learner
         if now >= next_rss {
             next_rss = now + Duration::from_secs(5);
@@ -304,7 +426,8 @@ fn main() {
             }
         });
         // an actor started by hand joins once training runs, and again whenever it left
-        if done >= 2
+        if starving.is_none()
+            && done >= 2
             && hand
                 .as_mut()
                 .is_none_or(|h| h.child.try_wait().ok().flatten().is_some())
@@ -317,7 +440,44 @@ fn main() {
             ));
         }
         // the learner is killed -9 twice and resumed at once
-        if learner_kills < learner_kill_at.len() && done >= learner_kill_at[learner_kills] {
+        // SIGHUP once: the learner writes its checkpoint, exits 0 and is resumed
+        if starving.is_none() && sighup.is_none() && done >= sighup_at {
+            let before = rows_done(&dir);
+            signal(l.child.id(), Signal::SIGHUP);
+            let s = finish(&mut l, Duration::from_secs(60));
+            let rc = l.child.wait().ok().and_then(|st| st.code());
+            save_log(&dir, learner_pids.len(), &l);
+            *faults.entry("learner_sighup").or_default() += 1;
+            l = learner(&args, &dir, k, true);
+            learner_started = Instant::now();
+            learner_pids.push(l.child.id());
+            let from = Instant::now();
+            let mut resumed_from = None;
+            while resumed_from.is_none() && from.elapsed() < Duration::from_secs(60) {
+                resumed_from = l.stderr_text().lines().find_map(|x| {
+                    let rest = x.split("; iterations ").nth(1)?;
+                    rest.split("..").next()?.parse::<u64>().ok()
+                });
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let resumed_from = resumed_from.map(|n| n - 1).unwrap_or(0);
+            redone += before.saturating_sub(resumed_from);
+            eprintln!(
+                "soak: SIGHUP at iteration {before}: rc {rc:?}; resumed from checkpoint {resumed_from}"
+            );
+            sighup = Some(json!({
+                "at_iteration": before,
+                "rc": rc,
+                "interrupted": s.as_ref().map(|s| s["interrupted"].clone()),
+                "resumed_from": resumed_from,
+            }));
+            next_fault = Instant::now() + Duration::from_secs(3);
+            continue;
+        }
+        if starving.is_none()
+            && learner_kills < learner_kill_at.len()
+            && done >= learner_kill_at[learner_kills]
+        {
             let before = rows_done(&dir);
             signal(l.child.id(), Signal::SIGKILL);
             let _ = finish(&mut l, Duration::from_secs(10));
@@ -345,7 +505,7 @@ fn main() {
             next_fault = Instant::now() + Duration::from_secs(3);
             continue;
         }
-        if now < next_fault || done < 2 {
+        if now < next_fault || done < 2 || starving.is_some() {
             continue;
         }
         next_fault = now + Duration::from_secs_f64(rng.range(2.0, 6.0));
@@ -405,6 +565,12 @@ fn main() {
                     }
                 }
             }
+        }
+    }
+    if let Some(w) = &mut starving {
+        for mut c in w.loops.drain(..) {
+            let _ = c.kill();
+            let _ = c.wait();
         }
     }
     save_log(&dir, learner_pids.len(), &l);
@@ -470,6 +636,8 @@ fn main() {
         "actors_killed": s["actors_killed"],
         "shares_reassigned": s["shares_reassigned"],
         "faults": faults,
+        "sighup": sighup,
+        "starvation_windows": starve_report,
         "max_logp_gap": max_gap,
         "learner_rss_kb": {
             "start": rss_start.map(total),

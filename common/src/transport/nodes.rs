@@ -95,11 +95,14 @@ pub fn remove_run_files(run: &str) -> Result<u64, IpcError> {
 }
 
 /// Removes the files of run `run` that outlive its nodes (iceoryx2's node counter in
-/// /dev/shm and the run's iceoryx2 root) once no node of the run is left, alive or dead:
-/// what a learner does when its run ends cleanly. Returns whether it removed them.
+/// /dev/shm and the run's iceoryx2 root) once no node of the run is left: its dead nodes
+/// are cleaned first, and a live one (a hand-started actor still running) keeps them.
+/// What a learner does when its run ends. Returns whether it removed them.
 pub fn remove_run_files_if_idle(run: &str) -> Result<bool, IpcError> {
     let key = super::names::run_key(run)?;
-    if count_nodes(&run_config(&key)?)? > 0 {
+    let config = run_config(&key)?;
+    clean_dead(&config, "go1trpo/")?;
+    if count_nodes(&config)? > 0 {
         return Ok(false);
     }
     remove_key_files(&key);
@@ -146,9 +149,12 @@ pub fn cleanup_dead_nodes(run: &str) -> Result<(u64, u64), IpcError> {
 
 /// Removes the stale resources of the dead nodes of every run of this user (every run root
 /// under `$TMPDIR/go1trpo-<uid>/iox/`): what a run killed with SIGKILL left in /dev/shm,
-/// whichever run it was; a run left with no node at all then loses its node counter and
-/// root too. Live nodes, and so running runs, are left alone. Every learner calls it at
-/// start. Returns how many dead nodes were cleaned and how many could not be.
+/// whichever run it was. A run left with no node at all, because its dead nodes were just
+/// cleaned or because its root is older than [`IDLE_ROOT_AGE`] (a run whose processes
+/// ended without removing it: a test's ports, a hand-started actor that outlived its
+/// learner), then loses its node counter and root too. Live nodes, and so running runs,
+/// are left alone. Every learner calls it at start. Returns how many dead nodes were
+/// cleaned and how many could not be.
 pub fn cleanup_dead_runs() -> Result<(u64, u64), IpcError> {
     quiet_logs();
     let iox = crate::private::user_dir_path().join("iox");
@@ -161,9 +167,13 @@ pub fn cleanup_dead_runs() -> Result<(u64, u64), IpcError> {
         if key.len() != 8 || !key.bytes().all(|b| b.is_ascii_hexdigit()) {
             continue;
         }
+        let old = e
+            .metadata()
+            .and_then(|m| m.modified())
+            .is_ok_and(|t| t.elapsed().is_ok_and(|age| age >= IDLE_ROOT_AGE));
         let config = run_config(&key)?;
         let (c, f) = clean_dead(&config, "go1trpo/")?;
-        if c > 0 && count_nodes(&config)? == 0 {
+        if (c > 0 || old) && count_nodes(&config)? == 0 {
             remove_key_files(&key);
         }
         cleaned += c;
@@ -171,6 +181,10 @@ pub fn cleanup_dead_runs() -> Result<(u64, u64), IpcError> {
     }
     Ok((cleaned, failed))
 }
+
+/// A run root this old with no node in it belongs to no starting process (a process
+/// creates its first node right after the root), so [`cleanup_dead_runs`] removes it.
+pub const IDLE_ROOT_AGE: Duration = Duration::from_secs(60);
 
 /// Cleans the dead nodes under `config` whose names start with `prefix`.
 fn clean_dead(config: &Config, prefix: &str) -> Result<(u64, u64), IpcError> {

@@ -136,6 +136,13 @@ impl Crew {
         self.judge.is_void(pid, version)
     }
 
+    /// Process `pid` sent a chunk of another config (see [`ProgressJudge::refuse`]): true
+    /// when it was an actor started by hand, now dropped for good, whose share is to be asked
+    /// of the others.
+    pub(crate) fn refuse(&mut self, pid: u32, newest_version: u64) -> bool {
+        self.judge.refuse(pid, newest_version)
+    }
+
     /// A valid chunk was taken into the batch.
     pub(crate) fn delivered(&mut self, pid: u32, version: u64, steps: usize) {
         self.judge.chunk(pid, version, steps, Instant::now());

@@ -209,6 +209,9 @@ pub(crate) struct ProgressJudge {
     actors: HashMap<u32, Tracked>,
     /// pid → (origin, newest void version) of every actor judged lost.
     lost: HashMap<u32, (Origin, u64)>,
+    /// Actors started by hand whose chunks were refused for another config: never counted
+    /// on again.
+    refused: std::collections::HashSet<u32>,
     last_check: Option<Instant>,
     turns: u64,
 }
@@ -222,6 +225,7 @@ impl ProgressJudge {
             timing,
             actors: HashMap::new(),
             lost: HashMap::new(),
+            refused: std::collections::HashSet::new(),
             last_check: None,
             turns: 0,
         }
@@ -261,6 +265,9 @@ impl ProgressJudge {
                 sh.deadline = now + unmeasured;
             }
             return Beat::Known;
+        }
+        if self.refused.contains(&pid) {
+            return Beat::Ignored;
         }
         let back = match self.lost.get(&pid) {
             Some((Origin::Child, _)) => return Beat::Ignored,
@@ -353,6 +360,25 @@ impl ProgressJudge {
             .filter(|sh| sh.version >= from)
             .map(|sh| sh.steps)
             .sum()
+    }
+
+    /// Actor `pid`, started by hand, sent a chunk produced under another config: it is no
+    /// longer counted on, for good (its heartbeats are ignored, so it is never asked for a
+    /// share again), and what it sent of versions up to `newest_version` is void. True when
+    /// it was such an actor, whose share the collect step asks of the others at once; a
+    /// child is left to the usual judgement (its config is the learner's own file).
+    pub(crate) fn refuse(&mut self, pid: u32, newest_version: u64) -> bool {
+        if self
+            .actors
+            .get(&pid)
+            .is_none_or(|a| a.origin != Origin::ByHand)
+        {
+            return false;
+        }
+        self.actors.remove(&pid);
+        self.lost.insert(pid, (Origin::ByHand, newest_version));
+        self.refused.insert(pid);
+        true
     }
 
     /// A valid chunk of `version` and `steps` steps arrived from `pid`. A chunk of the
@@ -560,6 +586,23 @@ mod tests {
         // a heartbeat it sent before dying, read later, registers no actor started by hand
         assert_eq!(j.heartbeat(7, 0, t0), Beat::Ignored);
         assert_eq!(j.live(), 1);
+    }
+
+    #[test]
+    fn an_actor_by_hand_of_another_config_is_dropped_for_good_and_a_child_is_not() {
+        let (mut j, t0) = judge();
+        j.child_started(7, 0, t0);
+        j.heartbeat(7, 0, t0);
+        assert_eq!(j.heartbeat(9, 9, t0), Beat::Joined);
+        j.assign_shares(3, &[(7, 400), (9, 400)], t0);
+        assert!(!j.refuse(7, 3), "a child is judged as usual");
+        assert!(j.refuse(9, 3));
+        assert_eq!((j.live(), j.outstanding(3)), (1, 400));
+        assert!(j.is_void(9, 3));
+        // its heartbeats no longer bring it back
+        assert_eq!(j.heartbeat(9, 9, t0 + ms(100)), Beat::Ignored);
+        assert_eq!(j.live(), 1);
+        assert!(!j.refuse(9, 4));
     }
 
     #[test]

@@ -96,6 +96,8 @@ impl Collector<'_> {
         let batch_steps = self.cfg.trpo.batch_steps;
         let config_digest = self.cfg.chunk_digest();
         let mut last_progress = Instant::now();
+        // an actor started by hand sent a chunk of another config: its share is asked again
+        let mut refused = false;
         self.buffer.clear();
         while self.buffer.len() < batch_steps {
             if self.term.load(Ordering::Relaxed) {
@@ -118,7 +120,8 @@ impl Collector<'_> {
                 (batch_steps - self.buffer.len())
                     .saturating_sub(self.crew.outstanding(first_version))
             };
-            if (lost_actor || stalled) && need > 0 {
+            if (lost_actor || refused || stalled) && need > 0 {
+                refused = false;
                 if lost_actor {
                     self.progress.shares_reassigned += 1;
                 } else {
@@ -173,6 +176,13 @@ impl Collector<'_> {
                 Err(e) if e.is_stale() => self.progress.stale_chunks_dropped += 1,
                 Err(e) if e.is_foreign_config() => {
                     let id = chunk.header().actor_id;
+                    if self.crew.refuse(pid, self.progress.policy_version) {
+                        refused = true;
+                        self.progress.shares_reassigned += 1;
+                        tracing::warn!(
+                            "actor {id} (pid {pid}, started by hand) runs another config: no longer counted on; its share is asked of the others"
+                        );
+                    }
                     if let Some(n) = self.progress.count_foreign_config(id) {
                         tracing::warn!(
                             "refused a chunk from actor {id} (pid {pid}) produced under another config: {e}; \
