@@ -69,15 +69,29 @@ fn main() {
 fn train(args: &learner::train::TrainArgs) -> anyhow::Result<()> {
     common::private::owner_only_umask();
     use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    use std::io::Read;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
     let term = Arc::new(AtomicBool::new(false));
-    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP])?;
+    // every delivery writes one byte to the socket (two signals never merge into one, as
+    // they may in a set of pending signals); a thread blocked on reading it (no polling)
+    // counts them
+    let (mut rx, tx) = std::os::unix::net::UnixStream::pair()?;
+    for sig in [SIGINT, SIGTERM, SIGHUP] {
+        signal_hook::low_level::pipe::register(sig, tx.try_clone()?)?;
+    }
+    drop(tx);
     let flag = term.clone();
-    // a thread blocked on the signals (no polling); the handlers only wake it
     std::thread::spawn(move || {
-        for _ in signals.forever() {
-            if flag.swap(true, Ordering::SeqCst) {
+        let mut buf = [0u8; 16];
+        let mut seen = 0usize;
+        while let Ok(n) = rx.read(&mut buf) {
+            if n == 0 {
+                return;
+            }
+            seen += n;
+            flag.store(true, Ordering::SeqCst);
+            if seen >= 2 {
                 learner::train::remove_shared_files();
                 eprintln!("learner: second signal: exiting at once, no final checkpoint");
                 std::process::exit(130);
