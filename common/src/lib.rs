@@ -17,5 +17,6 @@ pub mod perturb;
 pub mod plot;
 pub mod policy_snapshot;
 pub mod prior;
+pub mod private;
 pub mod stats;
 pub mod transport;

@@ -63,16 +63,41 @@ fn main() {
 
 /// SIGINT/SIGTERM/SIGHUP (a closed terminal or an ended session must not lose the run):
 /// the first finishes or abandons the iteration in flight, writes a checkpoint and stops
-/// the actors; a second exits at once.
+/// the actors; a second exits at once (rc 130), removing the run's shared memory first
+/// (its actors then find the learner gone and exit). Every file of the run is the
+/// owner's alone.
 fn train(args: &learner::train::TrainArgs) -> anyhow::Result<()> {
+    common::private::owner_only_umask();
     use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    use std::io::Read;
     use std::sync::Arc;
-    use std::sync::atomic::AtomicBool;
+    use std::sync::atomic::{AtomicBool, Ordering};
     let term = Arc::new(AtomicBool::new(false));
+    // every delivery writes one byte to the socket (two signals never merge into one, as
+    // they may in a set of pending signals); a thread blocked on reading it (no polling)
+    // counts them
+    let (mut rx, tx) = std::os::unix::net::UnixStream::pair()?;
     for sig in [SIGINT, SIGTERM, SIGHUP] {
-        signal_hook::flag::register_conditional_shutdown(sig, 130, term.clone())?;
-        signal_hook::flag::register(sig, term.clone())?;
+        signal_hook::low_level::pipe::register(sig, tx.try_clone()?)?;
     }
+    drop(tx);
+    let flag = term.clone();
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 16];
+        let mut seen = 0usize;
+        while let Ok(n) = rx.read(&mut buf) {
+            if n == 0 {
+                return;
+            }
+            seen += n;
+            flag.store(true, Ordering::SeqCst);
+            if seen >= 2 {
+                learner::train::remove_shared_files();
+                eprintln!("learner: second signal: exiting at once, no final checkpoint");
+                std::process::exit(130);
+            }
+        }
+    });
     let summary = learner::train::train(args, term)?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

@@ -24,7 +24,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// User header of a trajectory chunk. Body: see [`ChunkLayout`].
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::ChunkHeader.v4")]
+#[type_name("go1trpo::ChunkHeader.v5")]
 #[repr(C)]
 pub struct ChunkHeader {
     /// Policy version the actions were sampled with.
@@ -55,6 +55,10 @@ pub struct ChunkHeader {
     pub diverged: u32,
     /// Training pushes (`[perturb.pushes]`) that started in this chunk's steps.
     pub pushes: u32,
+    /// [`Config::chunk_digest`](crate::config::Config::chunk_digest) of the config the
+    /// actor produced the chunk under; the learner refuses a chunk whose digest is not its
+    /// own.
+    pub config_digest: [u8; 20],
 }
 
 /// One contiguous block of a chunk body.

@@ -1,7 +1,8 @@
 //! The "collect" step of the loop (Algorithm 1, line 4): publish the current parameters,
 //! gather one batch of the current policy version from the actors into the rollout
 //! buffer, ask again for the share of a lost actor or of a batch that stopped growing, and
-//! drop stale and malformed chunks. The batch is put in actor order at the end
+//! drop stale and malformed chunks (those produced under another config among them). The
+//! batch is put in actor order at the end
 //! ([`RolloutBuffer::arrange`]), so the same seed gives the same batches as long as every
 //! share came from the actor first asked (see `Progress::not_reproducible`).
 
@@ -105,7 +106,10 @@ impl Collector<'_> {
     pub(crate) fn gather(&mut self, first_version: u64) -> anyhow::Result<Collected> {
         let (obs_dim, act_dim) = (self.cfg.obs_dim(), self.cfg.act_dim());
         let batch_steps = self.cfg.trpo.batch_steps;
+        let config_digest = self.cfg.chunk_digest();
         let mut last_progress = Instant::now();
+        // an actor started by hand sent a chunk of another config: its share is asked again
+        let mut refused = false;
         self.buffer.clear();
         while self.buffer.len() < batch_steps {
             if self.term.load(Ordering::Relaxed) {
@@ -132,7 +136,8 @@ impl Collector<'_> {
                 (batch_steps - self.buffer.len())
                     .saturating_sub(self.crew.outstanding(first_version))
             };
-            if (lost_actor || stalled) && need > 0 {
+            if (lost_actor || refused || stalled) && need > 0 {
+                refused = false;
                 if lost_actor {
                     self.progress.shares_reassigned += 1;
                 } else {
@@ -170,6 +175,7 @@ impl Collector<'_> {
                 obs_dim,
                 act_dim,
                 max_steps: batch_steps,
+                config_digest,
             };
             let (finished, diverged, pushes) = (
                 chunk.header().episodes_finished as u64,
@@ -186,6 +192,23 @@ impl Collector<'_> {
                     last_progress = Instant::now();
                 }
                 Err(e) if e.is_stale() => self.progress.stale_chunks_dropped += 1,
+                Err(e) if e.is_foreign_config() => {
+                    let id = chunk.header().actor_id;
+                    if self.crew.refuse(pid, self.progress.policy_version) {
+                        refused = true;
+                        self.progress.shares_reassigned += 1;
+                        tracing::warn!(
+                            "actor {id} (pid {pid}, started by hand) runs another config: no longer counted on; its share is asked of the others"
+                        );
+                    }
+                    if let Some(n) = self.progress.count_foreign_config(id) {
+                        tracing::warn!(
+                            "refused a chunk from actor {id} (pid {pid}) produced under another config: {e}; \
+                             is it running another config file than this run's? \
+                             ({n} refused from it so far; said for the first 3, then every 100th)"
+                        );
+                    }
+                }
                 Err(e) => {
                     self.progress.malformed_chunks_dropped += 1;
                     tracing::warn!(

@@ -75,6 +75,7 @@ pub(crate) fn metrics_row(
         pushes: progress
             .last_batch_push_max_newtons
             .map(|_| progress.last_batch_pushes),
+        foreign_config_chunks: progress.foreign_config_chunks(),
     }
 }
 
