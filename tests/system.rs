@@ -549,7 +549,7 @@ fn training_pushes_and_randomization_reach_metrics_and_the_checkpoint() {
     let header = std::fs::read_to_string(run2.join("metrics.csv")).unwrap();
     let header = header.lines().next().unwrap();
     assert!(
-        header.ends_with(",diverged_episodes") && !header.contains("push"),
+        header.ends_with(",diverged_episodes,foreign_config_chunks") && !header.contains("push"),
         "{header}"
     );
 }
