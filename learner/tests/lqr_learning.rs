@@ -147,7 +147,9 @@ fn trpo_with_the_scale_learner_settings_reaches_the_lqr_optimum() {
         cfg.trpo.gradient_precision = scale.trpo.gradient_precision;
         cfg.trpo.line_search_shrink = scale.trpo.line_search_shrink;
         cfg.trpo.kl_mean_over_action_dims = scale.trpo.kl_mean_over_action_dims;
-        cfg.value.steps = Some(160); // the 10 epochs of 64 rows of lqr_config
+        // the scale config's passes over its paper-size batch (375 steps x 32 rows of 800:
+        // 15 epochs) over this 1000-step batch
+        cfg.value.steps = Some(470);
         cfg.value.minibatch = scale.value.minibatch;
         cfg.value.minibatch_fraction = scale.value.minibatch_fraction;
         cfg.learner.value_fit_precision = scale.learner.value_fit_precision;
