@@ -219,6 +219,23 @@ fn finish(p: &mut Proc, timeout: Duration) -> Option<Value> {
 }
 
 /// Keeps a learner's stderr as `DIR/learner-N.log`.
+/// The checkpoint a resumed learner started from, read from its "iterations N..K" start line
+/// (the checkpoint is N − 1), waiting up to 60 s for that line; 0 if it never came.
+fn resumed_checkpoint(l: &Proc) -> u64 {
+    let from = Instant::now();
+    while from.elapsed() < Duration::from_secs(60) {
+        let first = l.stderr_text().lines().find_map(|x| {
+            let rest = x.split("; iterations ").nth(1)?;
+            rest.split("..").next()?.parse::<u64>().ok()
+        });
+        if let Some(n) = first {
+            return n - 1;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    0
+}
+
 fn save_log(dir: &Path, n: usize, p: &Proc) {
     let _ = std::fs::write(dir.join(format!("learner-{n}.log")), p.stderr_text() + "\n");
 }
@@ -451,16 +468,7 @@ fn main() {
             l = learner(&args, &dir, k, true);
             learner_started = Instant::now();
             learner_pids.push(l.child.id());
-            let from = Instant::now();
-            let mut resumed_from = None;
-            while resumed_from.is_none() && from.elapsed() < Duration::from_secs(60) {
-                resumed_from = l.stderr_text().lines().find_map(|x| {
-                    let rest = x.split("; iterations ").nth(1)?;
-                    rest.split("..").next()?.parse::<u64>().ok()
-                });
-                std::thread::sleep(Duration::from_millis(50));
-            }
-            let resumed_from = resumed_from.map(|n| n - 1).unwrap_or(0);
+            let resumed_from = resumed_checkpoint(&l);
             redone += before.saturating_sub(resumed_from);
             eprintln!(
                 "soak: SIGHUP at iteration {before}: rc {rc:?}; resumed from checkpoint {resumed_from}"
@@ -487,17 +495,7 @@ fn main() {
             l = learner(&args, &dir, k, true);
             learner_started = Instant::now();
             learner_pids.push(l.child.id());
-            // "iterations N..K": the checkpoint it resumed from is N − 1
-            let from = Instant::now();
-            let mut resumed_from = None;
-            while resumed_from.is_none() && from.elapsed() < Duration::from_secs(60) {
-                resumed_from = l.stderr_text().lines().find_map(|x| {
-                    let rest = x.split("; iterations ").nth(1)?;
-                    rest.split("..").next()?.parse::<u64>().ok()
-                });
-                std::thread::sleep(Duration::from_millis(50));
-            }
-            let resumed_from = resumed_from.map(|n| n - 1).unwrap_or(0);
+            let resumed_from = resumed_checkpoint(&l);
             redone += before.saturating_sub(resumed_from);
             eprintln!(
                 "soak: killed the learner at iteration {before}; resumed from checkpoint {resumed_from}"
