@@ -2,6 +2,7 @@
 """One change at a time, on several seeds: training return against env steps.
 
 Each VARIANT is NAME or NAME:section.key=value[,section.key=value...] applied to CONFIG
+(a value may be a list: value.hidden=[64,64])
 (a line-based edit of the TOML text, so comments survive; the edited config is saved in
 each run directory by `learner train`). Every variant trains every seed with the same
 command line, and the script prints, per variant, the mean training return (the
@@ -23,6 +24,7 @@ import argparse
 import csv
 import json
 import math
+import re
 import shlex
 import statistics
 import subprocess
@@ -60,7 +62,8 @@ def variant_config(base_text, spec):
     """(name, config text) of a NAME[:section.key=value,...] spec."""
     name, _, edits = spec.partition(":")
     text = base_text
-    for edit in filter(None, edits.split(",")):
+    # commas inside brackets belong to a value (value.hidden=[64,64])
+    for edit in filter(None, re.split(r",(?![^\[]*\])", edits)):
         path, _, value = edit.partition("=")
         section, _, key = path.rpartition(".")
         if not section or not value:
