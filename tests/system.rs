@@ -576,16 +576,16 @@ fn robustness_command_prints_a_row_per_perturbation_and_writes_json() {
         .into_iter()
         .filter(|l| l.starts_with("| ") && !l.starts_with("| perturbation"))
         .collect();
-    assert_eq!(table.len(), 26, "{table:?}");
+    assert_eq!(table.len(), 29, "{table:?}");
     assert!(
-        a.stderr_text().contains("[26/26] latency 40 ms"),
+        a.stderr_text().contains("[29/29] terrain 4 cm"),
         "{}",
         a.stderr_text()
     );
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = r["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 26);
+    assert_eq!(rows.len(), 29);
     let row = |name: &str| {
         rows.iter()
             .find(|x| x["name"] == name)
@@ -616,6 +616,7 @@ fn robustness_command_prints_a_row_per_perturbation_and_writes_json() {
         "payload +4 kg",
         "latency 40 ms",
         "push 60 N right",
+        "terrain 4 cm",
     ] {
         assert_ne!(
             row(name)["mean_return"].as_f64().unwrap(),

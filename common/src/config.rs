@@ -489,24 +489,29 @@ impl Config {
     /// config's source in errors. Not part of [`Config::validate`]: a checkpoint keeps its
     /// config, written on whatever machine trained it, and needs the model only to be run.
     pub fn check_model(&self, file: &Path) -> Result<(), ConfigError> {
-        let model = self.model_path();
-        if model.is_file() {
-            return Ok(());
+        let mut models = vec![("sim.model", &self.sim.model, self.model_path())];
+        if let Some(t) = &self.perturb.terrain {
+            models.push(("perturb.terrain.model", &t.model, self.scene_path()));
         }
-        let what = if model.exists() {
-            "is not a file"
-        } else {
-            "does not exist"
-        };
-        Err(ConfigError::Invalid {
-            file: file.to_path_buf(),
-            key: "sim.model".into(),
-            message: format!(
-                "model file {} {what} (\"{}\"; a relative path is taken from the workspace root)",
-                model.display(),
-                self.sim.model
-            ),
-        })
+        for (key, given, model) in models {
+            if model.is_file() {
+                continue;
+            }
+            let what = if model.exists() {
+                "is not a file"
+            } else {
+                "does not exist"
+            };
+            return Err(ConfigError::Invalid {
+                file: file.to_path_buf(),
+                key: key.into(),
+                message: format!(
+                    "model file {} {what} (\"{given}\"; a relative path is taken from the workspace root)",
+                    model.display(),
+                ),
+            });
+        }
+        Ok(())
     }
 
     /// Parse and validate TOML text; `file` names the source in errors.
@@ -543,11 +548,15 @@ impl Config {
 
     /// Resolve the model path: absolute, or relative to the workspace root.
     pub fn model_path(&self) -> PathBuf {
-        let p = PathBuf::from(&self.sim.model);
-        if p.is_absolute() {
-            p
-        } else {
-            workspace_root().join(p)
+        resolve_path(&self.sim.model)
+    }
+
+    /// The scene the environment loads: `perturb.terrain.model` with rough terrain, else
+    /// [`Config::model_path`].
+    pub fn scene_path(&self) -> PathBuf {
+        match &self.perturb.terrain {
+            Some(t) => resolve_path(&t.model),
+            None => self.model_path(),
         }
     }
 
@@ -729,6 +738,16 @@ impl Config {
             .check(self.sim.frame_skip)
             .map_err(|(key, message)| bad(&key, message))?;
         Ok(())
+    }
+}
+
+/// A path of a config: absolute, or relative to the workspace root.
+fn resolve_path(p: &str) -> PathBuf {
+    let p = PathBuf::from(p);
+    if p.is_absolute() {
+        p
+    } else {
+        workspace_root().join(p)
     }
 }
 

@@ -9,7 +9,10 @@
 //!   reset: ground and foot friction, a payload on the trunk (kg), motor strength (a factor
 //!   on the PD torque and its limits), factors on Kp and Kd, and the action latency in physics
 //!   substeps (the first L substeps of a control step still track the previous targets);
-//! - `obs_noise`: uniform noise of the given half-width on each observation group.
+//! - `obs_noise`: uniform noise of the given half-width on each observation group;
+//! - `terrain`: rough ground, a heightfield scene whose heights the environment draws anew at
+//!   every reset: a roughness r uniform in `roughness_m`, then every grid point's height
+//!   uniform in [0, r] (a flat pad around the start point).
 //!
 //! The draws come from a generator seeded from the environment's seed (itself from the run
 //! seed and the actor), independent of the reset noise's.
@@ -58,6 +61,36 @@ pub struct ObsNoise {
     pub joint_vel: f64,
 }
 
+/// Rough terrain: the scene with the heightfield and the range of its roughness.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainConfig {
+    /// Each episode's roughness r (m) is uniform in this range; each grid point's height is
+    /// uniform in [0, r].
+    pub roughness_m: [f64; 2],
+    /// The scene whose `floor` geom is the heightfield `terrain` (absolute, or relative to
+    /// the workspace root, as `sim.model`).
+    #[serde(default = "TerrainConfig::default_model")]
+    pub model: String,
+}
+
+impl TerrainConfig {
+    /// The rough scene shipped beside the flat one.
+    pub const DEFAULT_MODEL: &'static str = "assets/go1/scene_rough.xml";
+
+    fn default_model() -> String {
+        Self::DEFAULT_MODEL.to_string()
+    }
+
+    /// Terrain of roughness `r` (m) in every episode, on the shipped rough scene.
+    pub fn fixed(r: f64) -> Self {
+        Self {
+            roughness_m: [r, r],
+            model: Self::default_model(),
+        }
+    }
+}
+
 /// The `[perturb]` section; see the module documentation.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -74,6 +107,7 @@ pub struct PerturbConfig {
     /// Action latency in physics substeps (`sim.timestep` each), at most `sim.frame_skip`.
     pub latency_substeps: Option<[usize; 2]>,
     pub obs_noise: Option<ObsNoise>,
+    pub terrain: Option<TerrainConfig>,
 }
 
 impl PerturbConfig {
@@ -130,6 +164,9 @@ impl PerturbConfig {
                     );
                 }
             }
+        }
+        if let Some(t) = &self.terrain {
+            range("terrain.roughness_m", Some(t.roughness_m), 0.0, 0.1)?;
         }
         if let Some(p) = &self.pushes {
             for (k, v) in [
@@ -210,6 +247,13 @@ mod tests {
         .check(10)
         .unwrap_err();
         assert_eq!(k, "perturb.obs_noise.joint_vel");
+        let (k, _) = PerturbConfig {
+            terrain: Some(TerrainConfig::fixed(0.2)),
+            ..Default::default()
+        }
+        .check(10)
+        .unwrap_err();
+        assert_eq!(k, "perturb.terrain.roughness_m");
         assert!(PerturbConfig::default().is_off());
     }
 }

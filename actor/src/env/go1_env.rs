@@ -11,6 +11,7 @@ use super::observation::write_observation;
 use super::pd::pd_torques;
 use super::randomization::{EpisodeDraw, NominalTrunk, apply_to_model};
 use super::reward::reward;
+use super::terrain::Heightfield;
 use super::training_pushes::TrainingPushes;
 use common::config::Config;
 use common::prior::TrotPrior;
@@ -70,6 +71,9 @@ pub struct Go1Env {
     trunk: NominalTrunk,
     training_pushes: Option<TrainingPushes>,
     prev_targets: Option<[f64; 12]>,
+    /// `[perturb.terrain]`: the floor's heightfield and this episode's roughness (m).
+    terrain: Option<Heightfield>,
+    terrain_roughness: f64,
 }
 
 /// Salt of the `[perturb]` generator, against the plain seed of the reset noise.
@@ -78,12 +82,31 @@ const PERTURB_SALT: u64 = 0x3c6e_f372_fe94_f82b;
 impl Go1Env {
     /// Build the environment from a config; `seed` drives the reset noise.
     pub fn new(cfg: &Config, seed: u64) -> Result<Self, EnvError> {
-        let (model, idx) = load_go1(&cfg.model_path(), &cfg.sim)?;
+        let scene = cfg.scene_path();
+        let (model, idx) = load_go1(&scene, &cfg.sim)?;
         if model.ffi().nq != 19 || model.ffi().nv != 18 || model.ffi().nu != 12 {
-            return Err(EnvError::Shape {
-                path: cfg.model_path(),
-            });
+            return Err(EnvError::Shape { path: scene });
         }
+        let terrain = match &cfg.perturb.terrain {
+            None => None,
+            Some(t) => {
+                let bad = |message: String| EnvError::Terrain {
+                    path: scene.clone(),
+                    message,
+                };
+                let hf = Heightfield::of_floor(&model, idx.floor_geom).ok_or_else(|| {
+                    bad("perturb.terrain needs a heightfield geom named `floor`".into())
+                })?;
+                if t.roughness_m[1] > hf.z_top() {
+                    return Err(bad(format!(
+                        "perturb.terrain.roughness_m reaches {} m, above the heightfield's top of {} m",
+                        t.roughness_m[1],
+                        hf.z_top()
+                    )));
+                }
+                Some(hf)
+            }
+        };
         let is_trunk_geom = model
             .geom_bodyid()
             .iter()
@@ -118,6 +141,8 @@ impl Go1Env {
             trunk,
             training_pushes: cfg.perturb.pushes.as_ref().map(TrainingPushes::new),
             prev_targets: None,
+            terrain,
+            terrain_roughness: 0.0,
         };
         env.reset();
         Ok(env)
@@ -137,6 +162,13 @@ impl Go1Env {
             // or address of the model does.
             let model = unsafe { self.data.model_mut() };
             apply_to_model(&self.draw, model, &self.idx, &self.trunk);
+        }
+        if let (Some(hf), Some(t)) = (self.terrain, self.cfg.perturb.terrain.as_ref()) {
+            let [lo, hi] = t.roughness_m;
+            self.terrain_roughness = self.perturb_rng.random_range(lo..=hi);
+            // SAFETY: only the heightfield's values change, within its [0, 1] range.
+            let model = unsafe { self.data.model_mut() };
+            hf.fill(model, self.terrain_roughness, &mut self.perturb_rng);
         }
         if let Some(tp) = self.training_pushes.as_mut() {
             let dt = self.cfg.control_dt();
@@ -229,6 +261,22 @@ impl Go1Env {
     }
 
     /// This episode's physics parameters (nominal without `[perturb]`).
+    /// `[perturb.terrain]`: this episode's roughness (m); 0 without terrain.
+    pub fn terrain_roughness_m(&self) -> f64 {
+        self.terrain_roughness
+    }
+
+    /// The terrain's heights (m) at every grid point, row by row, and at the grid point
+    /// nearest to world (x, y); `None` without terrain.
+    #[cfg(test)]
+    pub(crate) fn terrain_heights(&self, x: f64, y: f64) -> Option<(Vec<f64>, Option<f64>)> {
+        let hf = self.terrain?;
+        let model = self.data.model();
+        let at = hf.nearest(x, y).map(|(r, c)| hf.height(model, r, c));
+        Some((hf.heights(model), at))
+    }
+
+    /// This episode's draw of the per-episode randomization.
     pub fn episode_draw(&self) -> &EpisodeDraw {
         &self.draw
     }

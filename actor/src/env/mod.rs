@@ -1,4 +1,4 @@
-//! One simulated Go1 trotting on flat ground. [`Go1Env`] (`go1_env.rs`) resets it and takes
+//! One simulated Go1 trotting on flat ground (or, with `[perturb.terrain]`, rough ground). [`Go1Env`] (`go1_env.rs`) resets it and takes
 //! the 20 Hz control step; the pieces of that step have a file each:
 //!
 //! - `model.rs`: loading the MJCF and applying the config's simulation settings;
@@ -10,7 +10,8 @@
 //! - [`pushes`]: push schedules on the trunk (evaluation and training);
 //! - `randomization.rs`: the per-episode draw of `[perturb]` and applying it to the model;
 //! - `obs_noise.rs`: observation noise of `[perturb.obs_noise]`;
-//! - `training_pushes.rs`: the training pushes of `[perturb.pushes]`, sized by the curriculum.
+//! - `training_pushes.rs`: the training pushes of `[perturb.pushes]`, sized by the curriculum;
+//! - `terrain.rs`: the rough ground of `[perturb.terrain]`, a heightfield drawn at every reset.
 
 mod action;
 mod go1_env;
@@ -24,6 +25,9 @@ mod perturbed_env_tests;
 pub mod pushes;
 mod randomization;
 mod reward;
+mod terrain;
+#[cfg(test)]
+mod terrain_tests;
 mod training_pushes;
 
 pub use go1_env::{Go1Env, HOME_HEIGHT, StepOutcome};

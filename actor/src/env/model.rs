@@ -16,6 +16,8 @@ pub enum EnvError {
         kind: &'static str,
         name: &'static str,
     },
+    #[error("model {}: {message}", path.display())]
+    Terrain { path: PathBuf, message: String },
     #[error(
         "model {}: expected a free-floating 12-joint quadruped (nq 19, nv 18, nu 12)",
         path.display()

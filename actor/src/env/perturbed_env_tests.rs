@@ -51,6 +51,7 @@ fn nominal_ranges_are_bit_identical_to_no_perturbation() {
             ramp_iterations: 0,
             min_fraction: 0.0,
         }),
+        terrain: None,
     });
     assert_eq!(rollout(&off, 5, 300), rollout(&nominal, 5, 300));
 }
@@ -74,6 +75,7 @@ fn randomization_repeats_with_the_seed_and_differs_across_seeds() {
             ramp_iterations: 0,
             min_fraction: 0.5,
         }),
+        terrain: None,
     });
     let a = rollout(&c, 5, 300);
     assert_eq!(a, rollout(&c, 5, 300));

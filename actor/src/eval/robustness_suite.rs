@@ -6,7 +6,9 @@
 //!   evaluation's schedule, `pushes.rs`: 0.2 s every 2–4 s);
 //! - ground and foot friction 0.4 / 0.6 / 0.9 / 1.2 (`sim.friction`; 0.9 is nominal);
 //! - a payload of +0 / +2 / +4 kg on the trunk (`perturb.payload_kg`);
-//! - an action latency of 0 / 20 / 40 ms (`perturb.latency_substeps`, in physics substeps).
+//! - an action latency of 0 / 20 / 40 ms (`perturb.latency_substeps`, in physics substeps);
+//! - rough terrain of 0 / 2 / 4 cm (`perturb.terrain` on the rough scene: every grid point's
+//!   height uniform in [0, r], a new field for every episode; 0 cm is the flat heightfield).
 //!
 //! The checkpoint's own training perturbations are dropped first ([`resolve`]). Episodes
 //! run on `--threads` threads (default: every core) through [`evaluate`].
@@ -16,6 +18,7 @@ use crate::eval::evaluate::{EvalOptions, evaluate, resolve};
 use crate::eval::pushes::PushDirection;
 use anyhow::Context;
 use common::config::Config;
+use common::perturb::TerrainConfig;
 use common::policy_snapshot::TrainedPolicy;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -34,7 +37,7 @@ pub struct RobustnessArgs {
     /// Write the rows as JSON here too.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Only these groups of rows, comma-separated: push, friction, payload, latency.
+    /// Only these groups of rows, comma-separated: push, friction, payload, latency, terrain.
     #[arg(long, value_delimiter = ',', value_enum)]
     only: Vec<Group>,
     /// Threads the episodes run on (default: the number of cores).
@@ -54,6 +57,7 @@ pub enum Group {
     Friction,
     Payload,
     Latency,
+    Terrain,
 }
 
 /// Push sizes of the push rows, N.
@@ -64,6 +68,8 @@ pub const FRICTIONS: [f64; 4] = [0.4, 0.6, 0.9, 1.2];
 pub const PAYLOADS_KG: [f64; 3] = [0.0, 2.0, 4.0];
 /// Latencies of the latency rows, ms.
 pub const LATENCIES_MS: [f64; 3] = [0.0, 20.0, 40.0];
+/// Roughness of the terrain rows, cm.
+pub const TERRAIN_CM: [f64; 3] = [0.0, 2.0, 4.0];
 
 /// One perturbation, alone.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,6 +78,7 @@ pub enum Perturbation {
     Friction(f64),
     PayloadKg(f64),
     LatencyMs(f64),
+    TerrainCm(f64),
 }
 
 impl Perturbation {
@@ -81,17 +88,19 @@ impl Perturbation {
             Perturbation::Friction(_) => Group::Friction,
             Perturbation::PayloadKg(_) => Group::Payload,
             Perturbation::LatencyMs(_) => Group::Latency,
+            Perturbation::TerrainCm(_) => Group::Terrain,
         }
     }
 
     /// The row's name, e.g. `push 20 N left`, `friction 0.4`, `payload +2 kg`,
-    /// `latency 40 ms`.
+    /// `latency 40 ms`, `terrain 4 cm`.
     pub fn name(&self) -> String {
         match self {
             Perturbation::Push(f, d) => format!("push {f} N {}", d.name()),
             Perturbation::Friction(mu) => format!("friction {mu}"),
             Perturbation::PayloadKg(kg) => format!("payload +{kg} kg"),
             Perturbation::LatencyMs(ms) => format!("latency {ms} ms"),
+            Perturbation::TerrainCm(cm) => format!("terrain {cm} cm"),
         }
     }
 
@@ -113,6 +122,16 @@ impl Perturbation {
                 }
                 c.perturb.latency_substeps = Some([n as usize, n as usize]);
             }
+            Perturbation::TerrainCm(cm) => {
+                // the rough scene shipped beside the checkpoint's flat one
+                let flat = c.model_path();
+                let rough = flat.with_file_name("scene_rough.xml");
+                c.perturb.terrain = Some(TerrainConfig {
+                    model: rough.to_string_lossy().into_owned(),
+                    ..TerrainConfig::fixed(cm / 100.0)
+                });
+                c.check_model(Path::new("actor robustness"))?;
+            }
         }
         c.validate(Path::new("actor robustness"))?;
         Ok(c)
@@ -130,6 +149,7 @@ pub fn all_rows() -> Vec<Perturbation> {
     rows.extend(FRICTIONS.map(Perturbation::Friction));
     rows.extend(PAYLOADS_KG.map(Perturbation::PayloadKg));
     rows.extend(LATENCIES_MS.map(Perturbation::LatencyMs));
+    rows.extend(TERRAIN_CM.map(Perturbation::TerrainCm));
     rows
 }
 
@@ -178,9 +198,10 @@ pub fn run_row(
     let c = p.apply(cfg)?;
     let (push_newtons, push_direction, value) = match p {
         Perturbation::Push(f, d) => (Some(f), d, f),
-        Perturbation::Friction(v) | Perturbation::PayloadKg(v) | Perturbation::LatencyMs(v) => {
-            (None, PushDirection::Random, v)
-        }
+        Perturbation::Friction(v)
+        | Perturbation::PayloadKg(v)
+        | Perturbation::LatencyMs(v)
+        | Perturbation::TerrainCm(v) => (None, PushDirection::Random, v),
     };
     let opts = EvalOptions {
         episodes,
@@ -286,7 +307,7 @@ mod tests {
     #[test]
     fn the_rows_are_the_issues_and_each_sets_only_its_change() {
         let rows = all_rows();
-        assert_eq!(rows.len(), 16 + 4 + 3 + 3);
+        assert_eq!(rows.len(), 16 + 4 + 3 + 3 + 3);
         let base = Config::load(&workspace_root().join("configs/residual_trpo.toml")).unwrap();
         for p in &rows {
             let c = p.apply(&base).unwrap();
@@ -315,5 +336,13 @@ mod tests {
             "push 20 N left"
         );
         assert_eq!(Perturbation::PayloadKg(4.0).name(), "payload +4 kg");
+        let c = Perturbation::TerrainCm(4.0).apply(&base).unwrap();
+        let t = c.perturb.terrain.as_ref().unwrap();
+        assert_eq!(t.roughness_m, [0.04, 0.04]);
+        assert_eq!(
+            c.scene_path(),
+            base.model_path().with_file_name("scene_rough.xml")
+        );
+        assert_eq!(Perturbation::TerrainCm(2.0).name(), "terrain 2 cm");
     }
 }
