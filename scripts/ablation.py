@@ -97,7 +97,7 @@ def train(args, name, text, seed):
 def at_steps(rows, steps):
     """Training return of the first row at or past `steps` env steps (None if short)."""
     for r in rows:
-        if int(r["env_steps"]) >= steps:
+        if int(r["env_steps"]) >= steps and r["mean_return"]:
             return float(r["mean_return"])
     return None
 
@@ -105,7 +105,8 @@ def at_steps(rows, steps):
 def steps_to(rows, target):
     """Env steps of the first row whose training return reaches `target` (None if never)."""
     for r in rows:
-        if float(r["mean_return"]) >= target:
+        # empty until the run's first episode ends
+        if r["mean_return"] and float(r["mean_return"]) >= target:
             return int(r["env_steps"])
     return None
 
