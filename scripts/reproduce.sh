@@ -6,6 +6,7 @@
 #   scripts/reproduce.sh [--budget-steps N] [--seeds K] [--configs "a b c"] [--out DIR]
 #                        [--runs-dir DIR] [--episodes E] [--eval-seed S] [--push-newtons F]
 #                        [--actors A] [--threads T] [--bin-dir DIR] [--video-seconds S]
+#                        [--robustness-episodes R]
 #
 # Runs go to RUNS_DIR/<config>_seed<k> (default runs/reproduce). Interrupted runs resume: a run
 # directory with a checkpoint but no completed training summary for this budget is continued
@@ -19,7 +20,9 @@
 # the push evaluations), checkpoints/<config>.ckpt (the best seed's final checkpoint),
 # videos/<config>.mp4 (S seconds, default 10, of the best seed's policy; git-ignored) and
 # gifs/{residual_trpo,vanilla_trpo}.gif (5 s or S if shorter, 320x180 at 10 fps: the
-# README's); --video-seconds 0 renders nothing.
+# README's); --video-seconds 0 renders nothing. With --robustness-episodes R (default 0: off),
+# `actor robustness` runs on every best checkpoint (R episodes a row: pushes, friction, payload,
+# latency, terrain) into robustness/<config>.json, and robustness.md puts them side by side.
 set -euo pipefail
 
 budget=4000000
@@ -34,6 +37,7 @@ actors=$(nproc)
 threads=$(nproc)
 bin_dir=
 video_seconds=10
+robustness_episodes=0
 
 usage() { sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'; }
 while [[ $# -gt 0 ]]; do
@@ -50,11 +54,12 @@ while [[ $# -gt 0 ]]; do
     --threads) threads=$2; shift 2 ;;
     --bin-dir) bin_dir=$2; shift 2 ;;
     --video-seconds) video_seconds=$2; shift 2 ;;
+    --robustness-episodes) robustness_episodes=$2; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) echo "reproduce.sh: unknown argument $1" >&2; usage >&2; exit 2 ;;
   esac
 done
-for v in budget seeds episodes eval_seed actors threads; do
+for v in budget seeds episodes eval_seed actors threads robustness_episodes; do
   [[ ${!v} =~ ^[0-9]+$ ]] || { echo "reproduce.sh: --${v//_/-} must be a non-negative integer, got '${!v}'" >&2; exit 2; }
 done
 [[ $push_newtons =~ ^[0-9]+([.][0-9]+)?$ ]] || { echo "reproduce.sh: --push-newtons must be a number >= 0" >&2; exit 2; }
@@ -188,6 +193,24 @@ for c in $configs; do
       "${eval_args[@]}" --push-newtons "$push_newtons"
   fi
 done
+
+# ---- the robustness table of the best seeds ----
+if (( robustness_episodes > 0 )); then
+  mkdir -p "$out/robustness"
+  tables=()
+  for c in $configs; do
+    r="$out/robustness/$c.json"
+    # a report newer than the checkpoint, with these episodes, is kept
+    if [[ ! $r -nt $out/checkpoints/$c.ckpt || $(json_field "$r" episodes) != "$robustness_episodes" ]]; then
+      log "$c: actor robustness, $robustness_episodes episodes a row"
+      "$actor" robustness --checkpoint "$out/checkpoints/$c.ckpt" --episodes "$robustness_episodes" \
+        --threads "$threads" --json "$r.tmp" > /dev/null && mv "$r.tmp" "$r"
+    fi
+    tables+=("$c=$r")
+  done
+  python3 scripts/robustness_suite_table.py "${tables[@]}" > "$out/robustness.md.tmp" && mv "$out/robustness.md.tmp" "$out/robustness.md"
+  log "wrote $out/robustness.md"
+fi
 
 # ---- videos of the best seeds (headless: EGL with Mesa's llvmpipe) ----
 if [[ $video_seconds != 0 && $video_seconds != 0.0 ]]; then
