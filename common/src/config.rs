@@ -150,6 +150,52 @@ pub struct PriorConfig {
     /// Sign of the abduction oscillation per leg, order FR, FL, RR, RL. The paper's
     /// literal equations are all +1; mirroring one side is a config choice.
     pub abduction_sign: [f64; 4],
+    /// Ours (issue 23): the gait preset whose leg phase offsets replace eqs. 7–10 (`trot`,
+    /// the default, is eqs. 7–10; see `crate::gait`).
+    #[serde(skip_serializing_if = "is_trot")]
+    pub gait: crate::gait::Gait,
+    /// Ours: explicit phase offsets (rad) of legs FR, FL, RR, RL, instead of the preset's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phase_offsets: Option<[f64; 4]>,
+    /// Ours: the gains of the velocity-conditioned prior (all 0: the paper's fixed prior);
+    /// they act only with `[command]`.
+    #[serde(skip_serializing_if = "PriorGains::is_zero")]
+    pub gains: PriorGains,
+}
+
+fn is_trot(g: &crate::gait::Gait) -> bool {
+    *g == crate::gait::Gait::Trot
+}
+
+impl PriorConfig {
+    /// Phase offsets of legs FR, FL, RR, RL: `phase_offsets` if set, else the gait preset's.
+    pub fn leg_phase_offsets(&self) -> [f64; 4] {
+        self.phase_offsets
+            .unwrap_or_else(|| self.gait.phase_offsets())
+    }
+}
+
+/// `[prior.gains]`: how the prior follows the command (ours; eqs. C1–C5 of
+/// docs/commands.md). Units: per m/s for the v terms, per rad/s for ω_z.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PriorGains {
+    /// k_x: thigh amplitude per m/s of v_x (rad·s/m): the stride grows with v_x.
+    pub stride: f64,
+    /// k_p: hip-pitch (thigh) offset per m/s of v_x.
+    pub pitch: f64,
+    /// k_y: abduction oscillation per m/s of v_y, in phase with the thigh's swing.
+    pub lateral: f64,
+    /// k_ω: thigh amplitude asymmetry per rad/s of ω_z (right legs +, left legs −).
+    pub turn: f64,
+    /// k_f: gait frequency per m/s of |v_x| (Hz·s/m).
+    pub frequency: f64,
+}
+
+impl PriorGains {
+    pub fn is_zero(&self) -> bool {
+        *self == Self::default()
+    }
 }
 
 impl Default for PriorConfig {
@@ -163,6 +209,9 @@ impl Default for PriorConfig {
             psi_calf: -std::f64::consts::FRAC_PI_3,
             neutral: crate::go1::HOME_LEG,
             abduction_sign: [1.0; 4],
+            gait: crate::gait::Gait::Trot,
+            phase_offsets: None,
+            gains: PriorGains::default(),
         }
     }
 }
@@ -204,6 +253,32 @@ pub struct RewardConfig {
     pub target_velocity: f64,
     pub velocity_sigma: f64,
     pub alive_bonus: f64,
+    /// Ours (issue 23): with `[reward.tracking]` the reward is the command-tracking reward
+    /// instead of eq. 15 (needs `[command]`; the alive bonus is `alive_bonus`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<TrackingReward>,
+}
+
+/// The tracking reward: r = b·alive + w_v exp(−|v_cmd,xy − v_xy|²/σ_v²)
+/// + w_ω exp(−(ω_cmd − ω_z)²/σ_ω²) (eq. C6 of docs/commands.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackingReward {
+    pub velocity_weight: f64,
+    pub velocity_sigma: f64,
+    pub yaw_rate_weight: f64,
+    pub yaw_rate_sigma: f64,
+}
+
+impl Default for TrackingReward {
+    fn default() -> Self {
+        Self {
+            velocity_weight: 2.0,
+            velocity_sigma: 0.3,
+            yaw_rate_weight: 1.0,
+            yaw_rate_sigma: 0.5,
+        }
+    }
 }
 
 impl Default for RewardConfig {
@@ -213,6 +288,7 @@ impl Default for RewardConfig {
             target_velocity: 0.70,
             velocity_sigma: 0.3,
             alive_bonus: 0.5,
+            tracking: None,
         }
     }
 }
@@ -470,6 +546,10 @@ pub struct Config {
     /// Ours: perturbations during training (pushes, domain randomization, observation
     /// noise); all off unless set (`crate::perturb`).
     pub perturb: crate::perturb::PerturbConfig,
+    /// Ours (issue 23): velocity commands, appended to the state; off unless set
+    /// (`crate::command`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub command: Option<crate::command::CommandConfig>,
 }
 
 impl Config {
@@ -526,9 +606,19 @@ impl Config {
         })
     }
 
-    /// Observation size: 34 (Sec. IV-B), plus 2 with the phase option.
+    /// Observation size: 34 (Sec. IV-B), plus 2 with the phase option, plus 3 with
+    /// `[command]` (v_x, v_y, ω_z last).
     pub fn obs_dim(&self) -> usize {
         34 + if self.policy.phase_in_state { 2 } else { 0 }
+            + if self.command.is_some() { 3 } else { 0 }
+    }
+
+    /// Where the command sits in the state vector, with `[command]`.
+    pub fn command_obs_range(&self) -> Option<std::ops::Range<usize>> {
+        self.command.as_ref().map(|_| {
+            let end = self.obs_dim();
+            end - 3..end
+        })
     }
 
     /// Action size: 12 joint targets.
@@ -633,6 +723,29 @@ impl Config {
         if p.neutral.iter().any(|v| !v.is_finite()) {
             return Err(bad("prior.neutral", "must be finite".into()));
         }
+        if let Some(o) = p.phase_offsets
+            && o.iter().any(|v| !v.is_finite())
+        {
+            return Err(bad("prior.phase_offsets", "must be finite".into()));
+        }
+        let g = &p.gains;
+        for (k, v) in [
+            ("prior.gains.stride", g.stride),
+            ("prior.gains.pitch", g.pitch),
+            ("prior.gains.lateral", g.lateral),
+            ("prior.gains.turn", g.turn),
+            ("prior.gains.frequency", g.frequency),
+        ] {
+            if !v.is_finite() || v.abs() > 5.0 {
+                return Err(bad(k, format!("must lie in [-5, 5], got {v}")));
+            }
+        }
+        if !g.is_zero() && self.command.is_none() {
+            return Err(bad(
+                "prior.gains",
+                "conditions the prior on the command: needs a [command] section".into(),
+            ));
+        }
         let pol = &self.policy;
         pos("policy.alpha", pol.alpha)?;
         if pol.hidden.is_empty()
@@ -660,6 +773,21 @@ impl Config {
         }
         pos("reward.velocity_sigma", r.velocity_sigma)?;
         nonneg("reward.alive_bonus", r.alive_bonus)?;
+        if let Some(tr) = &r.tracking {
+            nonneg("reward.tracking.velocity_weight", tr.velocity_weight)?;
+            pos("reward.tracking.velocity_sigma", tr.velocity_sigma)?;
+            nonneg("reward.tracking.yaw_rate_weight", tr.yaw_rate_weight)?;
+            pos("reward.tracking.yaw_rate_sigma", tr.yaw_rate_sigma)?;
+            if self.command.is_none() {
+                return Err(bad(
+                    "reward.tracking",
+                    "tracks the command: needs a [command] section".into(),
+                ));
+            }
+        }
+        if let Some(c) = &self.command {
+            c.check().map_err(|(key, message)| bad(&key, message))?;
+        }
         let t = &self.trpo;
         pos("trpo.max_kl", t.max_kl)?;
         unit("trpo.gamma", t.gamma)?;
@@ -751,6 +879,8 @@ struct ChunkShaping<'a> {
     policy: &'a PolicyConfig,
     reward: &'a RewardConfig,
     obs_norm: &'a NormConfig,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    command: Option<&'a crate::command::CommandConfig>,
 }
 
 impl Config {
@@ -765,6 +895,7 @@ impl Config {
             policy: &self.policy,
             reward: &self.reward,
             obs_norm: &self.obs_norm,
+            command: self.command.as_ref(),
         };
         // these plain structs always serialize; an error would be a bug in the types
         let text = toml::to_string(&shaping).expect("a config serializes to TOML");
@@ -854,6 +985,43 @@ mod tests {
             assert_eq!(parse(text).unwrap().chunk_digest(), d, "{text}");
         }
         assert_eq!(digest_hex(&d).len(), 16);
+    }
+
+    #[test]
+    fn commands_gaits_and_tracking_are_off_by_default_and_round_trip() {
+        let c = parse("").unwrap();
+        assert!(c.command.is_none() && c.reward.tracking.is_none());
+        assert_eq!(c.prior.gait, crate::gait::Gait::Trot);
+        assert!(c.prior.gains.is_zero());
+        // a config without them prints no new key (checkpoints and digests unchanged)
+        let text = toml::to_string(&c).unwrap();
+        for key in ["command", "tracking", "gait", "gains", "phase_offsets"] {
+            assert!(!text.contains(key), "{key} in {text}");
+        }
+        let text = "[command]\nvx = [0.0, 1.0]\nresample_mean_s = 3.0\n\
+                    [prior]\ngait = \"pace\"\n[prior.gains]\nstride = 0.2\nturn = 0.1\n\
+                    [reward.tracking]\nyaw_rate_sigma = 0.4\n";
+        let c = parse(text).unwrap();
+        assert_eq!(c.obs_dim(), 37);
+        assert_eq!(c.command_obs_range(), Some(34..37));
+        assert_eq!(c.command.as_ref().unwrap().vx, [0.0, 1.0]);
+        assert_eq!(c.prior.gait, crate::gait::Gait::Pace);
+        assert_eq!(c.prior.gains.stride, 0.2);
+        assert_eq!(c.reward.tracking.unwrap().yaw_rate_sigma, 0.4);
+        let back = Config::from_toml(&toml::to_string(&c).unwrap(), Path::new("x")).unwrap();
+        assert_eq!(back, c);
+        assert_ne!(c.chunk_digest(), parse("").unwrap().chunk_digest());
+        let with_phase = parse("[policy]\nphase_in_state = true\n[command]\n").unwrap();
+        assert_eq!(with_phase.command_obs_range(), Some(36..39));
+        // gains and tracking need commands
+        for (text, key) in [
+            ("[prior.gains]\nstride = 0.2\n", "prior.gains"),
+            ("[reward.tracking]\n", "reward.tracking"),
+            ("[command]\nwz = [1.0, -1.0]\n", "command.wz"),
+        ] {
+            let e = parse(text).unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        }
     }
 
     #[test]

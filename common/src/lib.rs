@@ -3,8 +3,10 @@
 //! data and (feature `plot`) every picture.
 #![forbid(unsafe_code)]
 pub mod checkpoint;
+pub mod command;
 pub mod config;
 pub mod curves;
+pub mod gait;
 pub mod gaussian;
 pub mod go1;
 pub mod log;
