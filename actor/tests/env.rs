@@ -172,3 +172,73 @@ fn same_seed_same_trajectory() {
     assert_eq!(run(7), run(7));
     assert_ne!(run(7).1, run(8).1);
 }
+
+/// `[command]`: the state grows by the command (last), a fixed command holds, the commands
+/// redraw inside an episode, and the reset noise and the physics are those of the paper
+/// config (the command's generator is separate; zero gains leave the prior as it is).
+#[test]
+fn commands_are_appended_to_the_state_and_leave_the_paper_physics_alone() {
+    use common::command::{Command, CommandConfig};
+    let paper = cfg();
+    let mut c = paper.clone();
+    c.command = Some(CommandConfig {
+        resample_mean_s: 0.5,
+        ..CommandConfig::default()
+    });
+    let (mut a, mut b) = (Go1Env::new(&paper, 3).unwrap(), Go1Env::new(&c, 3).unwrap());
+    assert_eq!(b.obs().len(), 37);
+    assert_eq!(&a.obs()[..34], &b.obs()[..34]);
+    let first = b.command().unwrap();
+    assert_eq!(&b.obs()[34..], &first.as_array());
+    let mut seen = vec![first];
+    for _ in 0..100 {
+        let (oa, ob) = (a.step(&[0.0; 12]), b.step(&[0.0; 12]));
+        assert_eq!(oa.forward_velocity, ob.forward_velocity);
+        assert_eq!(
+            oa.reward, ob.reward,
+            "eq. 15 stays without [reward.tracking]"
+        );
+        assert_eq!(&a.obs()[..34], &b.obs()[..34]);
+        let cmd = b.command().unwrap();
+        assert_eq!(&b.obs()[34..], &cmd.as_array());
+        if *seen.last().unwrap() != cmd {
+            seen.push(cmd);
+        }
+        if oa.done() {
+            break;
+        }
+    }
+    // 5 s at a mean interval of 0.5 s: about 10 redraws
+    assert!(seen.len() >= 4, "{} commands", seen.len());
+    let cfg_ = c.command.as_ref().unwrap();
+    for s in &seen {
+        assert!(s.vx >= cfg_.vx[0] && s.vx <= cfg_.vx[1]);
+    }
+    // a fixed command holds through resets
+    let fixed = Command::new(0.3, -0.1, 0.4);
+    b.set_fixed_command(Some(fixed));
+    assert_eq!(&b.obs()[34..], &fixed.as_array());
+    b.reset();
+    for _ in 0..50 {
+        b.step(&[0.0; 12]);
+        assert_eq!(b.command(), Some(fixed));
+    }
+    // with the tracking reward, standing still under a zero command at the start earns
+    // nearly everything: b + w_v + w_ω (the prior moves the trunk a little)
+    let mut t = c.clone();
+    t.reward.tracking = Some(common::config::TrackingReward::default());
+    let mut e = Go1Env::new(&t, 3).unwrap();
+    e.set_fixed_command(Some(Command::new(0.0, 0.0, 0.0)));
+    e.reset();
+    let out = e.step(&[0.0; 12]);
+    assert!(
+        out.reward > 0.5 + 2.0 * 0.5 && out.reward <= 3.5 + 1e-12,
+        "{}",
+        out.reward
+    );
+    let v = out.planar_velocity;
+    let expect = 0.5
+        + 2.0 * (-(v[0] * v[0] + v[1] * v[1]) / 0.09).exp()
+        + (-(out.yaw_rate * out.yaw_rate) / 0.25).exp();
+    assert!((out.reward - expect).abs() < 1e-12);
+}

@@ -1153,6 +1153,19 @@ mod tests {
             }
         }
         assert!(n >= 10, "only {n} configs found");
+        // the gait library: one config per preset, each on its preset
+        for g in crate::gait::Gait::ALL {
+            let path = workspace_root().join(format!("configs/gaits/{}.toml", g.name()));
+            let c = Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(c.prior.gait, g, "{}", path.display());
+            assert!(c.command.is_none());
+        }
+        for name in ["residual_trpo_commanded", "vanilla_trpo_commanded"] {
+            let path = workspace_root().join(format!("configs/{name}.toml"));
+            let c = Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(c.obs_dim(), 37, "{name}");
+            assert!(c.reward.tracking.is_some(), "{name}");
+        }
     }
 
     #[test]

@@ -4,14 +4,16 @@
 //! randomization, the training pushes and the observation noise.
 
 use super::action::joint_targets;
+use super::command::CommandState;
 use super::model::{EnvError, Go1Indices, load_go1};
 use super::mujoco_log::{LOG_EVERY, logged};
 use super::obs_noise::add_obs_noise;
 use super::observation::write_observation;
 use super::pd::pd_torques;
 use super::randomization::{EpisodeDraw, NominalTrunk, apply_to_model};
-use super::reward::reward;
+use super::reward::{reward, tracking_reward};
 use super::training_pushes::TrainingPushes;
+use common::command::Command;
 use common::config::Config;
 use common::prior::TrotPrior;
 use mujoco_rs::prelude::*;
@@ -33,6 +35,10 @@ pub struct StepOutcome {
     pub truncated: bool,
     /// The simulation produced non-finite or exploding values; `terminated` is set too.
     pub diverged: bool,
+    /// Planar velocity of the base over the step in the heading frame (x forward, y left),
+    /// m/s, and its yaw rate, rad/s (what `[command]` is tracked against).
+    pub planar_velocity: [f64; 2],
+    pub yaw_rate: f64,
 }
 
 impl StepOutcome {
@@ -70,6 +76,15 @@ pub struct Go1Env {
     trunk: NominalTrunk,
     training_pushes: Option<TrainingPushes>,
     prev_targets: Option<[f64; 12]>,
+    /// `[command]`: the command, its redraws and the prior's phase shift (`None` without).
+    command: Option<CommandState>,
+}
+
+/// An angle wrapped into (−π, π].
+fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let w = a.rem_euclid(TAU);
+    if w > PI { w - TAU } else { w }
 }
 
 /// Salt of the `[perturb]` generator, against the plain seed of the reset noise.
@@ -118,6 +133,10 @@ impl Go1Env {
             trunk,
             training_pushes: cfg.perturb.pushes.as_ref().map(TrainingPushes::new),
             prev_targets: None,
+            command: cfg
+                .command
+                .as_ref()
+                .map(|c| CommandState::new(c.clone(), seed)),
         };
         env.reset();
         Ok(env)
@@ -143,6 +162,9 @@ impl Go1Env {
             tp.reset(&mut self.perturb_rng, self.cfg.sim.episode_steps, dt);
         }
         self.prev_targets = None;
+        if let Some(cs) = self.command.as_mut() {
+            cs.reset(self.cfg.control_dt());
+        }
         self.data.reset();
         let noise = self.cfg.sim.reset_noise;
         let jitter = |rng: &mut ChaCha8Rng| {
@@ -185,9 +207,31 @@ impl Go1Env {
         self.step_count as f64 * self.cfg.control_dt()
     }
 
-    /// Phase φ(t) of the prior at the start of the next control step.
+    /// Phase φ(t) of the prior at the start of the next control step (with `[command]` and
+    /// a frequency gain, shifted by the integral of the extra frequency).
     pub fn phase(&self) -> f64 {
-        self.prior.phase(self.time())
+        match &self.command {
+            None => self.prior.phase(self.time()),
+            Some(cs) => self.prior.phase_shifted(self.time(), cs.phase_shift),
+        }
+    }
+
+    /// The command being followed (`None` without `[command]`).
+    pub fn command(&self) -> Option<Command> {
+        self.command.as_ref().map(|cs| cs.command)
+    }
+
+    /// Hold `cmd` from now on instead of drawing commands (for evaluation and rendering;
+    /// `None` goes back to drawing at the next reset). No-op without `[command]`.
+    pub fn set_fixed_command(&mut self, cmd: Option<Command>) {
+        if let Some(cs) = self.command.as_mut() {
+            cs.fixed = cmd;
+            if let Some(c) = cmd {
+                cs.command = c;
+            }
+            let n = self.obs.len();
+            self.obs[n - 3..].copy_from_slice(&cs.command.as_array());
+        }
     }
 
     /// Prior targets and executed joint targets of the last step.
@@ -260,7 +304,14 @@ impl Go1Env {
     /// `joint_targets`). After a step with `done()`, call [`Go1Env::reset`].
     pub fn step(&mut self, delta: &[f64]) -> StepOutcome {
         let t = self.time();
-        self.prior.targets(t, &mut self.prior_targets);
+        match self.command.as_mut() {
+            None => self.prior.targets(t, &mut self.prior_targets),
+            Some(cs) => {
+                let phi = self.prior.phase_shifted(t, cs.phase_shift);
+                self.prior
+                    .commanded_targets(phi, &cs.command, &mut self.prior_targets);
+            }
+        }
         joint_targets(
             self.cfg.policy.mode,
             self.cfg.policy.alpha,
@@ -270,6 +321,7 @@ impl Go1Env {
             &mut self.targets,
         );
         let x_before = self.data.qpos()[0];
+        let (xy_before, yaw_before) = self.planar_pose();
         let t_before = self.data.ffi().time;
         if let Some(tp) = self.training_pushes.as_mut()
             && let Some(force) = tp.before_step(self.step_count, &self.data.qpos()[3..7])
@@ -339,19 +391,59 @@ impl Go1Env {
             // (reset keeps MuJoCo's warning counters at zero, which is fine: we compare).
             self.data.reset();
         }
+        let (planar_velocity, yaw_rate) = if diverged || elapsed <= 0.0 {
+            ([0.0; 2], 0.0)
+        } else {
+            let (xy, yaw) = self.planar_pose();
+            let (dx, dy) = (xy[0] - xy_before[0], xy[1] - xy_before[1]);
+            // the displacement in the heading frame of the step's mean yaw
+            let dyaw = wrap_angle(yaw - yaw_before);
+            let (s, c) = (yaw_before + 0.5 * dyaw).sin_cos();
+            (
+                [(c * dx + s * dy) / elapsed, (-s * dx + c * dy) / elapsed],
+                dyaw / elapsed,
+            )
+        };
         let terminated = fell || diverged;
         self.prev_targets = Some(self.targets);
         self.step_count += 1;
+        if let Some(cs) = self.command.as_mut() {
+            let dt = self.cfg.control_dt();
+            cs.phase_shift += self.prior.extra_phase(&cs.command, dt);
+            // a redraw due now is seen in this step's observation and followed from the next
+            cs.after_step(self.step_count, dt);
+        }
         let truncated = !terminated && self.step_count >= self.cfg.sim.episode_steps;
         self.update_contacts();
         self.write_obs();
+        let reward = match (&self.cfg.reward.tracking, &self.command) {
+            (Some(tr), Some(cs)) => tracking_reward(
+                tr,
+                self.cfg.reward.alive_bonus,
+                &cs.command,
+                planar_velocity,
+                yaw_rate,
+                !terminated,
+            ),
+            _ => reward(&self.cfg.reward, forward_velocity, !terminated),
+        };
         StepOutcome {
-            reward: reward(&self.cfg.reward, forward_velocity, !terminated),
+            reward,
             forward_velocity,
             terminated,
             truncated,
             diverged,
+            planar_velocity,
+            yaw_rate,
         }
+    }
+
+    /// The trunk's world (x, y) and yaw.
+    fn planar_pose(&self) -> ([f64; 2], f64) {
+        let q = self.data.qpos();
+        let (w, x, y, z) = (q[3], q[4], q[5], q[6]);
+        let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+        ([q[0], q[1]], yaw)
     }
 
     fn trunk_touches_floor(&self) -> bool {
@@ -411,6 +503,10 @@ impl Go1Env {
         write_observation(self.data.qpos(), self.data.qvel(), phase, &mut self.obs);
         if let Some(n) = &self.cfg.perturb.obs_noise {
             add_obs_noise(n, &mut self.perturb_rng, &mut self.obs);
+        }
+        if let Some(cs) = &self.command {
+            let n = self.obs.len();
+            self.obs[n - 3..].copy_from_slice(&cs.command.as_array());
         }
     }
 

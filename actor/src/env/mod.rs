@@ -6,13 +6,15 @@
 //! - `action.rs`: policy output Δa to joint targets (the residual law, eq. 14);
 //! - `pd.rs`: the PD law, joint targets to clipped motor torques;
 //! - [`observation`]: the state vector;
-//! - `reward.rs`: the reward, eq. 15;
+//! - `command.rs`: the velocity command of `[command]` and its redraws (ours);
+//! - `reward.rs`: the reward, eq. 15, and the command-tracking reward (ours);
 //! - [`pushes`]: push schedules on the trunk (evaluation and training);
 //! - `randomization.rs`: the per-episode draw of `[perturb]` and applying it to the model;
 //! - `obs_noise.rs`: observation noise of `[perturb.obs_noise]`;
 //! - `training_pushes.rs`: the training pushes of `[perturb.pushes]`, sized by the curriculum.
 
 mod action;
+mod command;
 mod go1_env;
 mod model;
 mod mujoco_log;

@@ -1,6 +1,8 @@
-//! The reward, eq. 15: r = w·exp(−(v − v*)²/σ²) + b·alive.
+//! The reward, eq. 15: r = w·exp(−(v − v*)²/σ²) + b·alive; and (ours, issue 23) the
+//! command-tracking reward of `[reward.tracking]`, eq. C6 of docs/commands.md.
 
-use common::config::RewardConfig;
+use common::command::Command;
+use common::config::{RewardConfig, TrackingReward};
 
 /// Eq. 15 with the config's weights: `v` is the forward (world x) velocity of the base
 /// over the control step, `alive` is false on the step that ends in a fall.
@@ -11,9 +13,51 @@ pub(crate) fn reward(cfg: &RewardConfig, v: f64, alive: bool) -> f64 {
     tracking + if alive { cfg.alive_bonus } else { 0.0 }
 }
 
+/// Eq. C6: r = b·alive + w_v exp(−|v_cmd,xy − v_xy|²/σ_v²) + w_ω exp(−(ω_cmd − ω_z)²/σ_ω²),
+/// with `v_xy` the heading-frame planar velocity and `wz` the yaw rate over the step.
+pub(crate) fn tracking_reward(
+    cfg: &TrackingReward,
+    alive_bonus: f64,
+    cmd: &Command,
+    v_xy: [f64; 2],
+    wz: f64,
+    alive: bool,
+) -> f64 {
+    let (ex, ey) = (cmd.vx - v_xy[0], cmd.vy - v_xy[1]);
+    let ew = cmd.wz - wz;
+    let lin = cfg.velocity_weight
+        * (-(ex * ex + ey * ey) / (cfg.velocity_sigma * cfg.velocity_sigma)).exp();
+    let ang = cfg.yaw_rate_weight * (-(ew * ew) / (cfg.yaw_rate_sigma * cfg.yaw_rate_sigma)).exp();
+    lin + ang + if alive { alive_bonus } else { 0.0 }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tracking_reward_against_a_hand_computation() {
+        let c = TrackingReward {
+            velocity_weight: 2.0,
+            velocity_sigma: 0.5,
+            yaw_rate_weight: 1.0,
+            yaw_rate_sigma: 0.25,
+        };
+        let cmd = Command::new(0.6, -0.2, 0.5);
+        // on the command: w_v + w_ω + b
+        assert!((tracking_reward(&c, 0.5, &cmd, [0.6, -0.2], 0.5, true) - 3.5).abs() < 1e-12);
+        // errors (0.3, 0.4) in v (|e|² = 0.25) and 0.25 in ω:
+        // 2 exp(-0.25/0.25) + 1 exp(-0.0625/0.0625) + 0.5 = 3 / e + 0.5
+        let r = tracking_reward(&c, 0.5, &cmd, [0.3, 0.2], 0.25, true);
+        assert!((r - (3.0 * (-1.0f64).exp() + 0.5)).abs() < 1e-12, "{r}");
+        // a fall loses the alive bonus only
+        let r = tracking_reward(&c, 0.5, &cmd, [0.3, 0.2], 0.25, false);
+        assert!((r - 3.0 * (-1.0f64).exp()).abs() < 1e-12, "{r}");
+        // the lateral error counts as much as the forward one
+        let a = tracking_reward(&c, 0.0, &cmd, [0.6 + 0.1, -0.2], 0.5, true);
+        let b = tracking_reward(&c, 0.0, &cmd, [0.6, -0.2 - 0.1], 0.5, true);
+        assert!((a - b).abs() < 1e-12);
+    }
 
     #[test]
     fn reward_at_known_velocities() {
