@@ -247,3 +247,29 @@ fn refuses_ambiguous_or_missing_inputs() {
     o.push_newtons = Some(f64::NAN);
     assert!(evaluate(&cfg, None, &o).is_err());
 }
+
+/// The gait classifier on the prior run open-loop in MuJoCo (Δa = 0, 20 s): the trot prior
+/// classifies as a trot. (The other presets fall over within a few steps open-loop, so their
+/// contacts say little; they are learned with a residual, configs/gaits/.)
+#[test]
+fn the_open_loop_prior_classifies_as_its_gait() {
+    use common::gait::Gait;
+    let (cfg, _) = resolve(None, Some(&config_path()), true).unwrap();
+    for g in [Gait::Trot] {
+        let mut c = cfg.clone();
+        c.sim.episode_steps = 400;
+        c.prior.gait = g;
+        let r = evaluate(&c, None, &opts(2, 0, 2)).unwrap();
+        let k = &r.gait_classification;
+        assert_eq!(k.best_gait.as_deref(), Some(g.name()), "{g:?}: {k:?}");
+        if g == Gait::Trot {
+            // measured 0.896 (seeds 0, 1): the open-loop FL foot lands about 0.15 cycle early;
+            // every other preset stays below 0.6
+            assert!(k.best_agreement >= 0.85, "{k:?}");
+            for (name, a) in &k.agreement {
+                assert!(name == "trot" || *a < 0.7, "{name}: {a}");
+            }
+            assert!((k.stride_period_s - 1.0).abs() < 0.1, "{k:?}");
+        }
+    }
+}

@@ -12,6 +12,7 @@
 use crate::env::Go1Env;
 use crate::eval::controller::{EvalController, Trace};
 use crate::eval::episodes::{self, EpisodeSummary, TableStats, cores, run_episode, table_stats};
+use crate::eval::gait_classifier::{GaitClassification, PairSums};
 use crate::eval::gait_metrics::{GaitMetrics, mean_over_episodes};
 use crate::eval::pushes::{PushDirection, push_schedule};
 use crate::eval::robustness::{
@@ -116,6 +117,7 @@ pub struct EvalOptions {
 struct EpisodeResult {
     summary: EpisodeSummary,
     gait: GaitMetrics,
+    gait_pairs: PairSums,
     pushes: usize,
     operating: OperatingSums,
     attribution: EpisodePushes,
@@ -172,6 +174,9 @@ pub struct EvalReport {
     /// Gait metrics, each the mean over episodes (see `gait_metrics`).
     #[serde(flatten)]
     pub gait: GaitMetrics,
+    /// Ours (issue 23): the preset of the gait library the foot contacts match, pooled over
+    /// the episodes (`gait_classifier`).
+    pub gait_classification: GaitClassification,
     /// Episodes that ended by divergence (counted as falls too).
     pub diverged: usize,
     pub mean_episode_steps: f64,
@@ -240,9 +245,11 @@ pub fn evaluate(
         );
         let t = ctrl.trace;
         let gait = GaitMetrics::of_episode(&t.contacts, &t.joint_pos, &t.base_xy, &t.foot_z, dt);
+        let gait_pairs = PairSums::of_episode(&t.contacts, dt);
         Ok(EpisodeResult {
             summary,
             gait,
+            gait_pairs,
             pushes,
             operating,
             attribution,
@@ -256,8 +263,10 @@ pub fn evaluate(
     let table = table_stats(&summaries);
     let n = results.len() as f64;
     let mut operating = OperatingSums::default();
+    let mut gait_pairs = PairSums::default();
     for r in &results {
         operating.add(&r.operating);
+        gait_pairs.add(&r.gait_pairs);
     }
     let attribution: Vec<EpisodePushes> = results.iter().map(|r| r.attribution.clone()).collect();
     if let Some(dir) = &opts.plots
@@ -285,6 +294,7 @@ pub fn evaluate(
         operating_point: operating.finish(),
         table,
         gait: mean_over_episodes(&gaits).expect("at least one episode"),
+        gait_classification: gait_pairs.classify(),
         diverged: summaries.iter().filter(|s| s.diverged).count(),
         mean_episode_steps: steps as f64 / n,
         checkpoint_iteration: policy.map(|p| p.iteration),

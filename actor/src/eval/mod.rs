@@ -13,6 +13,7 @@
 mod controller;
 pub mod episodes;
 pub mod evaluate;
+pub mod gait_classifier;
 pub mod gait_metrics;
 pub mod prior;
 pub mod render;
