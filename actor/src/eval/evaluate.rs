@@ -66,6 +66,20 @@ pub struct EvalArgs {
     /// Write gait_diagram.png and joint_trajectories.png of the first episode here.
     #[arg(long)]
     plots: Option<PathBuf>,
+    /// With a commanded config: hold each command of the grid vx ∈ {-0.5, 0, 0.5, 1},
+    /// vy ∈ {-0.3, 0, 0.3}, wz ∈ {-1, 0, 1} for --grid-episodes episodes and report the
+    /// tracking error per command (JSON on stdout, a markdown table on stderr).
+    #[arg(long, conflicts_with_all = ["both", "push_newtons", "stochastic"])]
+    command_grid: bool,
+    /// Episodes per command of --command-grid.
+    #[arg(long, default_value_t = 2)]
+    grid_episodes: usize,
+    /// Seconds per episode of --command-grid (default: the config's episode length).
+    #[arg(long)]
+    grid_seconds: Option<f64>,
+    /// Also write grid.json and grid.md of --command-grid into this directory.
+    #[arg(long)]
+    grid_out: Option<PathBuf>,
 }
 
 /// `actor eval`: evaluates and prints the report (or, with `--both`, the two) as JSON.
@@ -75,6 +89,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         args.config.as_deref(),
         args.prior_only,
     )?;
+    if args.command_grid {
+        return run_grid(args, &cfg, policy.as_ref());
+    }
     let opts = EvalOptions {
         episodes: args.episodes,
         seed: args.seed,
@@ -93,6 +110,30 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         serde_json::to_string(&evaluate(&cfg, policy.as_ref(), &opts)?)
     };
     println!("{}", json?);
+    Ok(())
+}
+
+/// `actor eval --command-grid`.
+fn run_grid(args: &EvalArgs, cfg: &Config, policy: Option<&TrainedPolicy>) -> anyhow::Result<()> {
+    use crate::eval::command_grid::{evaluate_grid, table};
+    let steps = match args.grid_seconds {
+        None => cfg.sim.episode_steps,
+        Some(s) if s.is_finite() && s > 0.0 => ((s / cfg.control_dt()).round() as usize).max(1),
+        Some(s) => return Err(anyhow::anyhow!("--grid-seconds must be positive, got {s}")),
+    };
+    let threads = args.threads.unwrap_or_else(cores);
+    let report = evaluate_grid(cfg, policy, args.grid_episodes, steps, args.seed, threads)?;
+    let json = serde_json::to_string_pretty(&report)?;
+    let md = table(&report);
+    if let Some(dir) = &args.grid_out {
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        for (name, text) in [("grid.json", &json), ("grid.md", &md)] {
+            let path = dir.join(name);
+            std::fs::write(&path, text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        }
+    }
+    eprint!("{md}");
+    println!("{json}");
     Ok(())
 }
 

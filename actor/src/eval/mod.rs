@@ -8,8 +8,11 @@
 //! - [`robustness`]: which push preceded each fall, and the policy's operating point;
 //! - [`robustness_suite`]: `actor robustness`, each perturbation alone, a row each;
 //! - [`evaluate`](mod@evaluate): `actor eval`, all of the above for a checkpoint or the prior;
-//! - [`render`]: `actor render`, one episode filmed to MP4 or GIF.
+//! - [`render`]: `actor render`, one episode filmed to MP4 or GIF (`--command` to follow one);
+//! - [`command_grid`]: `actor eval --command-grid`, tracking errors over a grid of commands;
+//! - [`gait_classifier`]: which gait of the library the foot contacts match.
 
+pub mod command_grid;
 mod controller;
 pub mod episodes;
 pub mod evaluate;

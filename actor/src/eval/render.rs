@@ -17,6 +17,7 @@ use crate::eval::controller::EvalController;
 use crate::eval::episodes::Controller;
 use crate::eval::evaluate::resolve;
 use crate::eval::pushes::{PushDirection, push_schedule};
+use common::command::Command;
 use common::config::Config;
 use common::policy_snapshot::TrainedPolicy;
 use mujoco_rs::prelude::*;
@@ -38,6 +39,34 @@ pub(crate) struct RenderOptions {
     pub(crate) fps: Option<f64>,
     /// Push force in N (see `eval`); `None`: no pushes.
     pub(crate) push_newtons: Option<f64>,
+    /// With `[command]`: the commands to follow, each from its start time (s), sorted; empty:
+    /// the config's drawn commands.
+    pub(crate) commands: Vec<(f64, Command)>,
+}
+
+/// Parse a command schedule "T:vx,vy,wz;T:vx,vy,wz;..." (start times in s, increasing).
+pub(crate) fn parse_schedule(text: &str) -> anyhow::Result<Vec<(f64, Command)>> {
+    let mut out: Vec<(f64, Command)> = Vec::new();
+    for part in text.split(';').map(str::trim).filter(|p| !p.is_empty()) {
+        let (t, c) = part.split_once(':').ok_or_else(|| {
+            anyhow::anyhow!("--command-schedule entry {part:?} is not T:vx,vy,wz")
+        })?;
+        let t: f64 = t
+            .trim()
+            .parse()
+            .map_err(|_| anyhow::anyhow!("--command-schedule: bad time in {part:?}"))?;
+        let c = Command::parse(c).map_err(|e| anyhow::anyhow!("--command-schedule: {e}"))?;
+        if !(t.is_finite() && t >= 0.0) || out.last().is_some_and(|(prev, _)| *prev >= t) {
+            return Err(anyhow::anyhow!(
+                "--command-schedule: times must be non-negative and increasing, got {part:?}"
+            ));
+        }
+        out.push((t, c));
+    }
+    if out.is_empty() {
+        return Err(anyhow::anyhow!("--command-schedule is empty"));
+    }
+    Ok(out)
 }
 
 /// What was written.
@@ -437,6 +466,14 @@ pub struct RenderArgs {
     /// Push the trunk with this force (N), as `actor eval --push-newtons`.
     #[arg(long)]
     push_newtons: Option<f64>,
+    /// With a commanded config ([command]): follow this command, "vx,vy,wz" (m/s, m/s,
+    /// rad/s), for the whole episode.
+    #[arg(long, allow_hyphen_values = true, conflicts_with = "command_schedule")]
+    command: Option<String>,
+    /// With a commanded config: a schedule "T:vx,vy,wz;T:vx,vy,wz;..." of commands, each
+    /// followed from its start time T (s; the first from 0 whatever its T).
+    #[arg(long, allow_hyphen_values = true)]
+    command_schedule: Option<String>,
 }
 
 /// `actor render`: renders the episode and prints its `RenderReport` as JSON.
@@ -446,7 +483,16 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         args.config.as_deref(),
         args.prior_only,
     )?;
+    let commands = match (&args.command, &args.command_schedule) {
+        (Some(c), _) => vec![(
+            0.0,
+            Command::parse(c).map_err(|e| anyhow::anyhow!("--command: {e}"))?,
+        )],
+        (None, Some(s)) => parse_schedule(s)?,
+        (None, None) => Vec::new(),
+    };
     let opts = RenderOptions {
+        commands,
         out: args.out.clone(),
         seconds: args.seconds,
         width: args.width,
@@ -497,10 +543,23 @@ pub(crate) fn render(
     let mut ctrl = EvalController::new(cfg, policy, false, opts.seed).with_pushes(pushes);
     let mut out = sink(&opts.out, opts.width, opts.height, fps)?;
     let mut delta = vec![0.0; cfg.act_dim()];
+    if !opts.commands.is_empty() && cfg.command.is_none() {
+        return Err(anyhow::anyhow!(
+            "--command needs a commanded config (a [command] section), e.g. configs/residual_trpo_commanded.toml"
+        ));
+    }
+    let mut schedule = opts.commands.iter().peekable();
+    if let Some((_, c)) = schedule.next() {
+        env.set_fixed_command(Some(*c));
+    }
     let mut obs = env.reset().to_vec();
     out.push(camera.frame(&mut env)?)?;
     let (mut steps, mut fell) = (0, false);
     while steps < steps_total {
+        if let Some((_, c)) = schedule.next_if(|(t, _)| *t <= steps as f64 * cfg.control_dt()) {
+            env.set_fixed_command(Some(*c));
+            obs.copy_from_slice(env.obs());
+        }
         ctrl.before_step(&mut env, &obs);
         ctrl.act(&obs, &mut delta);
         let o = env.step(&delta);
@@ -538,6 +597,21 @@ pub(crate) fn render(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn command_schedules_parse_and_bad_ones_are_refused() {
+        let s = parse_schedule("0:0.5,0,0; 5:0,0.2,-1").unwrap();
+        assert_eq!(
+            s,
+            vec![
+                (0.0, Command::new(0.5, 0.0, 0.0)),
+                (5.0, Command::new(0.0, 0.2, -1.0))
+            ]
+        );
+        for bad in ["", "0.5,0,0", "3:0,0,0;2:0,0,0", "x:0,0,0", "0:1,2"] {
+            assert!(parse_schedule(bad).is_err(), "{bad}");
+        }
+    }
 
     fn cfg() -> Config {
         Config::load(&common::config::workspace_root().join("configs/residual_trpo.toml")).unwrap()
@@ -642,6 +716,7 @@ mod tests {
                     seed: 3,
                     fps: None,
                     push_newtons: None,
+                    commands: Vec::new(),
                 },
             )
             .unwrap();
