@@ -145,6 +145,22 @@ fn check(name: &str) -> f64 {
     assert_eq!(j["prior"]["frequency_hz"], cfg.prior.frequency);
     let layout = j["observation"]["layout"].as_array().unwrap();
     assert_eq!(layout.last().unwrap()["range"][1], d);
+    // with [command] the command is the input's last 3 values, and policy.json says so
+    match cfg.command_obs_range() {
+        Some(r) => {
+            assert_eq!(layout.last().unwrap()["name"], "command", "{name}");
+            assert_eq!(
+                j["command"]["input"]["range"],
+                serde_json::json!([r.start, r.end])
+            );
+            assert_eq!(j["command"]["input"]["onnx_input"], "observation");
+            assert_eq!(r.end, d);
+        }
+        None => assert!(
+            j.get("command").is_none(),
+            "{name}: paper exports unchanged"
+        ),
+    }
     std::fs::remove_dir_all(out).ok();
     eprintln!(
         "{name}: max |onnx - ours| = {max_diff:e} over {} observations",
@@ -163,6 +179,14 @@ fn residual_export_matches_our_forward_pass() {
 fn vanilla_and_phase_exports_match_our_forward_pass() {
     check("vanilla_trpo");
     check("residual_trpo_phase");
+}
+
+/// A commanded policy (issue 23; results/checkpoints/residual_trpo_commanded.ckpt, 1M steps of
+/// configs/residual_trpo_commanded.toml): the command is part of the ONNX input, and the
+/// exported graph matches our forward pass on observations that carry drawn commands.
+#[test]
+fn commanded_export_takes_the_command_as_input() {
+    check("residual_trpo_commanded");
 }
 
 #[test]

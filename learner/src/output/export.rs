@@ -1,7 +1,8 @@
 //! `learner export`: a trained policy in formats other tools read.
 //!
 //! - `policy.onnx` (opset 13): input `observation` [batch, obs_dim] f32, the raw state
-//!   of the actor's `observation` module (34 values, 36 with the phase); output `action`
+//!   of the actor's `observation` module (34 values, 36 with the phase, and with `[command]`
+//!   the command vx, vy, wz as the last 3: the caller sets it); output `action`
 //!   [batch, 12] f32, the deterministic action (the policy's mean). Normalization
 //!   (Sub mean, Div std, Clip ±clip) and, in residual mode, the clip of Δa to ±α are in
 //!   the graph, so in residual mode the output is clip(Δa, −α, α) and the joint targets
@@ -255,7 +256,39 @@ fn observation_layout(cfg: &Config) -> serde_json::Value {
     if cfg.policy.phase_in_state {
         v.push(json!({"name": "phase", "range": r(PHASE), "meaning": "sin and cos of the prior phase 2 pi f t"}));
     }
+    if let Some(range) = cfg.command_obs_range() {
+        v.push(json!({"name": "command", "range": r(range), "meaning": "the velocity command the policy follows: vx, vy (m/s, heading frame, x forward, y left) and wz (rad/s, counter-clockwise); set by the caller (docs/commands.md)"}));
+    }
     serde_json::Value::Array(v)
+}
+
+/// With `[command]` or another gait: the command's place in the input and the prior's
+/// conditioning on it (eqs. C1–C5 of docs/commands.md). `None` for the paper's configs, whose
+/// policy.json stays as it was.
+fn command_json(cfg: &Config) -> Option<serde_json::Value> {
+    let pr = &cfg.prior;
+    let gait_is_trot = pr.phase_offsets.is_none() && pr.gait == common::gait::Gait::Trot;
+    if cfg.command.is_none() && gait_is_trot {
+        return None;
+    }
+    let g = &pr.gains;
+    Some(json!({
+        "input": cfg.command_obs_range().map(|r| json!({"onnx_input": ONNX_INPUT, "range": [r.start, r.end], "order": ["vx", "vy", "wz"]})),
+        "ranges": cfg.command.as_ref().map(|c| json!({"vx": c.vx, "vy": c.vy, "wz": c.wz})),
+        "gait": pr.gait.name(),
+        "phase_offsets": pr.leg_phase_offsets(),
+        "prior_conditioning": {
+            "frequency": "f(c) = frequency_hz + k_f |vx|; phi = 2 pi integral of f(c) dt (eq. C1)",
+            "thigh": "neutral[1] + k_p vx + (a_thigh + k_x vx + side_leg k_w wz) sin(phi_leg + psi_thigh), side +1 right (FR, RR), -1 left (eqs. C2, C3, C5)",
+            "hip": "neutral[0] + abduction_sign[leg] a_hip sin(phi_leg) + k_y vy sin(phi_leg + psi_thigh) (eq. C4)",
+            "calf": "as eq. 13",
+            "k_x_stride": g.stride,
+            "k_p_pitch": g.pitch,
+            "k_y_lateral": g.lateral,
+            "k_w_turn": g.turn,
+            "k_f_frequency": g.frequency,
+        },
+    }))
 }
 
 fn policy_json(cfg: &Config, p: &TrainedPolicy) -> serde_json::Value {
@@ -280,7 +313,7 @@ fn policy_json(cfg: &Config, p: &TrainedPolicy) -> serde_json::Value {
         .iter()
         .map(|(lo, hi)| json!([lo, hi]))
         .collect();
-    json!({
+    let mut j = json!({
         "format": "go1-trpo policy export, version 1",
         "checkpoint": {"iteration": p.iteration, "env_steps": p.env_steps},
         "control_rate_hz": 1.0 / cfg.control_dt(),
@@ -345,7 +378,11 @@ fn policy_json(cfg: &Config, p: &TrainedPolicy) -> serde_json::Value {
             "dtype": "float32",
             "tensors": "net.{2l}.weight [out, in], net.{2l}.bias [out] (torch.nn.Sequential of Linear and ReLU), log_std, obs_mean, obs_std",
         },
-    })
+    });
+    if let Some(c) = command_json(cfg) {
+        j["command"] = c;
+    }
+    j
 }
 
 /// Build the three files' contents.
