@@ -204,9 +204,9 @@ mod tests {
     fn turning_left_lengthens_the_right_strides() {
         let p = gains(0.0, 0.0, 0.0, 0.1, 0.0);
         let left_turn = Command::new(0.0, 0.0, 1.0);
-        for leg in 0..4 {
+        for (leg, side) in LEG_SIDE.iter().enumerate() {
             let (a, _) = amplitude(&p, &left_turn, leg, 1);
-            let expected = 0.4 + 0.1 * LEG_SIDE[leg];
+            let expected = 0.4 + 0.1 * side;
             assert!((a - expected).abs() < 1e-4, "leg {leg}: {a}");
         }
         let (fr, _) = amplitude(&p, &Command::new(0.0, 0.0, -1.0), 0, 1);
