@@ -6,7 +6,8 @@
 //! - `action.rs`: policy output Δa to joint targets (the residual law, eq. 14);
 //! - `pd.rs`: the PD law, joint targets to clipped motor torques;
 //! - [`observation`]: the state vector;
-//! - `reward.rs`: the reward, eq. 15;
+//! - `command.rs`: the velocity command of `[command]` and its redraws (ours);
+//! - `reward.rs`: the reward, eq. 15, and the command-tracking reward (ours);
 //! - [`pushes`]: push schedules on the trunk (evaluation and training);
 //! - `randomization.rs`: the per-episode draw of `[perturb]` and applying it to the model;
 //! - `obs_noise.rs`: observation noise of `[perturb.obs_noise]`;
@@ -14,6 +15,7 @@
 //! - `terrain.rs`: the rough ground of `[perturb.terrain]`, a heightfield drawn at every reset.
 
 mod action;
+mod command;
 mod go1_env;
 mod model;
 mod mujoco_log;

@@ -12,6 +12,7 @@
 use crate::env::Go1Env;
 use crate::eval::controller::{EvalController, Trace};
 use crate::eval::episodes::{self, EpisodeSummary, TableStats, cores, run_episode, table_stats};
+use crate::eval::gait_classifier::{GaitClassification, PairSums};
 use crate::eval::gait_metrics::{GaitMetrics, mean_over_episodes};
 use crate::eval::pushes::{PushDirection, push_schedule};
 use crate::eval::robustness::{
@@ -65,6 +66,20 @@ pub struct EvalArgs {
     /// Write gait_diagram.png and joint_trajectories.png of the first episode here.
     #[arg(long)]
     plots: Option<PathBuf>,
+    /// With a commanded config: hold each command of the grid vx ∈ {-0.5, 0, 0.5, 1},
+    /// vy ∈ {-0.3, 0, 0.3}, wz ∈ {-1, 0, 1} for --grid-episodes episodes and report the
+    /// tracking error per command (JSON on stdout, a markdown table on stderr).
+    #[arg(long, conflicts_with_all = ["both", "push_newtons", "stochastic"])]
+    command_grid: bool,
+    /// Episodes per command of --command-grid.
+    #[arg(long, default_value_t = 2)]
+    grid_episodes: usize,
+    /// Seconds per episode of --command-grid (default: the config's episode length).
+    #[arg(long)]
+    grid_seconds: Option<f64>,
+    /// Also write grid.json and grid.md of --command-grid into this directory.
+    #[arg(long)]
+    grid_out: Option<PathBuf>,
 }
 
 /// `actor eval`: evaluates and prints the report (or, with `--both`, the two) as JSON.
@@ -74,6 +89,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         args.config.as_deref(),
         args.prior_only,
     )?;
+    if args.command_grid {
+        return run_grid(args, &cfg, policy.as_ref());
+    }
     let opts = EvalOptions {
         episodes: args.episodes,
         seed: args.seed,
@@ -92,6 +110,30 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         serde_json::to_string(&evaluate(&cfg, policy.as_ref(), &opts)?)
     };
     println!("{}", json?);
+    Ok(())
+}
+
+/// `actor eval --command-grid`.
+fn run_grid(args: &EvalArgs, cfg: &Config, policy: Option<&TrainedPolicy>) -> anyhow::Result<()> {
+    use crate::eval::command_grid::{evaluate_grid, table};
+    let steps = match args.grid_seconds {
+        None => cfg.sim.episode_steps,
+        Some(s) if s.is_finite() && s > 0.0 => ((s / cfg.control_dt()).round() as usize).max(1),
+        Some(s) => return Err(anyhow::anyhow!("--grid-seconds must be positive, got {s}")),
+    };
+    let threads = args.threads.unwrap_or_else(cores);
+    let report = evaluate_grid(cfg, policy, args.grid_episodes, steps, args.seed, threads)?;
+    let json = serde_json::to_string_pretty(&report)?;
+    let md = table(&report);
+    if let Some(dir) = &args.grid_out {
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
+        for (name, text) in [("grid.json", &json), ("grid.md", &md)] {
+            let path = dir.join(name);
+            std::fs::write(&path, text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        }
+    }
+    eprint!("{md}");
+    println!("{json}");
     Ok(())
 }
 
@@ -116,6 +158,7 @@ pub struct EvalOptions {
 struct EpisodeResult {
     summary: EpisodeSummary,
     gait: GaitMetrics,
+    gait_pairs: PairSums,
     pushes: usize,
     operating: OperatingSums,
     attribution: EpisodePushes,
@@ -172,6 +215,9 @@ pub struct EvalReport {
     /// Gait metrics, each the mean over episodes (see `gait_metrics`).
     #[serde(flatten)]
     pub gait: GaitMetrics,
+    /// Ours (issue 23): the preset of the gait library the foot contacts match, pooled over
+    /// the episodes (`gait_classifier`).
+    pub gait_classification: GaitClassification,
     /// Episodes that ended by divergence (counted as falls too).
     pub diverged: usize,
     pub mean_episode_steps: f64,
@@ -240,9 +286,11 @@ pub fn evaluate(
         );
         let t = ctrl.trace;
         let gait = GaitMetrics::of_episode(&t.contacts, &t.joint_pos, &t.base_xy, &t.foot_z, dt);
+        let gait_pairs = PairSums::of_episode(&t.contacts, dt);
         Ok(EpisodeResult {
             summary,
             gait,
+            gait_pairs,
             pushes,
             operating,
             attribution,
@@ -256,8 +304,10 @@ pub fn evaluate(
     let table = table_stats(&summaries);
     let n = results.len() as f64;
     let mut operating = OperatingSums::default();
+    let mut gait_pairs = PairSums::default();
     for r in &results {
         operating.add(&r.operating);
+        gait_pairs.add(&r.gait_pairs);
     }
     let attribution: Vec<EpisodePushes> = results.iter().map(|r| r.attribution.clone()).collect();
     if let Some(dir) = &opts.plots
@@ -285,6 +335,7 @@ pub fn evaluate(
         operating_point: operating.finish(),
         table,
         gait: mean_over_episodes(&gaits).expect("at least one episode"),
+        gait_classification: gait_pairs.classify(),
         diverged: summaries.iter().filter(|s| s.diverged).count(),
         mean_episode_steps: steps as f64 / n,
         checkpoint_iteration: policy.map(|p| p.iteration),
