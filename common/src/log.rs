@@ -23,16 +23,22 @@ pub const LEVEL_VAR: &str = "RUST_LOG";
 /// A malformed `RUST_LOG` falls back to `info` with a warning naming it. Calling it a
 /// second time in one process does nothing.
 pub fn init(process: impl Into<String>) {
+    init_with(process, "info")
+}
+
+/// As [`init`], with `default` the filter used when `RUST_LOG` is unset or empty (e.g.
+/// `info,some_crate=warn`).
+pub fn init_with(process: impl Into<String>, default: &str) {
     let process = process.into();
     let (filter, bad) = match std::env::var(LEVEL_VAR) {
         Ok(v) if !v.trim().is_empty() => match EnvFilter::try_new(&v) {
             Ok(f) => (f, None),
             Err(e) => (
-                EnvFilter::new("info"),
+                EnvFilter::new(default),
                 Some(format!("{LEVEL_VAR}={v:?}: {e}")),
             ),
         },
-        _ => (EnvFilter::new("info"), None),
+        _ => (EnvFilter::new(default), None),
     };
     let installed = tracing_subscriber::fmt()
         .with_env_filter(filter)
@@ -41,7 +47,7 @@ pub fn init(process: impl Into<String>) {
         .try_init()
         .is_ok();
     if let (true, Some(bad)) = (installed, bad) {
-        tracing::warn!("ignoring a malformed {bad}; logging at info");
+        tracing::warn!("ignoring a malformed {bad}; logging at {default}");
     }
 }
 

@@ -24,6 +24,15 @@ pub struct ReceivedWeights {
 }
 
 impl ReceivedWeights {
+    pub(super) fn new(sample: Sample<Ipc, [f64], WeightsHeader>) -> Self {
+        Self { sample }
+    }
+
+    /// The whole body as sent (parameters, statistics, share table), for relays.
+    pub fn body(&self) -> &[f64] {
+        self.sample.payload()
+    }
+
     /// The header as sent.
     pub fn header(&self) -> &WeightsHeader {
         self.sample.user_header()

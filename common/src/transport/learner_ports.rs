@@ -285,6 +285,28 @@ impl LearnerPorts {
         }
     }
 
+    /// Blocks up to `timeout` for one wakeup (a chunk, an actor joining, a
+    /// [`Waker`](super::Waker)), serving joiners, without taking anything: for a relay
+    /// that waits on more than chunks. Returns false when a signal interrupted the wait.
+    pub fn wait_event(&self, timeout: Duration) -> Result<bool, IpcError> {
+        match wait_once(&self.listener, timeout)? {
+            Woke::Events { joined } => self.serve_joiners(joined)?,
+            Woke::Timeout => {}
+            Woke::Signal => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// Non-blocking: the next chunk received, if any (see [`LearnerPorts::wait_chunk`]).
+    pub fn try_chunk(&self) -> Result<Option<ReceivedChunk>, IpcError> {
+        let Some(sample) = self.chunk_sub.receive().map_err(ipc_err("receive chunk"))? else {
+            return Ok(None);
+        };
+        let h = sample.user_header();
+        self.note_seq(LossKind::Chunk, h.actor_pid, h.actor_id, h.seq);
+        Ok(Some(ReceivedChunk { sample }))
+    }
+
     /// Non-blocking: drains pending notifications and serves actors that joined. Call it between
     /// long computations so that a late actor gets the latest weights without waiting.
     pub fn poll(&self) -> Result<(), IpcError> {

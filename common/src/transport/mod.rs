@@ -38,7 +38,7 @@
 //! Modules: `names` (service and node names), `capacity` (a run's size and queue depths),
 //! `services` (the five services), `wait` (event ids, blocking waits), `nodes` (node
 //! liveness, cleanup of dead nodes), `losses` (lost messages), `learner_ports` and
-//! `actor_ports` (the two ends), `error` (failures). Every public item is re-exported here.
+//! `actor_ports` (the two ends), `relay_ports` (a bridge's ends for actors on other hosts), `error` (failures). Every public item is re-exported here.
 
 mod actor_ports;
 mod capacity;
@@ -47,6 +47,7 @@ mod learner_ports;
 mod losses;
 mod names;
 mod nodes;
+mod relay_ports;
 mod services;
 mod wait;
 
@@ -56,6 +57,7 @@ pub use error::IpcError;
 use error::ipc_err;
 pub use learner_ports::{LearnerPorts, ReceivedChunk};
 pub use losses::{Loss, LossKind, SeqGaps};
+pub use relay_ports::{RelayIn, RelayOut, Waker};
 pub use names::{RunNames, iceoryx2_root, run_key, shm_prefix};
 pub use nodes::{
     ActorNode, cleanup_dead_nodes, cleanup_dead_runs, remove_run_files, remove_run_files_if_idle,
