@@ -6,7 +6,9 @@
 //!   chunks for the learner) and the synthetic sender of `actor synth`;
 //! - [`eval`]: whole-episode evaluation — the prior baseline, `actor eval` with its pushes
 //!   and gait metrics, and `actor render`;
-//! - [`bench`](mod@bench): `actor bench`, env speed against bare MuJoCo.
+//! - [`bench`](mod@bench): `actor bench`, env speed against bare MuJoCo;
+//! - [`host`]: `actor host`, which becomes `go1-bridge host` (actors for a learner on
+//!   another host).
 //!
 //! Imports run one way: `env` uses nothing of this crate; `rollout` and `eval` use `env`;
 //! `bench` uses `env` and `rollout`.
@@ -18,4 +20,5 @@
 pub mod bench;
 pub mod env;
 pub mod eval;
+pub mod host;
 pub mod rollout;

@@ -3,7 +3,7 @@
 //! variant whose arguments live in the module that implements it, and one match arm
 //! calling that module's `run`.
 
-use actor::{bench, eval, rollout};
+use actor::{bench, eval, host, rollout};
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
@@ -25,6 +25,10 @@ enum Cmd {
     /// One rollout worker of a running learner (`learner train` starts these itself;
     /// start more by hand to add cores to a running training).
     Run(rollout::worker::RunArgs),
+    /// This host's actors for a learner on another host, over the Zenoh bridge: runs
+    /// `go1-bridge host` with these arguments (--connect tcp/HOST:PORT --actors N
+    /// --credentials FILE); see the README's "Running across hosts".
+    Host(host::HostArgs),
     /// A rollout worker that simulates nothing: it answers each weights version with a
     /// valid ready-made chunk of the steps asked of it (`learner bench-ingest` starts these).
     Synth(rollout::synthetic::SynthArgs),
@@ -60,6 +64,7 @@ fn main() -> ExitCode {
         Cmd::Synth(args) => rollout::synthetic::run(&args),
         Cmd::Render(args) => eval::render::run(&args),
         Cmd::Bench(args) => bench::run(&args),
+        Cmd::Host(args) => host::run(&args),
         Cmd::Eval(args) => eval::evaluate::run(&args),
         Cmd::Robustness(args) => eval::robustness_suite::run(&args),
     };

@@ -57,11 +57,11 @@ pub use error::IpcError;
 use error::ipc_err;
 pub use learner_ports::{LearnerPorts, ReceivedChunk};
 pub use losses::{Loss, LossKind, SeqGaps};
-pub use relay_ports::{RelayIn, RelayOut, Waker};
 pub use names::{RunNames, iceoryx2_root, run_key, shm_prefix};
 pub use nodes::{
     ActorNode, cleanup_dead_nodes, cleanup_dead_runs, remove_run_files, remove_run_files_if_idle,
 };
+pub use relay_ports::{RelayIn, RelayOut, Waker};
 pub use wait::{EVENT_CHUNK, EVENT_JOIN, EVENT_WEIGHTS};
 
 use iceoryx2::prelude::ipc;

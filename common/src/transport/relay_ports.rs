@@ -157,7 +157,10 @@ impl RelayOut {
     /// Waits up to `timeout` for weights other than version `seen` (any weights when
     /// `None`): a restarted learner may publish a version already seen, so the relay
     /// forwards every new sample, not only newer versions. `None` on timeout or signal.
-    pub fn wait_weights(&mut self, timeout: Duration) -> Result<Option<&ReceivedWeights>, IpcError> {
+    pub fn wait_weights(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<&ReceivedWeights>, IpcError> {
         let deadline = Instant::now() + timeout;
         loop {
             let mut got = false;
