@@ -75,7 +75,12 @@ for i in $(seq 1 "$REPEATS"); do
         --credentials "$D/link.cred" --host-id 2 > "$D/h.out" 2> "$D/h.err" &
       hp=$!
       wait $lp || { tail -5 "$D/l.err" "$D/h.err" >&2; exit 1; }
-      wait $hp || true; wait $sp || true
+      # the host leaves when the serving bridge tells it the run is over; a bridge that
+      # failed cannot tell it, so the host is given 30 s and then stopped
+      src=0; wait $sp || src=$?
+      for _ in $(seq 60); do kill -0 $hp 2>/dev/null || break; sleep 0.5; done
+      kill $hp 2>/dev/null || true; wait $hp || true
+      [ $src = 0 ] || { echo "remote_bench.sh: go1-bridge serve failed (rc $src):" >&2; tail -5 "$D/s.err" >&2; exit 1; }
       echo "{\"mode\":\"remote\",\"repeat\":$i,\"collect\":$(per_actor "$run"),\"learner\":$(tail -1 "$D/l.out"),\"host\":$(tail -1 "$D/h.out")}"
     fi
   done

@@ -39,6 +39,11 @@ impl LocalActors {
         cmd.args(["run", "--run", &self.run, "--id", &id.to_string()])
             .args(["--seed", &seed.to_string()])
             .stdin(Stdio::null());
+        // SAFETY: the hook makes one system call (async-signal-safe) and touches no memory
+        // of the parent.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(&mut cmd, crate::slice::reset_in_child);
+        }
         if let Some(e) = self.envs {
             cmd.args(["--envs", &e.to_string()]);
         }

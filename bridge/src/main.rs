@@ -6,7 +6,8 @@
 //!
 //! Modules: `auth` (credentials), `link` (Zenoh config and keys), `wire` (message bytes),
 //! `pids` (remote pid ranges), `serve` and `host` (the two ends), `local_actors` (the
-//! host's actor processes), `stats` (the host's link counters).
+//! host's actor processes), `stats` (the host's link counters), `slice` (a short scheduler
+//! slice for the bridge's threads).
 
 mod auth;
 mod host;
@@ -14,6 +15,7 @@ mod link;
 mod local_actors;
 mod pids;
 mod serve;
+mod slice;
 mod stats;
 mod wire;
 
@@ -72,6 +74,10 @@ fn main() -> ExitCode {
     };
     common::log::init_with(name, link::LOG_FILTER);
     common::private::owner_only_umask();
+    if !matches!(cmd, Cmd::Credentials { .. }) {
+        // before Zenoh starts its threads, which inherit it
+        slice::request_short();
+    }
     let result = match cmd {
         Cmd::Serve(args) => stop_flag().and_then(|s| serve::run(&args, s)),
         Cmd::Host(args) => stop_flag().and_then(|s| host::run(&args, s)),

@@ -44,11 +44,12 @@ impl LinkStats {
     }
 
     pub fn summary_json(&self, host: u16) -> String {
-        let mut l = self
+        let arrival = self
             .latencies_ns
             .lock()
             .map(|l| l.clone())
             .unwrap_or_default();
+        let mut l = arrival.clone();
         l.sort_unstable();
         let ms = |ns: u64| ns as f64 / 1e6;
         let pick = |q: f64| {
@@ -67,7 +68,11 @@ impl LinkStats {
             "link_bytes_per_env_step": if steps > 0 { (up + down) as f64 / steps as f64 } else { 0.0 },
             "weights": l.len(),
             "weights_latency_ms_p50": pick(0.5).map(ms),
+            "weights_latency_ms_min": l.first().copied().map(ms),
+            "weights_latency_ms_p90": pick(0.9).map(ms),
             "weights_latency_ms_max": l.last().copied().map(ms),
+            // in arrival order, rounded to 10 µs
+            "weights_latency_ms": arrival.iter().map(|&n| (n / 10_000) as f64 / 100.0).collect::<Vec<_>>(),
         })
         .to_string()
     }

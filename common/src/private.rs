@@ -73,9 +73,20 @@ pub fn user_dir() -> Result<PathBuf, PrivateError> {
 /// This user's secret: 16 random bytes in `$TMPDIR/go1trpo-<uid>/secret` (0600), made by
 /// the first process that needs it (written to a temporary file and linked into place, so
 /// no process ever reads half of it). Names derived from it (the runs' iceoryx2 file
-/// prefixes) cannot be guessed by other users before the files exist.
+/// prefixes) cannot be guessed by other users before the files exist. Read once per
+/// process: threads that ask at the same time share one answer.
 pub fn user_secret() -> Result<Vec<u8>, PrivateError> {
-    let dir = user_dir()?;
+    static SECRET: std::sync::Mutex<Option<Vec<u8>>> = std::sync::Mutex::new(None);
+    let mut cached = SECRET.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(s) = cached.as_ref() {
+        return Ok(s.clone());
+    }
+    let s = load_or_make_secret(&user_dir()?)?;
+    *cached = Some(s.clone());
+    Ok(s)
+}
+
+fn load_or_make_secret(dir: &Path) -> Result<Vec<u8>, PrivateError> {
     let path = dir.join("secret");
     let read = |p: &Path| std::fs::read(p).map_err(io(p, "cannot read the user's secret"));
     if let Ok(meta) = std::fs::symlink_metadata(&path) {
@@ -92,7 +103,10 @@ pub fn user_secret() -> Result<Vec<u8>, PrivateError> {
         .map_err(io(Path::new("/dev/urandom"), "cannot open"))?;
     std::io::Read::read_exact(&mut rng, &mut bytes)
         .map_err(io(Path::new("/dev/urandom"), "cannot read"))?;
-    let tmp = dir.join(format!("secret.tmp.{}", std::process::id()));
+    // unique per process and per call: racing threads or processes never share a tmp file
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = dir.join(format!("secret.tmp.{}.{call}", std::process::id()));
     write_new(&tmp, &bytes)?;
     let linked = std::fs::hard_link(&tmp, &path);
     let _ = std::fs::remove_file(&tmp);
@@ -225,6 +239,26 @@ mod tests {
         let e = private_dir(&d.join("file")).unwrap_err().to_string();
         assert!(e.contains("not a directory"), "{e}");
         std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn threads_racing_for_a_new_secret_all_get_the_same_one() {
+        for round in 0..20 {
+            let d = scratch(&format!("secret{round}"));
+            let got: Vec<_> = std::thread::scope(|s| {
+                let h: Vec<_> = (0..8).map(|_| s.spawn(|| load_or_make_secret(&d))).collect();
+                h.into_iter().map(|h| h.join().unwrap()).collect()
+            });
+            let first = got[0].as_ref().unwrap().clone();
+            assert_eq!(first.len(), 16);
+            for g in &got {
+                assert_eq!(g.as_ref().unwrap(), &first);
+            }
+            assert_eq!(mode(&d.join("secret")), 0o600);
+            // no temporary file is left behind
+            assert_eq!(std::fs::read_dir(&d).unwrap().count(), 1);
+            std::fs::remove_dir_all(&d).unwrap();
+        }
     }
 
     #[test]
