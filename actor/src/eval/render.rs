@@ -17,6 +17,7 @@ use crate::eval::controller::EvalController;
 use crate::eval::episodes::Controller;
 use crate::eval::evaluate::resolve;
 use crate::eval::pushes::{PushDirection, push_schedule};
+use crate::eval::robustness_suite::Perturbation;
 use common::command::Command;
 use common::config::Config;
 use common::policy_snapshot::TrainedPolicy;
@@ -474,15 +475,25 @@ pub struct RenderArgs {
     /// followed from its start time T (s; the first from 0 whatever its T).
     #[arg(long, allow_hyphen_values = true)]
     command_schedule: Option<String>,
+    /// Walk on rough ground of this roughness (cm), as `actor robustness`'s terrain rows:
+    /// the rough scene beside the config's flat one, every grid point uniform in [0, CM].
+    #[arg(long)]
+    terrain_cm: Option<f64>,
 }
 
 /// `actor render`: renders the episode and prints its `RenderReport` as JSON.
 pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
-    let (cfg, policy) = resolve(
+    let (mut cfg, policy) = resolve(
         args.checkpoint.as_deref(),
         args.config.as_deref(),
         args.prior_only,
     )?;
+    if let Some(cm) = args.terrain_cm {
+        if !(cm.is_finite() && cm >= 0.0) {
+            anyhow::bail!("--terrain-cm must be finite and >= 0, got {cm}");
+        }
+        cfg = Perturbation::TerrainCm(cm).apply(&cfg)?;
+    }
     let commands = match (&args.command, &args.command_schedule) {
         (Some(c), _) => vec![(
             0.0,
