@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """Project wall-clock time to a good policy at more cores from per-sample costs measured here.
 
-    scripts/project_cores.py MEASURED.json [--cores 2 16 64 256] [--efficiency 0.8]
+    scripts/project_cores.py MEASURED.json [MORE.json ...] [--cores 2 16 64 256] [--efficiency 0.8]
+
+With several files (one per config, each naming it in "config"), every batch of every file
+is tried and the fastest kept; the table then names the config of each row.
 
 MEASURED.json holds what was measured on this machine (see docs/speed.md):
   physics_us_per_step   CPU µs of one env step with the policy (actor bench --with-policy)
@@ -31,6 +34,7 @@ import sys
 def project(m, n, e):
     best = None
     for b_key, b in m["batches"].items():
+        b = dict(b, config=m.get("config", ""))
         B = int(b_key)
         for a in range(1, n):
             t = n - a
@@ -46,7 +50,8 @@ def project(m, n, e):
                 limit = "TRPO step"
             sps = B / it
             secs = m["startup_s"] + b["samples_to_target"] / sps
-            row = (secs, n, B, a, t, sps, sps / (n * 1e6 / m["physics_us_per_step"]), limit)
+            row = (secs, n, B, a, t, sps, sps / (n * 1e6 / m["physics_us_per_step"]), limit,
+                   b["config"])
             if best is None or row < best:
                 best = row
     return best
@@ -54,21 +59,24 @@ def project(m, n, e):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("measured", type=argparse.FileType())
+    p.add_argument("measured", type=argparse.FileType(), nargs="+")
     p.add_argument("--cores", type=int, nargs="+", default=[2, 16, 64, 256])
     p.add_argument("--efficiency", type=float, default=0.8)
     args = p.parse_args()
-    m = json.load(args.measured)
-    print("| cores | batch | actors + value-fit threads | env steps/s | of the physics limit "
+    ms = [json.load(f) for f in args.measured]
+    named = len(ms) > 1
+    print(("| cores | config " if named else "| cores ") +
+          "| batch | actors + value-fit threads | env steps/s | of the physics limit "
           "| seconds to the target | limited by |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|" + ("---|" if named else ""))
     for n in args.cores:
-        r = project(m, n, args.efficiency)
-        if r is None:
-            print(f"| {n} | no batch fits | | | | | |")
+        rows = [r for r in (project(m, n, args.efficiency) for m in ms) if r is not None]
+        if not rows:
+            print(f"| {n} | no batch fits | | | | | |" + (" |" if named else ""))
             continue
-        secs, n, B, a, t, sps, share, limit = r
-        print(f"| {n} | {B} | {a} + {t} | {sps / 1000:.0f}k | {share:.2f} | {secs:.1f} | {limit} |")
+        secs, n, B, a, t, sps, share, limit, config = min(rows)
+        cfg = f" {config} |" if named else ""
+        print(f"| {n} |{cfg} {B} | {a} + {t} | {sps / 1000:.0f}k | {share:.2f} | {secs:.1f} | {limit} |")
     return 0
 
 
