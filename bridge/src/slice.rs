@@ -42,14 +42,7 @@ fn set_slice(nice: i32, runtime_ns: u64) -> io::Result<()> {
     };
     // SAFETY: `attr` is a valid, initialized sched_attr of the size it names, and lives
     // for the call; pid 0 is the calling thread.
-    let r = unsafe {
-        libc::syscall(
-            libc::SYS_sched_setattr,
-            0,
-            &attr as *const SchedAttr,
-            0u32,
-        )
-    };
+    let r = unsafe { libc::syscall(libc::SYS_sched_setattr, 0, &attr as *const SchedAttr, 0u32) };
     if r == 0 {
         Ok(())
     } else {

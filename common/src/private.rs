@@ -246,7 +246,9 @@ mod tests {
         for round in 0..20 {
             let d = scratch(&format!("secret{round}"));
             let got: Vec<_> = std::thread::scope(|s| {
-                let h: Vec<_> = (0..8).map(|_| s.spawn(|| load_or_make_secret(&d))).collect();
+                let h: Vec<_> = (0..8)
+                    .map(|_| s.spawn(|| load_or_make_secret(&d)))
+                    .collect();
                 h.into_iter().map(|h| h.join().unwrap()).collect()
             });
             let first = got[0].as_ref().unwrap().clone();
