@@ -489,11 +489,29 @@ fn bench_train_reports_training_speed_against_the_physics_limit() {
         "1",
         "--threads",
         "2",
+        "--rounds",
+        "2",
     ]);
     assert_eq!(p.wait(T), 0, "stderr:\n{}", p.stderr_text());
     let s = p.summary();
     let f = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("no {k} in {s}"));
     assert!(s["iterations"].as_u64().unwrap() >= 1, "{s}");
+    // two rounds, the reported one is the lower middle (here: the slower) of them, and
+    // the second round's physics limit starts from the first one's closing measurement
+    let rounds = s["rounds"].as_array().expect("rounds");
+    assert_eq!(rounds.len(), 2, "{s}");
+    let r = |i: usize, k: &str| rounds[i][k].as_f64().unwrap();
+    assert_eq!(f("ratio"), f("ratio_min"), "{s}");
+    assert!(f("ratio_min") <= f("ratio_max"), "{s}");
+    assert!(
+        f("ratio") == r(0, "ratio") || f("ratio") == r(1, "ratio"),
+        "{s}"
+    );
+    assert_eq!(
+        r(0, "single_env_steps_per_sec_after"),
+        r(1, "single_env_steps_per_sec_before"),
+        "{s}"
+    );
     assert!(f("train_env_steps_per_sec") > 0.0, "{s}");
     let cores = f("cores");
     let limit = f("physics_limit_env_steps_per_sec");

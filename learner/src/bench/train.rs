@@ -5,7 +5,10 @@
 //! the observation normalizer and the policy forward, no IPC) once before and once after
 //! the training; the physics limit is cores × the mean of the two. The learner's own CPU
 //! time over the measured window says how much of the machine the update took from the
-//! actors.
+//! actors. With `--rounds N` it alternates N trainings with N + 1 single-environment
+//! measurements (each round's physics limit from the measurements on both sides of it)
+//! and reports the median round, so a VM whose speed drifts within a minute does not
+//! decide the ratio by one measurement.
 
 use crate::bench::rollout::single_process;
 use crate::supervise::supervisor::actor_binary;
@@ -41,6 +44,10 @@ pub struct BenchTrainArgs {
     /// Environment steps per actor and batch (as `learner train --steps-per-actor`).
     #[arg(long)]
     pub steps_per_actor: Option<usize>,
+    /// Rounds of training, each from a fresh run, between single-environment measurements;
+    /// the report is the round of median ratio, with every round's figures beside it.
+    #[arg(long, default_value_t = 1)]
+    pub rounds: usize,
 }
 
 #[derive(Debug, Serialize)]
@@ -72,6 +79,26 @@ pub struct BenchTrainResult {
     pub learner_cpu_share: f64,
     /// The learner's CPU microseconds per collected env step (all its threads).
     pub learner_cpu_us_per_sample: f64,
+}
+
+/// One round of `--rounds`, as reported beside the median one.
+#[derive(Debug, Clone, Serialize)]
+pub struct RoundFigures {
+    pub ratio: f64,
+    pub train_env_steps_per_sec: f64,
+    pub single_env_steps_per_sec_before: f64,
+    pub single_env_steps_per_sec_after: f64,
+    pub learner_cpu_us_per_sample: f64,
+}
+
+/// The report: the median round's figures, then every round's.
+#[derive(Debug, Serialize)]
+pub struct BenchTrainReport {
+    #[serde(flatten)]
+    pub median: BenchTrainResult,
+    pub ratio_min: f64,
+    pub ratio_max: f64,
+    pub rounds: Vec<RoundFigures>,
 }
 
 /// CPU seconds of this process so far, all threads (user and system).
@@ -120,6 +147,9 @@ pub fn run(args: &BenchTrainArgs) -> anyhow::Result<()> {
             "--seconds and --single-seconds must be positive, --warmup ≥ 0"
         ));
     }
+    if args.rounds == 0 {
+        return Err(anyhow::anyhow!("--rounds must be at least 1"));
+    }
     let cfg = Config::load(&args.config)?;
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
@@ -127,8 +157,62 @@ pub fn run(args: &BenchTrainArgs) -> anyhow::Result<()> {
     let actors = args.actors.unwrap_or(cores);
     let actor = actor_binary()?;
 
-    let before = single_process(&actor, &args.config, args.single_seconds)?;
+    let mut before = single_process(&actor, &args.config, args.single_seconds)?;
+    let mut results = Vec::with_capacity(args.rounds);
+    for round in 0..args.rounds {
+        let (r, after) = one_round(args, &cfg, cores, actors, &actor, before)?;
+        if args.rounds > 1 {
+            eprintln!(
+                "learner: bench-train round {}/{}: ratio {:.3} ({:.0} env steps/s against {} x {:.0})",
+                round + 1,
+                args.rounds,
+                r.ratio,
+                r.train_env_steps_per_sec,
+                cores,
+                r.single_env_steps_per_sec
+            );
+        }
+        results.push(r);
+        before = after;
+    }
+    let rounds: Vec<RoundFigures> = results
+        .iter()
+        .map(|r| RoundFigures {
+            ratio: r.ratio,
+            train_env_steps_per_sec: r.train_env_steps_per_sec,
+            single_env_steps_per_sec_before: r.single_env_steps_per_sec_before,
+            single_env_steps_per_sec_after: r.single_env_steps_per_sec_after,
+            learner_cpu_us_per_sample: r.learner_cpu_us_per_sample,
+        })
+        .collect();
+    let ratio_min = rounds.iter().map(|r| r.ratio).fold(f64::INFINITY, f64::min);
+    let ratio_max = rounds
+        .iter()
+        .map(|r| r.ratio)
+        .fold(f64::NEG_INFINITY, f64::max);
+    // the median round (the lower middle one of an even count)
+    results.sort_by(|a, b| a.ratio.total_cmp(&b.ratio));
+    let median = results.swap_remove((results.len() - 1) / 2);
+    let report = BenchTrainReport {
+        median,
+        ratio_min,
+        ratio_max,
+        rounds,
+    };
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(())
+}
 
+/// One training window from a fresh run, then the single-environment measurement after
+/// it; `before` is the one before it. Returns the round's figures and that measurement.
+fn one_round(
+    args: &BenchTrainArgs,
+    cfg: &Config,
+    cores: usize,
+    actors: usize,
+    actor: &Path,
+    before: f64,
+) -> anyhow::Result<(BenchTrainResult, f64)> {
     let dir = std::env::temp_dir().join(format!("go1trpo-bench-train-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let train_args = TrainArgs {
@@ -141,7 +225,7 @@ pub fn run(args: &BenchTrainArgs) -> anyhow::Result<()> {
         progress_every: 5.0,
         actor_timeout: crate::train::args::HEARTBEAT_TIMEOUT.as_secs_f64(),
         min_share: crate::train::args::MIN_SHARE,
-        actor_bin: Some(actor.clone()),
+        actor_bin: Some(actor.to_path_buf()),
         threads: args.threads,
         steps_per_actor: args.steps_per_actor,
         snapshot_every: None,
@@ -172,7 +256,7 @@ pub fn run(args: &BenchTrainArgs) -> anyhow::Result<()> {
     let _ = std::fs::remove_dir_all(&dir);
     let rows = rows?;
 
-    let after = single_process(&actor, &args.config, args.single_seconds)?;
+    let after = single_process(actor, &args.config, args.single_seconds)?;
 
     // The window: from the last row before the warm-up ended to the last row.
     let first = rows
@@ -221,6 +305,5 @@ pub fn run(args: &BenchTrainArgs) -> anyhow::Result<()> {
         learner_cpu_share: cpu_s / (cpu_wall_s * cores as f64),
         learner_cpu_us_per_sample: cpu_per_window / (b[0] - a[0]) * 1e6,
     };
-    println!("{}", serde_json::to_string(&r)?);
-    Ok(())
+    Ok((r, after))
 }
