@@ -149,7 +149,10 @@ fn trpo_with_the_scale_learner_settings_reaches_the_lqr_optimum() {
         cfg.trpo.kl_mean_over_action_dims = scale.trpo.kl_mean_over_action_dims;
         // the scale config's passes over its paper-size batch (250 steps x 32 rows of 800:
         // 10 epochs) over this 1000-step batch
-        let steps = scale.value.steps.expect("the scale config fixes its value steps");
+        let steps = scale
+            .value
+            .steps
+            .expect("the scale config fixes its value steps");
         cfg.value.steps = Some(steps * 1000 / 800);
         cfg.value.minibatch = scale.value.minibatch;
         cfg.value.minibatch_fraction = scale.value.minibatch_fraction;
