@@ -458,6 +458,46 @@ fn an_actor_started_by_hand_joins_and_its_loss_is_covered() {
 }
 
 #[test]
+fn an_actor_started_by_hand_is_taken_in_by_the_resumed_learner() {
+    let (_dir, cfg, run) = fresh_run("by-hand-resume", 400);
+    let mut p = train(&cfg, &run, 1, 1000);
+    p.until(T, || metrics_rows(&run).len() >= 2);
+    let name = learner::train::run_name(&run);
+    let mut a = Proc::actor(&["run", "--run", &name, "--id", "9", "--seed", "99"]);
+    let err = p.stderr.clone();
+    let joined = move || {
+        err.lock()
+            .unwrap()
+            .iter()
+            .any(|l| l.contains("started by hand) joined"))
+    };
+    p.until(T, joined);
+    // a checkpoint is written every 2 iterations in the small config
+    let n = metrics_rows(&run).len();
+    p.until(T, || metrics_rows(&run).len() >= n + 2);
+    signal(p.child.id(), Signal::SIGKILL);
+    p.wait(Duration::from_secs(10));
+    // the resumed learner publishes new weights every few hundred milliseconds on its own
+    // actor and never asks the one it does not know yet for steps: the waiting actor must
+    // still send it heartbeats
+    let mut r = resume(&run, 1, 100_000);
+    let err = r.stderr.clone();
+    r.until(T, || {
+        err.lock()
+            .unwrap()
+            .iter()
+            .any(|l| l.contains("started by hand) joined"))
+    });
+    let n = metrics_rows(&run).len();
+    r.until(T, || metrics_rows(&run).len() >= n + 3);
+    signal(r.child.id(), Signal::SIGTERM);
+    assert_eq!(r.wait(T), 0, "stderr:\n{}", r.stderr_text());
+    // the actor ends with the resumed learner's stop flag
+    assert_eq!(a.wait(T), 0, "{}", a.stderr_text());
+    assert_on_policy(&run);
+}
+
+#[test]
 fn the_learner_links_no_mujoco() {
     let out = std::process::Command::new("ldd")
         .arg(bin("learner"))

@@ -3,7 +3,9 @@
 //! steps asked of it) but sends ready-made chunks, built once per chunk length, so that
 //! `learner bench-ingest` measures what the learner can take in, not what MuJoCo can step.
 
-use crate::rollout::worker::{LEARNER_GRACE, WorkerExit, open_ports, pid_alive, stop_on_signals};
+use crate::rollout::worker::{
+    HEARTBEAT_EVERY, LEARNER_GRACE, WorkerExit, open_ports, pid_alive, stop_on_signals,
+};
 use common::config::Config;
 use common::msg::{Block, ChunkLayout, WEIGHTS_FLAG_STOP};
 use std::collections::HashMap;
@@ -85,6 +87,7 @@ pub(crate) fn run_synthetic(
         return Ok(WorkerExit::Signal);
     };
     ports.heartbeat(0, 0)?;
+    let mut last_beat = Instant::now();
     let pid = std::process::id();
     let mut bodies: HashMap<usize, Vec<f64>> = HashMap::new();
     let mut last: Option<u64> = None;
@@ -95,9 +98,16 @@ pub(crate) fn run_synthetic(
         if stop.load(Ordering::Relaxed) {
             return Ok(WorkerExit::Signal);
         }
+        // weights that keep coming without asking this actor for steps must not silence it
+        // (as in the worker)
+        if last_beat.elapsed() >= HEARTBEAT_EVERY {
+            ports.heartbeat(last.unwrap_or(0), steps_sent)?;
+            last_beat = Instant::now();
+        }
         let got = ports.wait_weights(last, Duration::from_millis(500))?;
         let Some(w) = got else {
             ports.heartbeat(last.unwrap_or(0), steps_sent)?;
+            last_beat = Instant::now();
             // the learner named in the weights (no node listing: hundreds of these run)
             if learner_pid != 0 && pid_alive(learner_pid) {
                 learner_seen = Instant::now();
@@ -124,6 +134,7 @@ pub(crate) fn run_synthetic(
         ports.send_chunk(chunk)?;
         steps_sent += steps as u64;
         ports.heartbeat(version, steps_sent)?;
+        last_beat = Instant::now();
     }
 }
 

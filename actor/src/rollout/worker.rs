@@ -83,7 +83,8 @@ pub(crate) fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
 /// How long an actor keeps waiting without seeing a live learner before it exits.
 pub(crate) const LEARNER_GRACE: Duration = Duration::from_secs(10);
 
-/// Heartbeat period while collecting a long chunk.
+/// Longest time between two heartbeats: while the actor waits, while it collects a long
+/// chunk, and while weights keep coming that ask nothing of it.
 pub(crate) const HEARTBEAT_EVERY: Duration = Duration::from_millis(500);
 
 /// Policy weights of one version, copied out of shared memory once per iteration.
@@ -197,6 +198,7 @@ pub(crate) fn run_worker(
     let mut last_liveness_check = Instant::now();
     // report at once: the learner starts its next actors when this one is up
     ports.heartbeat(0, 0)?;
+    let mut last_beat = Instant::now();
     tracing::info!(
         "joined run {run} (pid {}, seed {seed}, {} env{}; room for {} actors)",
         std::process::id(),
@@ -208,12 +210,21 @@ pub(crate) fn run_worker(
         if stop.load(Ordering::Relaxed) {
             return Ok(WorkerExit::Signal);
         }
+        // weights that come more often than the wait below times out, none asking this actor
+        // for steps, must not silence it: a learner hears of an actor it did not start only
+        // from its heartbeats (a learner resumed after this actor joined the one before never
+        // asks it for steps, and publishes every few hundred milliseconds on its own actors)
+        if last_beat.elapsed() >= HEARTBEAT_EVERY {
+            ports.heartbeat(weights.as_ref().map_or(0, |w| w.version), env_steps)?;
+            last_beat = Instant::now();
+        }
         let newer_than = weights.as_ref().map(|w| w.version);
         let got = ports.wait_weights(newer_than, Duration::from_millis(500))?;
         let Some(w) = got else {
             // Idle: tell the learner we are alive, and check that it is.
             let version = weights.as_ref().map_or(0, |w| w.version);
             ports.heartbeat(version, env_steps)?;
+            last_beat = Instant::now();
             if last_liveness_check.elapsed() >= Duration::from_secs(1) {
                 last_liveness_check = Instant::now();
                 // the learner named in its weights, cheaply; iceoryx2's node list (which
@@ -262,7 +273,6 @@ pub(crate) fn run_worker(
         let mut chunk = ports.loan_chunk(cur.steps)?;
         let counts = {
             let mut b = chunk.blocks_mut();
-            let mut last_beat = Instant::now();
             // long chunks keep the heartbeat going (hand-started actors are judged by it)
             let mut beat = |done: usize| {
                 if last_beat.elapsed() >= HEARTBEAT_EVERY {
@@ -284,6 +294,7 @@ pub(crate) fn run_worker(
         h.pushes = counts.pushes;
         ports.send_chunk(chunk)?;
         ports.heartbeat(cur.version, env_steps)?;
+        last_beat = Instant::now();
         chunks_sent += 1;
         weights = Some(cur);
         if fail_after_chunks.is_some_and(|n| chunks_sent >= n) {
