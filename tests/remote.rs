@@ -207,12 +207,10 @@ fn a_partitioned_host_rejoins() {
     partition_then_resume(false);
 }
 
-// Known bug (2026-12-18): on an idle machine the waiting host's actor is never taken into the
-// resumed learner's batches ("started by hand) joined" does not come within 120 s, in 3 of 3
-// runs), though the serving bridge carries the resumed learner's weights and stop flag to it.
-// Under load (the session that wrote it) it passed. Run with `--ignored` while fixing it.
+// Issue 24: the waiting host's actor, never asked for steps by a resumed learner that did not
+// know it, sent no heartbeat while that learner's weights came more often than every 0.5 s,
+// so it was never taken in (when the learner was killed just after the actor was back).
 #[test]
-#[ignore = "known bug: the resumed learner does not take in the waiting remote actor (tests/remote.rs)"]
 fn a_partitioned_host_rejoins_and_finds_a_resumed_learner_again() {
     partition_then_resume(true);
 }
