@@ -2,6 +2,7 @@
 //! (1/n) Σ (V_φ(s_i) − R_i)² against the GAE returns R_i = Â_i + V_old(s_i).
 
 use crate::algo::adam::{Adam, Adam32};
+use crate::algo::passes::Passes;
 use crate::algo::trpo::shards::{Pool, row_blocks};
 use common::config::ValueConfig;
 use common::mlp::{Mlp, Real, Tape};
@@ -30,6 +31,7 @@ impl ValueFitStats {
 }
 
 /// Mean squared error of the scalar network `mlp` on (x, targets).
+#[cfg(test)]
 pub(crate) fn value_loss(
     mlp: &Mlp,
     params: &[f64],
@@ -42,6 +44,28 @@ pub(crate) fn value_loss(
     assert_eq!(v.nrows(), n);
     let col = v.col(0);
     (0..n).map(|i| (col[i] - targets[i]).powi(2)).sum::<f64>() / n as f64
+}
+
+/// [`value_loss`] with the forward pass on the row blocks of `pool`, in `precision` (the
+/// squared errors summed in f64, in row order). In f64 it is [`value_loss`] bit for bit
+/// on any thread count; it is the fit's closing diagnostic, a whole-batch pass that took
+/// a third of the fixed-steps fit at B = 12800 on one thread.
+fn value_loss_on_pool(
+    mlp: &Mlp,
+    params: &[f64],
+    x: MatRef<'_, f64>,
+    targets: &[f64],
+    precision: Precision,
+    pool: &Pool,
+) -> f64 {
+    let n = targets.len();
+    let mut v = vec![0.0; n];
+    Passes::default().values(pool, mlp, params, x, precision, &mut v);
+    v.iter()
+        .zip(targets)
+        .map(|(v, t)| (v - t).powi(2))
+        .sum::<f64>()
+        / n as f64
 }
 
 /// MSE and its gradient (∂/∂V_i = 2 (V_i − R_i) / n, backpropagated) into `grad`.
@@ -288,7 +312,8 @@ pub(crate) fn fit_value<R: Rng + ?Sized>(
 
 /// The float type of the minibatch steps (`learner.value_fit_precision`): f64, or f32 for
 /// parameters, moments and products (about twice the speed); the fitted parameters are
-/// stored in f64 again (exactly) and the losses computed in f64.
+/// stored in f64 again (exactly); the loss after the fit comes from an f32 pass on the pool
+/// (the squared errors summed in f64).
 pub(crate) use common::config::Precision;
 
 /// How the fit steps, in `precision`: without `steps`, `epochs` passes of minibatches of
@@ -388,8 +413,7 @@ pub(crate) fn fit_value_from<R: Rng + ?Sized>(
             steps
         }
     };
-    let mut tape = Tape::default();
-    let loss_after = value_loss(mlp, params, obs, targets, &mut tape);
+    let loss_after = value_loss_on_pool(mlp, params, obs, targets, sched.precision, pool);
     ValueFitStats {
         loss_before,
         loss_after,
@@ -429,6 +453,30 @@ mod tests {
                 (fd - g[k]).abs() < 1e-6 * (1.0 + fd.abs()),
                 "param {k}: {fd} vs {}",
                 g[k]
+            );
+        }
+    }
+
+    #[test]
+    fn the_closing_loss_on_the_pool_is_the_serial_one() {
+        let mlp = Mlp::new(5, &[16, 16], 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(24);
+        let p = mlp.init(&mut rng, 1.0);
+        let x = Mat::from_fn(301, 5, |_, _| rng.random_range(-1.0..1.0));
+        let t: Vec<f64> = (0..301).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let serial = value_loss(&mlp, &p, x.as_ref(), &t, &mut Tape::default());
+        for threads in [1, 2, 3, 5] {
+            let pool = Pool::new(threads).unwrap();
+            let on = |prec| value_loss_on_pool(&mlp, &p, x.as_ref(), &t, prec, &pool);
+            assert_eq!(
+                on(Precision::F64).to_bits(),
+                serial.to_bits(),
+                "{threads} threads"
+            );
+            let f32_loss = on(Precision::F32);
+            assert!(
+                (f32_loss - serial).abs() < 1e-5 * serial,
+                "{threads} threads: {f32_loss} vs {serial}"
             );
         }
     }
