@@ -7,5 +7,7 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 cargo fmt --all -- --check
 cargo clippy --release --workspace --all-targets -- -D warnings
-cargo build --release --workspace --bins
+# --all-targets: the bins and the test executables in one feature resolution (dev-dependencies
+# included), so `cargo test` below reuses every crate instead of building ~100 again
+cargo build --release --workspace --all-targets
 cargo test --release --workspace
