@@ -312,6 +312,38 @@ fn weights_published_before_join_reach_an_in_process_actor() {
     );
 }
 
+/// `heartbeat_if_due` sends when no beat went out yet or `every` has passed since the last
+/// one, whichever of it and `heartbeat` sent that, and says whether it sent.
+#[test]
+fn a_heartbeat_is_due_once_the_interval_has_passed_since_the_last_beat() {
+    let run = run_name("due");
+    let learner = LearnerPorts::open(&run, weights_layout(), max_chunk(), cap()).unwrap();
+    let long = Duration::from_secs(3600);
+    let mut actor = ActorPorts::open(&run, 4, max_chunk(), DIGEST).unwrap();
+    assert!(
+        actor.heartbeat_if_due(1, 10, long).unwrap(),
+        "none sent yet"
+    );
+    assert!(!actor.heartbeat_if_due(1, 11, long).unwrap());
+    std::thread::sleep(Duration::from_millis(30));
+    assert!(
+        actor
+            .heartbeat_if_due(2, 20, Duration::from_millis(20))
+            .unwrap()
+    );
+    assert!(!actor.heartbeat_if_due(2, 21, long).unwrap());
+    // a beat sent by `heartbeat` counts as the last one too
+    let mut other = ActorPorts::open(&run, 5, max_chunk(), DIGEST).unwrap();
+    other.heartbeat(3, 30).unwrap();
+    assert!(!other.heartbeat_if_due(3, 31, long).unwrap());
+    let mut beats = Vec::new();
+    learner
+        .drain_heartbeats(|h| beats.push((h.actor_id, h.seq, h.policy_version, h.env_steps)))
+        .unwrap();
+    beats.sort();
+    assert_eq!(beats, [(4, 0, 1, 10), (4, 1, 2, 20), (5, 0, 3, 30)]);
+}
+
 /// iceoryx2 files under /dev/shm: name → (mode, size).
 fn shm_files(run: &str) -> std::collections::HashMap<String, (u32, u64)> {
     use std::os::unix::fs::PermissionsExt;

@@ -87,7 +87,6 @@ pub(crate) fn run_synthetic(
         return Ok(WorkerExit::Signal);
     };
     ports.heartbeat(0, 0)?;
-    let mut last_beat = Instant::now();
     let pid = std::process::id();
     let mut bodies: HashMap<usize, Vec<f64>> = HashMap::new();
     let mut last: Option<u64> = None;
@@ -99,15 +98,11 @@ pub(crate) fn run_synthetic(
             return Ok(WorkerExit::Signal);
         }
         // weights that keep coming without asking this actor for steps must not silence it
-        // (as in the worker)
-        if last_beat.elapsed() >= HEARTBEAT_EVERY {
-            ports.heartbeat(last.unwrap_or(0), steps_sent)?;
-            last_beat = Instant::now();
-        }
+        // (as in the worker; see `ActorPorts::heartbeat_if_due`)
+        ports.heartbeat_if_due(last.unwrap_or(0), steps_sent, HEARTBEAT_EVERY)?;
         let got = ports.wait_weights(last, Duration::from_millis(500))?;
         let Some(w) = got else {
             ports.heartbeat(last.unwrap_or(0), steps_sent)?;
-            last_beat = Instant::now();
             // the learner named in the weights (no node listing: hundreds of these run)
             if learner_pid != 0 && pid_alive(learner_pid) {
                 learner_seen = Instant::now();
@@ -134,7 +129,6 @@ pub(crate) fn run_synthetic(
         ports.send_chunk(chunk)?;
         steps_sent += steps as u64;
         ports.heartbeat(version, steps_sent)?;
-        last_beat = Instant::now();
     }
 }
 

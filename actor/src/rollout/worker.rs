@@ -84,7 +84,8 @@ pub(crate) fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
 pub(crate) const LEARNER_GRACE: Duration = Duration::from_secs(10);
 
 /// Longest time between two heartbeats: while the actor waits, while it collects a long
-/// chunk, and while weights keep coming that ask nothing of it.
+/// chunk, and while weights keep coming that ask nothing of it (the `every` of
+/// `ActorPorts::heartbeat_if_due`, which keeps the time of the last beat).
 pub(crate) const HEARTBEAT_EVERY: Duration = Duration::from_millis(500);
 
 /// Policy weights of one version, copied out of shared memory once per iteration.
@@ -198,7 +199,6 @@ pub(crate) fn run_worker(
     let mut last_liveness_check = Instant::now();
     // report at once: the learner starts its next actors when this one is up
     ports.heartbeat(0, 0)?;
-    let mut last_beat = Instant::now();
     tracing::info!(
         "joined run {run} (pid {}, seed {seed}, {} env{}; room for {} actors)",
         std::process::id(),
@@ -213,18 +213,19 @@ pub(crate) fn run_worker(
         // weights that come more often than the wait below times out, none asking this actor
         // for steps, must not silence it: a learner hears of an actor it did not start only
         // from its heartbeats (a learner resumed after this actor joined the one before never
-        // asks it for steps, and publishes every few hundred milliseconds on its own actors)
-        if last_beat.elapsed() >= HEARTBEAT_EVERY {
-            ports.heartbeat(weights.as_ref().map_or(0, |w| w.version), env_steps)?;
-            last_beat = Instant::now();
-        }
+        // asks it for steps, and publishes every few hundred milliseconds on its own actors;
+        // see `ActorPorts::heartbeat_if_due`)
+        ports.heartbeat_if_due(
+            weights.as_ref().map_or(0, |w| w.version),
+            env_steps,
+            HEARTBEAT_EVERY,
+        )?;
         let newer_than = weights.as_ref().map(|w| w.version);
         let got = ports.wait_weights(newer_than, Duration::from_millis(500))?;
         let Some(w) = got else {
             // Idle: tell the learner we are alive, and check that it is.
             let version = weights.as_ref().map_or(0, |w| w.version);
             ports.heartbeat(version, env_steps)?;
-            last_beat = Instant::now();
             if last_liveness_check.elapsed() >= Duration::from_secs(1) {
                 last_liveness_check = Instant::now();
                 // the learner named in its weights, cheaply; iceoryx2's node list (which
@@ -275,11 +276,9 @@ pub(crate) fn run_worker(
             let mut b = chunk.blocks_mut();
             // long chunks keep the heartbeat going (hand-started actors are judged by it)
             let mut beat = |done: usize| {
-                if last_beat.elapsed() >= HEARTBEAT_EVERY {
-                    last_beat = Instant::now();
-                    ports.heartbeat(cur.version, env_steps + done as u64)?;
-                }
-                Ok::<(), common::transport::IpcError>(())
+                ports
+                    .heartbeat_if_due(cur.version, env_steps + done as u64, HEARTBEAT_EVERY)
+                    .map(|_| ())
             };
             rollout.collect(cfg, &cur.params, &cur.norm, &mut b, &mut beat)?
         };
@@ -294,7 +293,6 @@ pub(crate) fn run_worker(
         h.pushes = counts.pushes;
         ports.send_chunk(chunk)?;
         ports.heartbeat(cur.version, env_steps)?;
-        last_beat = Instant::now();
         chunks_sent += 1;
         weights = Some(cur);
         if fail_after_chunks.is_some_and(|n| chunks_sent >= n) {

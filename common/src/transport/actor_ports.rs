@@ -128,6 +128,9 @@ pub struct ActorPorts {
     notifier: Notifier<Ipc>,
     chunk_seq: u64,
     heartbeat_seq: u64,
+    /// When the last heartbeat went out (`None` before the first), for
+    /// [`ActorPorts::heartbeat_if_due`].
+    last_beat: Option<Instant>,
     _services: Services,
     _node: Node<Ipc>,
 }
@@ -197,6 +200,7 @@ impl ActorPorts {
             notifier,
             chunk_seq: 0,
             heartbeat_seq: 0,
+            last_beat: None,
             _services: services,
             _node: node,
         })
@@ -334,7 +338,8 @@ impl ActorPorts {
         Ok(())
     }
 
-    /// Publishes a heartbeat (cheap; call it every few hundred milliseconds).
+    /// Publishes a heartbeat now (cheap) and records when, for
+    /// [`ActorPorts::heartbeat_if_due`].
     pub fn heartbeat(&mut self, policy_version: u64, env_steps: u64) -> Result<(), IpcError> {
         self.heartbeat_pub
             .send_copy(Heartbeat {
@@ -346,7 +351,31 @@ impl ActorPorts {
             })
             .map_err(ipc_err("send heartbeat"))?;
         self.heartbeat_seq += 1;
+        self.last_beat = Some(Instant::now());
         Ok(())
+    }
+
+    /// Publishes a heartbeat if `every` has passed since the last one (sent by this or by
+    /// [`ActorPorts::heartbeat`]) or none was sent yet; returns whether it sent one.
+    ///
+    /// Call it whatever woke the actor (weights, a timed-out wait, a step of a long chunk):
+    /// the time since the last beat decides, not the reason for waking. A learner hears of an
+    /// actor it did not start only from its heartbeats, and a learner resumed after this actor
+    /// joined the one before never asks it for steps (so no chunk, and no beat after a chunk)
+    /// while it publishes weights every few hundred milliseconds for its own actors (so the
+    /// actor's wait for weights never times out): beating only on a timeout or after a chunk
+    /// would leave such an actor unheard.
+    pub fn heartbeat_if_due(
+        &mut self,
+        policy_version: u64,
+        env_steps: u64,
+        every: Duration,
+    ) -> Result<bool, IpcError> {
+        if self.last_beat.is_some_and(|t| t.elapsed() < every) {
+            return Ok(false);
+        }
+        self.heartbeat(policy_version, env_steps)?;
+        Ok(true)
     }
 
     /// True while a live learner node of this run exists.
