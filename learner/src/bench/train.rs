@@ -81,24 +81,15 @@ pub struct BenchTrainResult {
     pub learner_cpu_us_per_sample: f64,
 }
 
-/// One round of `--rounds`, as reported beside the median one.
-#[derive(Debug, Clone, Serialize)]
-pub struct RoundFigures {
-    pub ratio: f64,
-    pub train_env_steps_per_sec: f64,
-    pub single_env_steps_per_sec_before: f64,
-    pub single_env_steps_per_sec_after: f64,
-    pub learner_cpu_us_per_sample: f64,
-}
-
-/// The report: the median round's figures, then every round's.
+/// The report: the median round's figures, the range of the ratio, then every round's
+/// full figures in round order (the median one among them).
 #[derive(Debug, Serialize)]
-pub struct BenchTrainReport {
+pub struct BenchTrainReport<'a> {
     #[serde(flatten)]
-    pub median: BenchTrainResult,
+    pub median: &'a BenchTrainResult,
     pub ratio_min: f64,
     pub ratio_max: f64,
-    pub rounds: Vec<RoundFigures>,
+    pub rounds: &'a [BenchTrainResult],
 }
 
 /// CPU seconds of this process so far, all threads (user and system).
@@ -175,29 +166,22 @@ pub fn run(args: &BenchTrainArgs) -> anyhow::Result<()> {
         results.push(r);
         before = after;
     }
-    let rounds: Vec<RoundFigures> = results
+    let ratio_min = results
         .iter()
-        .map(|r| RoundFigures {
-            ratio: r.ratio,
-            train_env_steps_per_sec: r.train_env_steps_per_sec,
-            single_env_steps_per_sec_before: r.single_env_steps_per_sec_before,
-            single_env_steps_per_sec_after: r.single_env_steps_per_sec_after,
-            learner_cpu_us_per_sample: r.learner_cpu_us_per_sample,
-        })
-        .collect();
-    let ratio_min = rounds.iter().map(|r| r.ratio).fold(f64::INFINITY, f64::min);
-    let ratio_max = rounds
+        .map(|r| r.ratio)
+        .fold(f64::INFINITY, f64::min);
+    let ratio_max = results
         .iter()
         .map(|r| r.ratio)
         .fold(f64::NEG_INFINITY, f64::max);
-    // the median round (the lower middle one of an even count)
-    results.sort_by(|a, b| a.ratio.total_cmp(&b.ratio));
-    let median = results.swap_remove((results.len() - 1) / 2);
+    // the median round (the lower middle one of an even count), the rounds kept in order
+    let mut by_ratio: Vec<usize> = (0..results.len()).collect();
+    by_ratio.sort_by(|&a, &b| results[a].ratio.total_cmp(&results[b].ratio));
     let report = BenchTrainReport {
-        median,
+        median: &results[by_ratio[(results.len() - 1) / 2]],
         ratio_min,
         ratio_max,
-        rounds,
+        rounds: &results,
     };
     println!("{}", serde_json::to_string(&report)?);
     Ok(())
