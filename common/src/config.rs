@@ -979,6 +979,48 @@ mod tests {
     }
 
     #[test]
+    fn the_terrain_curriculum_parses_checks_and_defaults_to_none() {
+        // without the keys: no ramp, the whole range from the first iteration, and the
+        // config written back as before (no new keys in run directories or checkpoints)
+        let text = "[perturb.terrain]\nroughness_m = [0.0, 0.04]\n";
+        let c = parse(text).unwrap();
+        let t = c.perturb.terrain.as_ref().unwrap();
+        assert_eq!((t.ramp_iterations, t.start_m), (0, None));
+        assert_eq!((t.max_m(0), t.max_m(10_000)), (0.04, 0.04));
+        let written = toml::to_string(&c.perturb).unwrap();
+        assert!(
+            !written.contains("ramp_iterations") && !written.contains("start_m"),
+            "{written}"
+        );
+        // with them, parsed, ramped and round-tripped
+        let c = parse(&format!("{text}ramp_iterations = 1000\nstart_m = 0.01\n")).unwrap();
+        let t = c.perturb.terrain.as_ref().unwrap();
+        assert_eq!((t.ramp_iterations, t.start_m), (1000, Some(0.01)));
+        assert_eq!(
+            (t.max_m(0), t.max_m(500), t.max_m(1000)),
+            (0.01, 0.025, 0.04)
+        );
+        let back = Config::from_toml(&toml::to_string(&c).unwrap(), Path::new("x")).unwrap();
+        assert_eq!(back, c);
+        // bad values name the key and the file
+        for (extra, key) in [
+            (
+                "ramp_iterations = 1000\nstart_m = 0.08\n",
+                "perturb.terrain.start_m",
+            ),
+            ("start_m = 0.01\n", "perturb.terrain.start_m"),
+            ("ramp_iterations = -3\n", "ramp_iterations"),
+            (
+                "ramp_iterations = 5000000\n",
+                "perturb.terrain.ramp_iterations",
+            ),
+        ] {
+            let e = parse(&format!("{text}{extra}")).unwrap_err().to_string();
+            assert!(e.contains(key) && e.contains("test.toml"), "{extra}: {e}");
+        }
+    }
+
+    #[test]
     fn chunk_digest_follows_what_shapes_a_chunk_and_survives_a_round_trip() {
         let base = parse("").unwrap();
         let d = base.chunk_digest();

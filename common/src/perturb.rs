@@ -12,7 +12,10 @@
 //! - `obs_noise`: uniform noise of the given half-width on each observation group;
 //! - `terrain`: rough ground, a heightfield scene whose heights the environment draws anew at
 //!   every reset: a roughness r uniform in `roughness_m`, then every grid point's height
-//!   uniform in [0, r] (a flat pad around the start point).
+//!   uniform in [0, r] (a flat pad around the start point); with `ramp_iterations`, a
+//!   curriculum in the style of the pushes': the range's upper bound grows linearly from
+//!   `start_m` (default `roughness_m[0]`) to `roughness_m[1]` over the first
+//!   `ramp_iterations` iterations, and r is uniform in [`roughness_m[0]`, that bound].
 //!
 //! The draws come from a generator seeded from the environment's seed (itself from the run
 //! seed and the actor), independent of the reset noise's.
@@ -61,17 +64,30 @@ pub struct ObsNoise {
     pub joint_vel: f64,
 }
 
-/// Rough terrain: the scene with the heightfield and the range of its roughness.
+/// Rough terrain: the scene with the heightfield, the range of its roughness and its
+/// curriculum.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TerrainConfig {
-    /// Each episode's roughness r (m) is uniform in this range; each grid point's height is
-    /// uniform in [0, r].
+    /// Each episode's roughness r (m) is uniform in this range (its upper bound ramped with
+    /// `ramp_iterations`); each grid point's height is uniform in [0, r].
     pub roughness_m: [f64; 2],
     /// The scene whose `floor` geom is the heightfield `terrain` (absolute, or relative to
     /// the workspace root, as `sim.model`).
     #[serde(default = "TerrainConfig::default_model")]
     pub model: String,
+    /// Iterations over which the range's upper bound grows linearly from `start_m` to
+    /// `roughness_m[1]` (0, the default: `roughness_m[1]` at once, no curriculum).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub ramp_iterations: u64,
+    /// The upper bound at iteration 0 with a ramp (m; default `roughness_m[0]`, flat ground
+    /// when that is 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_m: Option<f64>,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 impl TerrainConfig {
@@ -87,7 +103,29 @@ impl TerrainConfig {
         Self {
             roughness_m: [r, r],
             model: Self::default_model(),
+            ramp_iterations: 0,
+            start_m: None,
         }
+    }
+
+    /// The upper bound of the roughness range (m) while collecting the batch of iteration
+    /// `iteration` (0-based, as [`PushCurriculum::max_newtons`]): `roughness_m[1]` without a
+    /// ramp or from `ramp_iterations` on.
+    pub fn max_m(&self, iteration: u64) -> f64 {
+        let [lo, hi] = self.roughness_m;
+        if iteration >= self.ramp_iterations {
+            return hi;
+        }
+        let start = self.start_m.unwrap_or(lo);
+        let progress = iteration as f64 / self.ramp_iterations as f64;
+        start + (hi - start) * progress
+    }
+
+    /// The roughness range [`roughness_m[0]`, `max_m`] (m) an episode's roughness is drawn
+    /// from, for an upper bound `max_m` sent by the learner (clamped into `roughness_m`).
+    pub fn range_for(&self, max_m: f64) -> [f64; 2] {
+        let [lo, hi] = self.roughness_m;
+        [lo, max_m.clamp(lo, hi)]
     }
 }
 
@@ -167,6 +205,29 @@ impl PerturbConfig {
         }
         if let Some(t) = &self.terrain {
             range("terrain.roughness_m", Some(t.roughness_m), 0.0, 0.1)?;
+            let [lo, hi] = t.roughness_m;
+            if let Some(s) = t.start_m {
+                if t.ramp_iterations == 0 {
+                    return bad(
+                        "terrain.start_m",
+                        "only applies with terrain.ramp_iterations > 0".into(),
+                    );
+                }
+                if !(s.is_finite() && lo <= s && s <= hi) {
+                    return bad(
+                        "terrain.start_m",
+                        format!(
+                            "needs roughness_m[0] <= start_m <= roughness_m[1] ([{lo}, {hi}]), got {s}"
+                        ),
+                    );
+                }
+            }
+            if t.ramp_iterations > 1_000_000 {
+                return bad(
+                    "terrain.ramp_iterations",
+                    format!("must lie in [0, 1000000], got {}", t.ramp_iterations),
+                );
+            }
         }
         if let Some(p) = &self.pushes {
             for (k, v) in [
@@ -209,6 +270,74 @@ mod tests {
             ..c
         };
         assert_eq!(at_once.max_newtons(0), 60.0);
+    }
+
+    #[test]
+    fn the_terrain_curriculum_grows_linearly_then_holds() {
+        let t = TerrainConfig {
+            roughness_m: [0.0, 0.04],
+            ramp_iterations: 1000,
+            ..TerrainConfig::fixed(0.0)
+        };
+        assert_eq!(t.max_m(0), 0.0);
+        assert!((t.max_m(500) - 0.02).abs() < 1e-15);
+        assert!((t.max_m(250) - 0.01).abs() < 1e-15);
+        assert_eq!(t.max_m(1000), 0.04);
+        assert_eq!(t.max_m(100_000), 0.04);
+        assert_eq!(t.range_for(t.max_m(500)), [0.0, t.max_m(500)]);
+        // a start of its own, above roughness_m[0]
+        let from_1cm = TerrainConfig {
+            roughness_m: [0.005, 0.04],
+            start_m: Some(0.01),
+            ..t.clone()
+        };
+        assert_eq!(from_1cm.max_m(0), 0.01);
+        assert!((from_1cm.max_m(500) - 0.025).abs() < 1e-15);
+        assert_eq!(from_1cm.max_m(1000), 0.04);
+        // without the start, from roughness_m[0]
+        let from_lo = TerrainConfig {
+            start_m: None,
+            ..from_1cm.clone()
+        };
+        assert_eq!(from_lo.max_m(0), 0.005);
+        // no ramp: the whole range at every iteration, as before the key existed
+        let at_once = TerrainConfig {
+            ramp_iterations: 0,
+            ..t
+        };
+        for i in [0, 1, 500, 10_000] {
+            assert_eq!(at_once.max_m(i), 0.04);
+            assert_eq!(at_once.range_for(at_once.max_m(i)), at_once.roughness_m);
+        }
+        // a bound from elsewhere is clamped into the range
+        assert_eq!(at_once.range_for(0.5), [0.0, 0.04]);
+        assert_eq!(from_1cm.range_for(-1.0), [0.005, 0.005]);
+    }
+
+    #[test]
+    fn the_terrain_curriculum_is_checked() {
+        let with = |ramp_iterations: u64, start_m: Option<f64>| PerturbConfig {
+            terrain: Some(TerrainConfig {
+                roughness_m: [0.0, 0.04],
+                ramp_iterations,
+                start_m,
+                ..TerrainConfig::fixed(0.0)
+            }),
+            ..Default::default()
+        };
+        assert!(with(0, None).check(10).is_ok());
+        assert!(with(1000, None).check(10).is_ok());
+        assert!(with(1000, Some(0.01)).check(10).is_ok());
+        for (ramp, start, key) in [
+            (1000, Some(0.05), "perturb.terrain.start_m"),
+            (1000, Some(-0.01), "perturb.terrain.start_m"),
+            (1000, Some(f64::NAN), "perturb.terrain.start_m"),
+            (0, Some(0.01), "perturb.terrain.start_m"),
+            (2_000_000, None, "perturb.terrain.ramp_iterations"),
+        ] {
+            let (k, m) = with(ramp, start).check(10).unwrap_err();
+            assert_eq!(k, key, "{ramp} {start:?}: {m}");
+        }
     }
 
     #[test]

@@ -77,9 +77,11 @@ pub struct Go1Env {
     trunk: NominalTrunk,
     training_pushes: Option<TrainingPushes>,
     prev_targets: Option<[f64; 12]>,
-    /// `[perturb.terrain]`: the floor's heightfield and this episode's roughness (m).
+    /// `[perturb.terrain]`: the floor's heightfield, this episode's roughness (m) and the
+    /// curriculum's upper bound of the roughness range (m) for the next resets.
     terrain: Option<Heightfield>,
     terrain_roughness: f64,
+    terrain_max_m: f64,
     /// `[command]`: the command, its redraws and the prior's phase shift (`None` without).
     command: Option<CommandState>,
 }
@@ -158,6 +160,7 @@ impl Go1Env {
             prev_targets: None,
             terrain,
             terrain_roughness: 0.0,
+            terrain_max_m: cfg.perturb.terrain.as_ref().map_or(0.0, |t| t.max_m(0)),
             command: cfg
                 .command
                 .as_ref()
@@ -183,7 +186,7 @@ impl Go1Env {
             apply_to_model(&self.draw, model, &self.idx, &self.trunk);
         }
         if let (Some(hf), Some(t)) = (self.terrain, self.cfg.perturb.terrain.as_ref()) {
-            let [lo, hi] = t.roughness_m;
+            let [lo, hi] = t.range_for(self.terrain_max_m);
             self.terrain_roughness = self.perturb_rng.random_range(lo..=hi);
             // SAFETY: only the heightfield's values change, within its [0, 1] range.
             let model = unsafe { self.data.model_mut() };
@@ -331,6 +334,23 @@ impl Go1Env {
         if let Some(tp) = self.training_pushes.as_mut() {
             tp.max_newtons = newtons;
         }
+    }
+
+    /// The terrain curriculum's upper bound of the roughness range (m) from the next reset
+    /// on; no-op without `[perturb.terrain]` or without its `ramp_iterations` (then every
+    /// episode draws from the whole `roughness_m`, whatever the learner sends).
+    pub fn set_terrain_max_m(&mut self, max_m: f64) {
+        if let Some(t) = &self.cfg.perturb.terrain
+            && t.ramp_iterations > 0
+        {
+            self.terrain_max_m = max_m;
+        }
+    }
+
+    /// The terrain curriculum's upper bound of the roughness range (m) the next reset
+    /// draws under (`roughness_m[1]` without a ramp; 0 without terrain).
+    pub fn terrain_max_m(&self) -> f64 {
+        self.terrain_max_m
     }
 
     /// Training pushes started since the last call.

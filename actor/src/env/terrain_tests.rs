@@ -116,3 +116,57 @@ fn terrain_on_a_flat_scene_is_refused_with_the_scene_named() {
     let e = Go1Env::new(&c, 1).err().unwrap().to_string();
     assert!(e.contains("scene.xml") && e.contains("heightfield"), "{e}");
 }
+
+/// `[perturb.terrain]` `ramp_iterations`: the upper bound the learner sends caps each
+/// episode's roughness; without a ramp the bound is ignored and the draw is as before.
+#[test]
+fn the_terrain_curriculum_caps_the_roughness_and_no_ramp_draws_as_before() {
+    let ramped = |ramp_iterations: u64| {
+        let mut c = rough([0.0, 0.04]);
+        c.perturb.terrain.as_mut().unwrap().ramp_iterations = ramp_iterations;
+        c
+    };
+    let mut plain = Go1Env::new(&rough([0.0, 0.04]), 5).unwrap();
+    let mut no_ramp = Go1Env::new(&ramped(0), 5).unwrap();
+    let mut ramp = Go1Env::new(&ramped(1000), 5).unwrap();
+    // iteration 0 of the ramp (start_m defaults to roughness_m[0] = 0): flat ground
+    assert_eq!(ramp.terrain_max_m(), 0.0);
+    assert_eq!(ramp.terrain_roughness_m(), 0.0);
+    let (h, _) = ramp.terrain_heights(3.0, 0.0).unwrap();
+    assert!(h.iter().all(|&z| z == 0.0));
+    // no ramp: the whole range, whatever the learner sends, drawn exactly as before
+    no_ramp.set_terrain_max_m(0.0);
+    assert_eq!(no_ramp.terrain_max_m(), 0.04);
+    for _ in 0..5 {
+        assert_eq!(no_ramp.terrain_roughness_m(), plain.terrain_roughness_m());
+        assert_eq!(
+            no_ramp.terrain_heights(0.0, 0.0).unwrap().0,
+            plain.terrain_heights(0.0, 0.0).unwrap().0
+        );
+        no_ramp.reset();
+        plain.reset();
+    }
+    // midway (2 cm): every episode within [0, 2 cm], and not all flat
+    ramp.set_terrain_max_m(0.02);
+    let mut seen = Vec::new();
+    for _ in 0..10 {
+        ramp.reset();
+        let r = ramp.terrain_roughness_m();
+        assert!((0.0..=0.02).contains(&r), "roughness {r}");
+        seen.push(r);
+    }
+    assert!(seen.iter().any(|&r| r > 0.005), "{seen:?}");
+    // after the ramp the draws use the same generator as no ramp: the same fields, in step
+    let mut plain = Go1Env::new(&rough([0.0, 0.04]), 9).unwrap();
+    let mut ramp = Go1Env::new(&ramped(1000), 9).unwrap();
+    ramp.set_terrain_max_m(0.04);
+    for _ in 0..3 {
+        plain.reset();
+        ramp.reset();
+        assert_eq!(ramp.terrain_roughness_m(), plain.terrain_roughness_m());
+        assert_eq!(
+            ramp.terrain_heights(0.0, 0.0).unwrap().0,
+            plain.terrain_heights(0.0, 0.0).unwrap().0
+        );
+    }
+}

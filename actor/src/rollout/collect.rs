@@ -122,6 +122,14 @@ impl Rollout {
         }
     }
 
+    /// The terrain curriculum's upper roughness bound (m) for the next resets
+    /// (`[perturb.terrain]` with `ramp_iterations`; a no-op otherwise).
+    pub fn set_terrain_max_m(&mut self, max_m: f64) {
+        for s in &mut self.slots {
+            s.env.set_terrain_max_m(max_m);
+        }
+    }
+
     /// E.
     pub(crate) fn envs(&self) -> usize {
         self.slots.len()

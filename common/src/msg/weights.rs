@@ -12,7 +12,7 @@ pub const WEIGHTS_FLAG_STOP: u32 = 1;
 /// statistics exactly (`normalizer::RunningNorm::with_stats`); then the share table,
 /// `n_shares` pairs `(pid, steps)`: the steps each listed actor process is asked for.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::WeightsHeader.v4")]
+#[type_name("go1trpo::WeightsHeader.v5")]
 #[repr(C)]
 pub struct WeightsHeader {
     /// Policy version; chunks collected with these weights carry it back.
@@ -41,6 +41,9 @@ pub struct WeightsHeader {
     /// The push curriculum's largest training push (N) for this version (0 without
     /// `[perturb.pushes]`).
     pub push_max_newtons: f64,
+    /// The terrain curriculum's upper bound of the roughness range (m) for this version
+    /// (`[perturb.terrain]`'s `max_m`; 0 without terrain; actors ignore it without a ramp).
+    pub terrain_max_m: f64,
 }
 
 /// Layout of a weights body: `params | mean | m2`.

@@ -82,6 +82,13 @@ impl Collector<'_> {
             .as_ref()
             .map(|c| c.max_newtons(self.progress.iteration));
         self.progress.batch_push_max_newtons = push_max;
+        // and the terrain curriculum's upper roughness bound (the whole range without a ramp)
+        let terrain_max = self
+            .cfg
+            .perturb
+            .terrain
+            .as_ref()
+            .map_or(0.0, |t| t.max_m(self.progress.iteration));
         let norm = &self.state.obs_norm;
         let plan = self.crew.plan(version, need, self.min_share);
         self.ports.publish_weights_shared(
@@ -90,6 +97,7 @@ impl Collector<'_> {
                 steps_per_actor: steps_per_actor(need, 1) as u32,
                 obs_count: norm.count(),
                 push_max_newtons: push_max.unwrap_or(0.0),
+                terrain_max_m: terrain_max,
                 ..Default::default()
             },
             &self.state.policy_params,
