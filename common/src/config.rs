@@ -1021,6 +1021,20 @@ mod tests {
     }
 
     #[test]
+    fn the_terrain_curriculum_config_is_the_light_one_with_the_ramp_only() {
+        let dir = workspace_root().join("configs");
+        let light = Config::load(&dir.join("residual_trpo_robust_rough_light.toml")).unwrap();
+        let curr = Config::load(&dir.join("residual_trpo_robust_rough_curriculum.toml")).unwrap();
+        let mut expected = light.clone();
+        expected.perturb.terrain.as_mut().unwrap().ramp_iterations = 1000;
+        assert_eq!(curr, expected);
+        let t = curr.perturb.terrain.as_ref().unwrap();
+        assert_eq!((t.max_m(0), t.max_m(1000)), (0.0, 0.04));
+        // the light config itself has no ramp
+        assert_eq!(light.perturb.terrain.as_ref().unwrap().ramp_iterations, 0);
+    }
+
+    #[test]
     fn chunk_digest_follows_what_shapes_a_chunk_and_survives_a_round_trip() {
         let base = parse("").unwrap();
         let d = base.chunk_digest();
