@@ -28,7 +28,9 @@ iterations against 10) trains a copy of the config with run.checkpoint_every set
 interval: checkpoints are only written more often, the learning is the same.
 
 With --no-train nothing is trained: runs that did not finish (a study stopped early) are
-reported with the env steps they reached and marked incomplete. With --no-eval only
+reported with the env steps they reached and marked incomplete. --no-train
+--unfinished-only beside a training instance evaluates the snapshots of runs still
+training (the choice of checkpoints does not depend on when it runs). With --no-eval only
 cached evaluations are used. --out FILE.json gets the per-run records and the per-batch
 means with standard errors over seeds, FILE.md the table, and FILE/b<B>/seed<S>/ each
 run's metrics.csv, evals.json and summary.json. Paths in them are relative to the
@@ -39,6 +41,7 @@ import concurrent.futures
 import csv
 import json
 import math
+import os
 import re
 import shutil
 import statistics
@@ -231,6 +234,8 @@ class Run:
             return e
         if self.args.no_eval:
             return None
+        if self.args.unfinished_only and self.record():
+            return None  # the training instance evaluates it now
         cmd = [str(self.args.bin_dir / "actor"), "eval", "--checkpoint", str(self.dir / rel),
                "--episodes", str(self.args.episodes), "--seed", str(self.args.eval_seed),
                "--threads", str(self.args.eval_threads)]
@@ -247,8 +252,9 @@ class Run:
              "eval_return": ev["mean_return"], "fall_rate": ev["fall_rate"],
              "velocity": ev["mean_forward_velocity"], "seconds": round(time.time() - start, 1),
              "eval": ev}
+        evals.update({k: v for k, v in self.load_evals().items() if k not in evals})
         evals[str(it)] = e
-        tmp = self.dir / "evals.json.tmp"
+        tmp = self.dir / f"evals.json.tmp{os.getpid()}"  # another instance may write too
         tmp.write_text(json.dumps(evals, indent=1, sort_keys=True) + "\n")
         tmp.replace(self.dir / "evals.json")
         say(f"{self.name}: eval at {steps} steps (iteration {it}): {ev['mean_return']:.1f}, "
@@ -393,6 +399,9 @@ def main():
     p.add_argument("--out", type=Path, help="FILE.json; FILE.md and FILE/b<B>/seed<S>/ too")
     p.add_argument("--no-train", action="store_true", help="report what the runs dir holds")
     p.add_argument("--no-eval", action="store_true", help="use cached evaluations only")
+    p.add_argument("--unfinished-only", action="store_true",
+                   help="with --no-train: only evaluate runs still training (beside the "
+                        "instance that trains them, which evaluates the finished ones)")
     args = p.parse_args()
     args.runs_dir = args.runs_dir.resolve()
     args.bin_dir = args.bin_dir.resolve()
