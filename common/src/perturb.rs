@@ -41,12 +41,22 @@ impl PushCurriculum {
     /// The largest push (N) while collecting the batch of iteration `iteration` (0-based:
     /// the number of updates done before it).
     pub fn max_newtons(&self, iteration: u64) -> f64 {
-        if iteration >= self.ramp_iterations {
-            return self.end_newtons;
-        }
-        let progress = iteration as f64 / self.ramp_iterations as f64;
-        self.start_newtons + (self.end_newtons - self.start_newtons) * progress
+        linear_ramp(
+            self.start_newtons,
+            self.end_newtons,
+            iteration,
+            self.ramp_iterations,
+        )
     }
+}
+
+/// `start` at iteration 0, growing linearly to `end` at `ramp_iterations` and `end` from
+/// then on (at once with no ramp): the curricula of the pushes and of the terrain.
+fn linear_ramp(start: f64, end: f64, iteration: u64, ramp_iterations: u64) -> f64 {
+    if iteration >= ramp_iterations {
+        return end;
+    }
+    start + (end - start) * (iteration as f64 / ramp_iterations as f64)
 }
 
 /// Half-widths of the uniform observation noise, per group of the state vector.
@@ -113,12 +123,12 @@ impl TerrainConfig {
     /// ramp or from `ramp_iterations` on.
     pub fn max_m(&self, iteration: u64) -> f64 {
         let [lo, hi] = self.roughness_m;
-        if iteration >= self.ramp_iterations {
-            return hi;
-        }
-        let start = self.start_m.unwrap_or(lo);
-        let progress = iteration as f64 / self.ramp_iterations as f64;
-        start + (hi - start) * progress
+        linear_ramp(
+            self.start_m.unwrap_or(lo),
+            hi,
+            iteration,
+            self.ramp_iterations,
+        )
     }
 
     /// The roughness range [`roughness_m[0]`, `max_m`] (m) an episode's roughness is drawn
