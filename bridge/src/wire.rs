@@ -12,7 +12,7 @@ const BEAT_TAG: u8 = b'H';
 const WEIGHTS_TAG: u8 = b'W';
 const CHUNK_HEAD: usize = 1 + 3 * 8 + 12 * 4 + 20;
 const BEAT_LEN: usize = 1 + 3 * 8 + 2 * 4;
-const WEIGHTS_HEAD: usize = 1 + 3 * 8 + 8 * 4 + 2 * 8;
+const WEIGHTS_HEAD: usize = 1 + 3 * 8 + 8 * 4 + 3 * 8;
 
 /// Why bytes from the link were refused.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -202,6 +202,7 @@ pub fn encode_weights(h: &WeightsHeader, body: &[f64]) -> Vec<u8> {
     }
     w.0.extend_from_slice(&h.push_max_newtons.to_le_bytes());
     w.0.extend_from_slice(&h.terrain_max_m.to_le_bytes());
+    w.0.extend_from_slice(&h.command_ramp.to_le_bytes());
     w.body(body);
     w.0
 }
@@ -234,6 +235,7 @@ pub fn decode_weights(bytes: &[u8]) -> Result<(WeightsHeader, Vec<f64>), WireErr
     }
     h.push_max_newtons = f64::from_le_bytes(r.take());
     h.terrain_max_m = f64::from_le_bytes(r.take());
+    h.command_ramp = f64::from_le_bytes(r.take());
     let body = r.body();
     let expected = h.n_policy_params as usize + 2 * h.obs_dim as usize + 2 * h.n_shares as usize;
     if body.len() != expected {
@@ -296,6 +298,7 @@ mod tests {
             n_shares: 1,
             push_max_newtons: 22.5,
             terrain_max_m: 0.017,
+            command_ramp: 0.375,
             ..Default::default()
         };
         let body = [1.0, 2.0, 3.0, 4.0, 77.0, 10.0];

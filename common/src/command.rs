@@ -62,6 +62,18 @@ pub struct CommandConfig {
     pub wz: [f64; 2],
     /// Mean time between redraws inside an episode (s); 0: one command per episode.
     pub resample_mean_s: f64,
+    /// A command curriculum: the ranges grow linearly from the `start_*` ranges at
+    /// iteration 0 to `vx`, `vy`, `wz` at this iteration (0: the full ranges from the start).
+    pub ramp_iterations: u64,
+    /// The v_x range at iteration 0 of the ramp (default: the point of `vx` nearest 0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub start_vx: Option<[f64; 2]>,
+    /// The v_y range at iteration 0 of the ramp (default: the point of `vy` nearest 0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub start_vy: Option<[f64; 2]>,
+    /// The ω_z range at iteration 0 of the ramp (default: the point of `wz` nearest 0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub start_wz: Option<[f64; 2]>,
 }
 
 impl Default for CommandConfig {
@@ -71,6 +83,10 @@ impl Default for CommandConfig {
             vy: [-0.3, 0.3],
             wz: [-1.0, 1.0],
             resample_mean_s: 5.0,
+            ramp_iterations: 0,
+            start_vx: None,
+            start_vy: None,
+            start_wz: None,
         }
     }
 }
@@ -78,6 +94,47 @@ impl Default for CommandConfig {
 impl CommandConfig {
     /// A command drawn uniformly from the ranges (a degenerate range gives its value).
     pub fn sample<R: Rng>(&self, rng: &mut R) -> Command {
+        self.sample_at(1.0, rng)
+    }
+
+    /// The curriculum's progress at `iteration` (updates done before it): 0 at the start of
+    /// the ramp, 1 at its end and without a ramp.
+    pub fn ramp_progress(&self, iteration: u64) -> f64 {
+        crate::perturb::linear_ramp(0.0, 1.0, iteration, self.ramp_iterations)
+    }
+
+    /// The ranges (v_x, v_y, ω_z) at curriculum progress `p` ∈ [0, 1] (clamped): each bound
+    /// moves linearly from the start range's to the full range's. Without a ramp, the full
+    /// ranges whatever `p`.
+    pub fn ranges_at(&self, p: f64) -> [[f64; 2]; 3] {
+        let full = [self.vx, self.vy, self.wz];
+        if self.ramp_iterations == 0 {
+            return full;
+        }
+        let p = p.clamp(0.0, 1.0);
+        let start = self.start_ranges();
+        std::array::from_fn(|i| {
+            std::array::from_fn(|j| start[i][j] + (full[i][j] - start[i][j]) * p)
+        })
+    }
+
+    /// The ranges at iteration 0 of the ramp: `start_*`, or the point of each full range
+    /// nearest 0.
+    pub fn start_ranges(&self) -> [[f64; 2]; 3] {
+        let point = |[lo, hi]: [f64; 2]| {
+            let z = 0.0f64.clamp(lo, hi);
+            [z, z]
+        };
+        [
+            self.start_vx.unwrap_or_else(|| point(self.vx)),
+            self.start_vy.unwrap_or_else(|| point(self.vy)),
+            self.start_wz.unwrap_or_else(|| point(self.wz)),
+        ]
+    }
+
+    /// A command drawn uniformly from [`CommandConfig::ranges_at`] `p`; `p` = 1 (or no
+    /// ramp) is [`CommandConfig::sample`].
+    pub fn sample_at<R: Rng>(&self, p: f64, rng: &mut R) -> Command {
         let u = |rng: &mut R, [lo, hi]: [f64; 2]| {
             if hi > lo {
                 rng.random_range(lo..hi)
@@ -85,7 +142,8 @@ impl CommandConfig {
                 lo
             }
         };
-        Command::new(u(rng, self.vx), u(rng, self.vy), u(rng, self.wz))
+        let [vx, vy, wz] = self.ranges_at(p);
+        Command::new(u(rng, vx), u(rng, vy), u(rng, wz))
     }
 
     /// Control steps until the next redraw, exponential with mean `resample_mean_s` (at least
@@ -115,6 +173,33 @@ impl CommandConfig {
                 ));
             }
         }
+        let full = [self.vx, self.vy, self.wz];
+        for (i, (key, start)) in [
+            ("start_vx", self.start_vx),
+            ("start_vy", self.start_vy),
+            ("start_wz", self.start_wz),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let Some([lo, hi]) = start else { continue };
+            let [flo, fhi] = full[i];
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi && flo <= lo && hi <= fhi) {
+                return Err((
+                    format!("command.{key}"),
+                    format!(
+                        "must be a finite range [lo, hi] with lo <= hi inside the full range \
+                         [{flo}, {fhi}], got [{lo}, {hi}]"
+                    ),
+                ));
+            }
+            if self.ramp_iterations == 0 {
+                return Err((
+                    format!("command.{key}"),
+                    "is the curriculum's first range: needs command.ramp_iterations > 0".into(),
+                ));
+            }
+        }
         if !(self.resample_mean_s.is_finite() && self.resample_mean_s >= 0.0) {
             return Err((
                 "command.resample_mean_s".into(),
@@ -133,6 +218,78 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn the_curriculum_grows_the_ranges_from_the_start_ones_to_the_full_ones() {
+        let c = CommandConfig {
+            ramp_iterations: 100,
+            start_vx: Some([0.4, 0.6]),
+            ..CommandConfig::default()
+        };
+        assert_eq!(c.ramp_progress(0), 0.0);
+        assert_eq!(c.ramp_progress(25), 0.25);
+        assert_eq!(c.ramp_progress(100), 1.0);
+        assert_eq!(c.ramp_progress(1000), 1.0);
+        // vy and wz start at the point nearest 0 of their ranges
+        assert_eq!(c.ranges_at(0.0), [[0.4, 0.6], [0.0, 0.0], [0.0, 0.0]]);
+        let half = c.ranges_at(0.5);
+        for (got, want) in half
+            .iter()
+            .flatten()
+            .zip([-0.05, 0.8, -0.15, 0.15, -0.5, 0.5])
+        {
+            assert!((got - want).abs() < 1e-12, "{half:?}");
+        }
+        assert_eq!(c.ranges_at(1.0), [c.vx, c.vy, c.wz]);
+        assert_eq!(c.ranges_at(7.0), [c.vx, c.vy, c.wz]);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..500 {
+            let a = c.sample_at(0.0, &mut rng);
+            assert!(
+                (0.4..0.6).contains(&a.vx) && a.vy == 0.0 && a.wz == 0.0,
+                "{a:?}"
+            );
+        }
+        // without a ramp the progress is 1 and the draws are sample's, whatever is sent
+        let plain = CommandConfig::default();
+        assert_eq!(plain.ramp_progress(0), 1.0);
+        let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(9));
+        for _ in 0..100 {
+            assert_eq!(plain.sample(&mut r1), plain.sample_at(0.0, &mut r2));
+        }
+        // a range without a 0 starts at its end nearest 0
+        let forward = CommandConfig {
+            vx: [0.3, 1.0],
+            ramp_iterations: 10,
+            ..CommandConfig::default()
+        };
+        assert_eq!(forward.start_ranges()[0], [0.3, 0.3]);
+    }
+
+    #[test]
+    fn a_start_range_outside_the_full_range_or_without_a_ramp_is_refused() {
+        let outside = CommandConfig {
+            ramp_iterations: 10,
+            start_vx: Some([-1.0, 0.5]),
+            ..CommandConfig::default()
+        };
+        let (key, msg) = outside.check().unwrap_err();
+        assert_eq!(key, "command.start_vx");
+        assert!(msg.contains("inside the full range"), "{msg}");
+        let no_ramp = CommandConfig {
+            start_wz: Some([0.0, 0.0]),
+            ..CommandConfig::default()
+        };
+        let (key, msg) = no_ramp.check().unwrap_err();
+        assert_eq!(key, "command.start_wz");
+        assert!(msg.contains("ramp_iterations"), "{msg}");
+        let fine = CommandConfig {
+            ramp_iterations: 10,
+            start_vx: Some([0.2, 0.8]),
+            ..CommandConfig::default()
+        };
+        assert!(fine.check().is_ok());
+    }
 
     #[test]
     fn samples_stay_in_their_ranges_and_cover_them() {

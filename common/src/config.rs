@@ -190,6 +190,12 @@ pub struct PriorGains {
     pub turn: f64,
     /// k_f: gait frequency per m/s of |v_x| (Hz·s/m).
     pub frequency: f64,
+    /// ψ_s: the phase (rad) of the stride, turn and lateral terms (C2, C4), in place of
+    /// ψ_thigh. Unset: ψ_thigh, the thigh's own phase (the terms then scale the thigh's swing,
+    /// which is nearly in phase with the calf's and so barely propels); ψ_calf ± π/2 puts
+    /// them in quadrature with the foot's lift, so they push while the foot is down.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stride_phase: Option<f64>,
 }
 
 impl PriorGains {

@@ -52,7 +52,7 @@ impl PushCurriculum {
 
 /// `start` at iteration 0, growing linearly to `end` at `ramp_iterations` and `end` from
 /// then on (at once with no ramp): the curricula of the pushes and of the terrain.
-fn linear_ramp(start: f64, end: f64, iteration: u64, ramp_iterations: u64) -> f64 {
+pub(crate) fn linear_ramp(start: f64, end: f64, iteration: u64, ramp_iterations: u64) -> f64 {
     if iteration >= ramp_iterations {
         return end;
     }

@@ -70,11 +70,19 @@ impl TrotPrior {
         let g = &c.gains;
         for leg in 0..4 {
             let phi_i = phi + self.offsets[leg];
-            let stride = c.a_thigh + (g.stride * cmd.vx + LEG_SIDE[leg] * g.turn * cmd.wz);
-            let lateral = g.lateral * cmd.vy * (phi_i + c.psi_thigh).sin();
+            let stride = g.stride * cmd.vx + LEG_SIDE[leg] * g.turn * cmd.wz;
+            let swing = (phi_i + c.psi_thigh).sin();
+            // the stride, turn and lateral terms' phase: ψ_s, or the thigh's own ψ_thigh
+            let (thigh, push) = match g.stride_phase {
+                None => ((c.a_thigh + stride) * swing, swing),
+                Some(psi_s) => {
+                    let push = (phi_i + psi_s).sin();
+                    (c.a_thigh * swing + stride * push, push)
+                }
+            };
+            let lateral = g.lateral * cmd.vy * push;
             out[3 * leg] = c.neutral[0] + c.abduction_sign[leg] * c.a_hip * phi_i.sin() + lateral;
-            out[3 * leg + 1] =
-                c.neutral[1] + g.pitch * cmd.vx + stride * (phi_i + c.psi_thigh).sin();
+            out[3 * leg + 1] = c.neutral[1] + g.pitch * cmd.vx + thigh;
             out[3 * leg + 2] = c.neutral[2] + c.a_calf * (phi_i + c.psi_calf).sin();
         }
     }
@@ -118,6 +126,7 @@ mod tests {
                 lateral,
                 turn,
                 frequency,
+                stride_phase: None,
             },
             ..PriorConfig::default()
         })
@@ -176,6 +185,66 @@ mod tests {
         // the calf is eq. 13 whatever the command
         let (calf, _) = amplitude(&p, &Command::new(1.0, 0.0, 0.0), 0, 2);
         assert!((calf - 0.6).abs() < 1e-4);
+    }
+
+    #[test]
+    fn a_stride_phase_moves_the_stride_turn_and_lateral_terms_to_it() {
+        let psi_s = -1.8;
+        let p = TrotPrior::new(&PriorConfig {
+            gains: PriorGains {
+                stride: 0.5,
+                lateral: -0.4,
+                turn: 0.2,
+                stride_phase: Some(psi_s),
+                ..PriorGains::default()
+            },
+            ..PriorConfig::default()
+        });
+        let paper = prior();
+        let cmd = Command::new(0.8, 0.2, -0.6);
+        let (mut q, mut base) = ([0.0; 12], [0.0; 12]);
+        for k in 0..300 {
+            let phi = k as f64 * TAU / 300.0;
+            p.commanded_targets(phi, &cmd, &mut q);
+            paper.commanded_targets(phi, &cmd, &mut base);
+            for leg in 0..4 {
+                let push = (phi + p.offsets[leg] + psi_s).sin();
+                let stride = 0.5 * cmd.vx + LEG_SIDE[leg] * 0.2 * cmd.wz;
+                let dq = [-0.4 * cmd.vy * push, stride * push, 0.0];
+                for j in 0..3 {
+                    let d = q[3 * leg + j] - base[3 * leg + j];
+                    assert!(
+                        (d - dq[j]).abs() < 1e-12,
+                        "leg {leg} joint {j}: {d} vs {}",
+                        dq[j]
+                    );
+                }
+            }
+        }
+        // unset, the terms take the thigh's phase: the prior of the gains alone
+        let unset = TrotPrior::new(&PriorConfig {
+            gains: PriorGains {
+                stride: 0.5,
+                ..PriorGains::default()
+            },
+            ..PriorConfig::default()
+        });
+        let at_thigh = TrotPrior::new(&PriorConfig {
+            gains: PriorGains {
+                stride: 0.5,
+                stride_phase: Some(PriorConfig::default().psi_thigh),
+                ..PriorGains::default()
+            },
+            ..PriorConfig::default()
+        });
+        for k in 0..100 {
+            let phi = k as f64 * 0.07;
+            unset.commanded_targets(phi, &cmd, &mut q);
+            at_thigh.commanded_targets(phi, &cmd, &mut base);
+            for (a, b) in q.iter().zip(&base) {
+                assert!((a - b).abs() < 1e-12);
+            }
+        }
     }
 
     #[test]

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 const COMMAND_SALT: u64 = 0x9e37_79b9_7f4a_7c15;
 
 pub(super) struct CommandState {
-    cfg: CommandConfig,
+    pub(super) cfg: CommandConfig,
     rng: ChaCha8Rng,
     pub(super) command: Command,
     /// Held by evaluation instead of drawing.
@@ -20,17 +20,20 @@ pub(super) struct CommandState {
     next_resample: Option<usize>,
     /// Σ 2π k_f |v_x| dt so far (eq. C1 of docs/commands.md).
     pub(super) phase_shift: f64,
+    /// The command curriculum's progress the draws are made under (`[command]`'s ramp).
+    pub(super) ramp: f64,
 }
 
 impl CommandState {
     pub(super) fn new(cfg: CommandConfig, seed: u64) -> Self {
         Self {
-            cfg,
             rng: ChaCha8Rng::seed_from_u64(seed ^ COMMAND_SALT),
             command: Command::default(),
             fixed: None,
             next_resample: None,
             phase_shift: 0.0,
+            ramp: cfg.ramp_progress(0),
+            cfg,
         }
     }
 
@@ -39,9 +42,16 @@ impl CommandState {
         self.phase_shift = 0.0;
         self.command = match self.fixed {
             Some(c) => c,
-            None => self.cfg.sample(&mut self.rng),
+            None => self.cfg.sample_at(self.ramp, &mut self.rng),
         };
         self.next_resample = self.cfg.next_resample_in(&mut self.rng, dt);
+    }
+
+    /// The curriculum's progress for the next draws; a no-op without a ramp.
+    pub(super) fn set_ramp(&mut self, progress: f64) {
+        if self.cfg.ramp_iterations > 0 {
+            self.ramp = progress.clamp(0.0, 1.0);
+        }
     }
 
     /// After control step `step` (1-based count) of the episode: redraw if due.
@@ -50,7 +60,7 @@ impl CommandState {
             return;
         }
         if self.next_resample == Some(step) {
-            self.command = self.cfg.sample(&mut self.rng);
+            self.command = self.cfg.sample_at(self.ramp, &mut self.rng);
             self.next_resample = self
                 .cfg
                 .next_resample_in(&mut self.rng, dt)
@@ -86,11 +96,41 @@ mod tests {
         assert_eq!(again.command, first);
         // held fixed
         let c = Command::new(0.5, 0.0, 0.2);
+        cs.set_ramp(0.0); // no ramp in the config: ignored
+        assert_eq!(cs.ramp, 1.0);
         cs.fixed = Some(c);
         cs.reset(0.05);
         for step in 1..400 {
             cs.after_step(step, 0.05);
             assert_eq!(cs.command, c);
         }
+    }
+
+    #[test]
+    fn a_ramp_draws_from_the_ranges_the_learner_sends() {
+        let cfg = CommandConfig {
+            ramp_iterations: 50,
+            start_vx: Some([0.5, 0.5]),
+            resample_mean_s: 0.2,
+            ..CommandConfig::default()
+        };
+        let mut cs = CommandState::new(cfg, 3);
+        assert_eq!(cs.ramp, 0.0);
+        for step in 0..200 {
+            if step == 0 {
+                cs.reset(0.05);
+            } else {
+                cs.after_step(step, 0.05);
+            }
+            assert_eq!(cs.command, Command::new(0.5, 0.0, 0.0));
+        }
+        cs.set_ramp(1.0);
+        cs.reset(0.05);
+        let mut seen_wide = false;
+        for step in 1..400 {
+            cs.after_step(step, 0.05);
+            seen_wide |= cs.command.vx < 0.0 && cs.command.wz.abs() > 0.5;
+        }
+        assert!(seen_wide, "the full ranges are drawn after the ramp");
     }
 }

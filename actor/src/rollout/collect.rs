@@ -130,6 +130,14 @@ impl Rollout {
         }
     }
 
+    /// The command curriculum's progress for the next draws (`[command]` with
+    /// `ramp_iterations`; a no-op otherwise).
+    pub fn set_command_ramp(&mut self, progress: f64) {
+        for s in &mut self.slots {
+            s.env.set_command_ramp(progress);
+        }
+    }
+
     /// E.
     pub(crate) fn envs(&self) -> usize {
         self.slots.len()

@@ -272,6 +272,7 @@ pub(crate) fn run_worker(
         };
         rollout.set_push_max_newtons(w.header().push_max_newtons);
         rollout.set_terrain_max_m(w.header().terrain_max_m);
+        rollout.set_command_ramp(w.header().command_ramp);
         let mut chunk = ports.loan_chunk(cur.steps)?;
         let counts = {
             let mut b = chunk.blocks_mut();

@@ -12,7 +12,7 @@ pub const WEIGHTS_FLAG_STOP: u32 = 1;
 /// statistics exactly (`normalizer::RunningNorm::with_stats`); then the share table,
 /// `n_shares` pairs `(pid, steps)`: the steps each listed actor process is asked for.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("go1trpo::WeightsHeader.v5")]
+#[type_name("go1trpo::WeightsHeader.v6")]
 #[repr(C)]
 pub struct WeightsHeader {
     /// Policy version; chunks collected with these weights carry it back.
@@ -44,6 +44,9 @@ pub struct WeightsHeader {
     /// The terrain curriculum's upper bound of the roughness range (m) for this version
     /// (`[perturb.terrain]`'s `max_m`; 0 without terrain; actors ignore it without a ramp).
     pub terrain_max_m: f64,
+    /// The command curriculum's progress in [0, 1] for this version
+    /// (`[command]`'s `ramp_progress`; actors ignore it without a ramp).
+    pub command_ramp: f64,
 }
 
 /// Layout of a weights body: `params | mean | m2`.

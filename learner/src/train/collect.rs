@@ -89,6 +89,12 @@ impl Collector<'_> {
             .terrain
             .as_ref()
             .map_or(0.0, |t| t.max_m(self.progress.iteration));
+        // and the command curriculum's progress (1 without a ramp)
+        let command_ramp = self
+            .cfg
+            .command
+            .as_ref()
+            .map_or(1.0, |c| c.ramp_progress(self.progress.iteration));
         let norm = &self.state.obs_norm;
         let plan = self.crew.plan(version, need, self.min_share);
         self.ports.publish_weights_shared(
@@ -98,6 +104,7 @@ impl Collector<'_> {
                 obs_count: norm.count(),
                 push_max_newtons: push_max.unwrap_or(0.0),
                 terrain_max_m: terrain_max,
+                command_ramp,
                 ..Default::default()
             },
             &self.state.policy_params,
