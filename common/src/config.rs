@@ -263,6 +263,25 @@ pub struct RewardConfig {
     /// instead of eq. 15 (needs `[command]`; the alive bonus is `alive_bonus`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tracking: Option<TrackingReward>,
+    /// Ours (issue 23): `[reward.gait]` adds a term for feet that keep the prior's stance
+    /// schedule (eq. C7 of docs/commands.md); off unless set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gait: Option<GaitReward>,
+}
+
+/// The gait term: w_g · (1/4) Σ_i [contact_i = stance_i(φ_i)], where leg i's stance in the
+/// prior is sin(φ_i + ψ_calf) ≥ 0 (the calf's extended half-cycle; eq. C7 of
+/// docs/commands.md), added to eq. 15 or to the tracking reward.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GaitReward {
+    pub weight: f64,
+}
+
+impl Default for GaitReward {
+    fn default() -> Self {
+        Self { weight: 0.5 }
+    }
 }
 
 /// The tracking reward: r = b·alive + w_v exp(−|v_cmd,xy − v_xy|²/σ_v²)
@@ -295,6 +314,7 @@ impl Default for RewardConfig {
             velocity_sigma: 0.3,
             alive_bonus: 0.5,
             tracking: None,
+            gait: None,
         }
     }
 }
@@ -799,6 +819,9 @@ impl Config {
                     "tracks the command: needs a [command] section".into(),
                 ));
             }
+        }
+        if let Some(g) = &r.gait {
+            nonneg("reward.gait.weight", g.weight)?;
         }
         if let Some(c) = &self.command {
             c.check().map_err(|(key, message)| bad(&key, message))?;

@@ -87,6 +87,12 @@ impl TrotPrior {
         }
     }
 
+    /// Which legs the prior has in stance at global phase `phi`: sin(φ_i + ψ_calf) ≥ 0, the
+    /// half-cycle in which the calf of eq. 13 is extended (the other half lifts the foot).
+    pub fn stance(&self, phi: f64) -> [bool; 4] {
+        std::array::from_fn(|leg| (phi + self.offsets[leg] + self.cfg.psi_calf).sin() >= 0.0)
+    }
+
     /// Global phase φ(t) = 2π f t mod 2π.
     pub fn phase(&self, t: f64) -> f64 {
         (TAU * self.cfg.frequency * t).rem_euclid(TAU)

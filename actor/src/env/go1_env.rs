@@ -11,7 +11,7 @@ use super::obs_noise::add_obs_noise;
 use super::observation::write_observation;
 use super::pd::pd_torques;
 use super::randomization::{EpisodeDraw, NominalTrunk, apply_to_model};
-use super::reward::{reward, tracking_reward};
+use super::reward::{gait_reward, reward, tracking_reward};
 use super::terrain::Heightfield;
 use super::training_pushes::TrainingPushes;
 use common::command::Command;
@@ -392,14 +392,18 @@ impl Go1Env {
     /// `joint_targets`). After a step with `done()`, call [`Go1Env::reset`].
     pub fn step(&mut self, delta: &[f64]) -> StepOutcome {
         let t = self.time();
-        match self.command.as_mut() {
-            None => self.prior.targets(t, &mut self.prior_targets),
+        let phi = match self.command.as_mut() {
+            None => {
+                self.prior.targets(t, &mut self.prior_targets);
+                self.prior.phase(t)
+            }
             Some(cs) => {
                 let phi = self.prior.phase_shifted(t, cs.phase_shift);
                 self.prior
                     .commanded_targets(phi, &cs.command, &mut self.prior_targets);
+                phi
             }
-        }
+        };
         joint_targets(
             self.cfg.policy.mode,
             self.cfg.policy.alpha,
@@ -504,7 +508,7 @@ impl Go1Env {
         let truncated = !terminated && self.step_count >= self.cfg.sim.episode_steps;
         self.update_contacts();
         self.write_obs();
-        let reward = match (&self.cfg.reward.tracking, &self.command) {
+        let mut reward = match (&self.cfg.reward.tracking, &self.command) {
             (Some(tr), Some(cs)) => tracking_reward(
                 tr,
                 self.cfg.reward.alive_bonus,
@@ -515,6 +519,10 @@ impl Go1Env {
             ),
             _ => reward(&self.cfg.reward, forward_velocity, !terminated),
         };
+        if let Some(g) = &self.cfg.reward.gait {
+            // eq. C7: the feet against the schedule of the phase the step's targets came from
+            reward += gait_reward(g, self.prior.stance(phi), self.contacts);
+        }
         StepOutcome {
             reward,
             forward_velocity,

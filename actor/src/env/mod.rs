@@ -16,6 +16,8 @@
 
 mod action;
 mod command;
+#[cfg(test)]
+mod gait_reward_tests;
 mod go1_env;
 mod model;
 mod mujoco_log;

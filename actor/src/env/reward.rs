@@ -2,7 +2,7 @@
 //! command-tracking reward of `[reward.tracking]`, eq. C6 of docs/commands.md.
 
 use common::command::Command;
-use common::config::{RewardConfig, TrackingReward};
+use common::config::{GaitReward, RewardConfig, TrackingReward};
 
 /// Eq. 15 with the config's weights: `v` is the forward (world x) velocity of the base
 /// over the control step, `alive` is false on the step that ends in a fall.
@@ -31,9 +31,26 @@ pub(crate) fn tracking_reward(
     lin + ang + if alive { alive_bonus } else { 0.0 }
 }
 
+/// Eq. C7: w_g times the fraction of the 4 feet whose floor contact matches the prior's
+/// stance schedule (`common::prior::TrotPrior::stance`).
+pub(crate) fn gait_reward(cfg: &GaitReward, stance: [bool; 4], contacts: [bool; 4]) -> f64 {
+    let matching = stance.iter().zip(&contacts).filter(|(s, c)| s == c).count();
+    cfg.weight * matching as f64 / 4.0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gait_reward_counts_the_feet_on_schedule() {
+        let g = GaitReward { weight: 0.8 };
+        let stance = [true, false, false, true];
+        assert_eq!(gait_reward(&g, stance, stance), 0.8);
+        assert_eq!(gait_reward(&g, stance, [false, true, true, false]), 0.0);
+        assert!((gait_reward(&g, stance, [true, true, false, true]) - 0.6).abs() < 1e-15);
+        assert!((gait_reward(&g, stance, [true; 4]) - 0.4).abs() < 1e-15);
+    }
 
     #[test]
     fn tracking_reward_against_a_hand_computation() {
