@@ -14,8 +14,10 @@
 //! 4. the agreement with a preset whose pair phases are p_ij (`common::gait::pair_phase`):
 //!    the mean over pairs and touchdowns of (1 + cos 2π(Δ − p_ij)) / 2, which is
 //!    mean over pairs of (1 + R_ij cos 2π(Δ̄_ij − p_ij)) / 2: 1 for a perfect match, 1/2 for
-//!    unrelated legs, 0 for the opposite phase. The best match is the preset of the largest
-//!    agreement.
+//!    unrelated legs, 0 for the opposite phase. A pair without a measured Δ (a foot that never
+//!    touches down after a lift: held on the ground or in the air) counts 1/2, as unrelated
+//!    legs do, so a gait cannot match a preset by leaving a foot out. The best match is the
+//!    preset of the largest agreement.
 //!
 //! Episodes are pooled by summing the unit vectors ([`PairSums::add`]).
 
@@ -140,12 +142,17 @@ impl PairSums {
         ((s.atan2(c) / TAU).rem_euclid(1.0), c.hypot(s))
     }
 
-    /// Agreement with phase offsets `o` (step 4 of the module's description); `NaN` without
-    /// touchdowns.
+    /// Agreement with phase offsets `o` (step 4 of the module's description); `NaN` when no
+    /// pair has a measured Δ.
     pub fn agreement(&self, o: &[f64; 4]) -> f64 {
-        let (mut sum, mut pairs) = (0.0, 0usize);
+        if self.n.iter().all(|&n| n == 0) {
+            return f64::NAN;
+        }
+        let mut sum = 0.0;
         for (p, &(i, j)) in LEG_PAIRS.iter().enumerate() {
             if self.n[p] == 0 {
+                // no relation measured: as unrelated legs
+                sum += 0.5;
                 continue;
             }
             let target = TAU * pair_phase(o, i, j);
@@ -156,13 +163,8 @@ impl PairSums {
             );
             let mean_cos = c * target.cos() + s * target.sin();
             sum += 0.5 * (1.0 + mean_cos);
-            pairs += 1;
         }
-        if pairs == 0 {
-            f64::NAN
-        } else {
-            sum / pairs as f64
-        }
+        sum / LEG_PAIRS.len() as f64
     }
 
     pub fn classify(&self) -> GaitClassification {
@@ -253,6 +255,20 @@ mod tests {
         let s = PairSums::of_episode(&shifted, 0.05);
         // FL is a quarter off in 3 pairs and the others exact: (3·1/2 + 3·1) / 6 = 3/4
         assert!((s.agreement(&Gait::Pronk.phase_offsets()) - 0.75).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_foot_that_never_steps_counts_as_unrelated_in_its_pairs() {
+        // a pronk with FL held on the ground: the 3 pairs of the other feet match exactly, the
+        // 3 pairs with FL count 1/2
+        let mut c = synthetic(&Gait::Pronk.phase_offsets(), 0.5, 20, 20);
+        for row in &mut c {
+            row[1] = true;
+        }
+        let r = PairSums::of_episode(&c, 0.05).classify();
+        let pronk = r.agreement.iter().find(|(n, _)| n == "pronk").unwrap().1;
+        assert!((pronk - 0.75).abs() < 1e-9, "{r:?}");
+        assert!(r.pair_phase[0].1.is_nan(), "FR-FL has no Δ");
     }
 
     #[test]
