@@ -82,6 +82,8 @@ pub fn run(args: &BenchIngestArgs) -> anyhow::Result<()> {
     )
     .subcommand("synth");
     let (obs_dim, act_dim, batch) = (cfg.obs_dim(), cfg.act_dim(), cfg.trpo.batch_steps);
+    // once, as `learner train` does per batch: the digest serializes the config and hashes it
+    let config_digest = cfg.chunk_digest();
     let norm = &learner.state.obs_norm;
     let publish = |version: u64, flags: u32, table: &[(u32, usize)]| {
         ports.publish_weights_shared(
@@ -153,7 +155,7 @@ pub fn run(args: &BenchIngestArgs) -> anyhow::Result<()> {
             obs_dim,
             act_dim,
             max_steps: batch,
-            config_digest: cfg.chunk_digest(),
+            config_digest,
         };
         match chunk.validate(&expect) {
             Ok(view) => {
