@@ -35,7 +35,7 @@ def slope(xs, ys):
     return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx if sxx else float("nan")
 
 
-def with_gains(text, prior, gains):
+def with_gains(text, gains):
     """CONFIG's text with its [prior.gains] table replaced by `gains`."""
     body = re.sub(r"(?ms)^\[prior\.gains\]\n.*?(?=^\[)", "", text)
     table = "[prior.gains]\n" + "".join(f"{k} = {v!r}\n" for k, v in gains.items()) + "\n"
@@ -76,7 +76,7 @@ def main():
                 sys.exit(f"tune_prior: unknown gain {k!r} in {spec!r} (known: {', '.join(KEYS)})")
             gains[k] = float(eval(v, {"__builtins__": {}}, env))  # numbers and psi_*/pi only
         path = work / f"{name}.toml"
-        path.write_text(with_gains(text, prior, gains))
+        path.write_text(with_gains(text, gains))
         out = subprocess.run(
             [str(Path(args.bin_dir) / "actor"), "eval", "--prior-only", "--config", str(path),
              "--command-grid", "--grid-episodes", str(args.grid_episodes),

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 const COMMAND_SALT: u64 = 0x9e37_79b9_7f4a_7c15;
 
 pub(super) struct CommandState {
-    pub(super) cfg: CommandConfig,
+    cfg: CommandConfig,
     rng: ChaCha8Rng,
     pub(super) command: Command,
     /// Held by evaluation instead of drawing.

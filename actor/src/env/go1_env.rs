@@ -355,18 +355,6 @@ impl Go1Env {
         }
     }
 
-    /// The command curriculum's progress the next draws are made under (1 without a ramp
-    /// or without commands).
-    pub fn command_ramp(&self) -> f64 {
-        self.command.as_ref().map_or(1.0, |cs| {
-            if cs.cfg.ramp_iterations > 0 {
-                cs.ramp
-            } else {
-                1.0
-            }
-        })
-    }
-
     /// The terrain curriculum's upper bound of the roughness range (m) the next reset
     /// draws under (`roughness_m[1]` without a ramp; 0 without terrain).
     pub fn terrain_max_m(&self) -> f64 {
