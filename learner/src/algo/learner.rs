@@ -168,6 +168,23 @@ impl Learner {
         Ok(l)
     }
 
+    /// A fresh run of `cfg` that starts from another run's networks and normalizer (a warm
+    /// start): policy, value net and observation statistics from `from`; the iteration
+    /// count, the value fit's Adam moments and the shuffling generator fresh, as
+    /// [`Learner::new`] makes them for `cfg`'s seed. Refuses networks that do not fit.
+    pub(crate) fn warm_start(cfg: &Config, from: LearnerState) -> Result<Self, StateMismatch> {
+        let fresh = Self::new(cfg).state;
+        Self::from_state(
+            cfg,
+            LearnerState {
+                iteration: 0,
+                value_adam: fresh.value_adam,
+                rng: fresh.rng,
+                ..from
+            },
+        )
+    }
+
     /// V_φ on every row of `x`, on the learner's pool in `gae_precision`.
     pub(crate) fn values(&mut self, x: MatRef<'_, f64>) -> Vec<f64> {
         let mut out = vec![0.0; x.nrows()];

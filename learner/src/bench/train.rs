@@ -205,6 +205,7 @@ fn one_round(
         iterations: Some(usize::MAX / 2),
         run_dir: dir.clone(),
         resume: false,
+        init_from: None,
         seed: None,
         progress_every: 5.0,
         actor_timeout: crate::train::args::HEARTBEAT_TIMEOUT.as_secs_f64(),

@@ -27,6 +27,12 @@ pub struct TrainArgs {
     /// Continue from DIR/checkpoint.ckpt.
     #[arg(long)]
     pub resume: bool,
+    /// Warm start: a fresh run whose policy, value net and observation statistics are
+    /// those of this training checkpoint (another run's DIR/checkpoint.ckpt, of the same
+    /// policy mode and network sizes); iterations, curricula and the rest start at 0 with
+    /// --config. Not with --resume.
+    #[arg(long, value_name = "CHECKPOINT", conflicts_with = "resume")]
+    pub init_from: Option<PathBuf>,
     /// Seed (overrides run.seed of the config; with --resume, refused unless it is the
     /// checkpoint's).
     #[arg(long)]

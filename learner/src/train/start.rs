@@ -40,7 +40,15 @@ pub(crate) fn start(
     config: Option<&Path>,
     seed: Option<u64>,
     steps_per_actor: Option<usize>,
+    init_from: Option<&Path>,
 ) -> anyhow::Result<(Config, Learner, Progress)> {
+    if resume && let Some(from) = init_from {
+        return Err(anyhow::anyhow!(
+            "--init-from {} starts a fresh run from another run's networks; --resume continues \
+             this run's own checkpoint: give one of them",
+            from.display()
+        ));
+    }
     if resume {
         if !ckpt_path.exists() {
             return Err(anyhow::anyhow!(
@@ -69,9 +77,37 @@ pub(crate) fn start(
                 ckpt_path.parent().unwrap_or(Path::new(".")).display()
             ));
         }
-        let learner = Learner::new(&cfg);
+        let learner = match init_from {
+            None => Learner::new(&cfg),
+            Some(from) => warm_start(&cfg, from)?,
+        };
         Ok((cfg.clone(), learner, Progress::fresh(&cfg)))
     }
+}
+
+/// A fresh learner for `cfg` with the policy, value net and observation statistics of the
+/// training checkpoint at `from` (`--init-from`). Refuses a checkpoint whose policy is of
+/// another mode (residual or vanilla: the same numbers would mean other actions) or
+/// whose networks or state do not fit `cfg`, naming the file.
+fn warm_start(cfg: &Config, from: &Path) -> anyhow::Result<Learner> {
+    let ck = load_checkpoint(from)?;
+    let theirs = &ck.policy.config.policy;
+    if theirs.mode != cfg.policy.mode {
+        return Err(anyhow::anyhow!(
+            "--init-from {}: its policy is {:?}, the config's is {:?}; a warm start needs the same mode",
+            from.display(),
+            theirs.mode,
+            cfg.policy.mode
+        ));
+    }
+    let (iteration, steps) = (ck.progress.iteration, ck.progress.env_steps);
+    let learner = Learner::warm_start(cfg, ck.learner)
+        .map_err(|e| anyhow::anyhow!("--init-from {}: {e}", from.display()))?;
+    tracing::info!(
+        "warm start from {} (its iteration {iteration}, {steps} env steps): policy, value net and observation statistics",
+        from.display()
+    );
+    Ok(learner)
 }
 
 /// Refuses a `--seed` or `--config` given with `--resume` that differs from the
@@ -191,10 +227,12 @@ mod tests {
     fn a_fresh_run_takes_the_seed_and_a_resume_continues_the_saved_run() {
         let dir = scratch("start");
         let ck = dir.join("checkpoint.ckpt");
-        let err = start(&ck, true, None, None, None).unwrap_err().to_string();
+        let err = start(&ck, true, None, None, None, None)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("no checkpoint"), "{err}");
         let (cfg, mut learner, mut progress) =
-            start(&ck, false, Some(&config_file()), Some(3), None).unwrap();
+            start(&ck, false, Some(&config_file()), Some(3), None, None).unwrap();
         assert_eq!(cfg.run.seed, 3);
         assert_eq!(progress, Progress::fresh(&cfg));
         assert_eq!(progress.actor_seed_next, 3001);
@@ -203,11 +241,11 @@ mod tests {
         progress.env_steps = 5600;
         progress.policy_version = 9;
         save(&ck, &cfg, &learner, &progress).unwrap();
-        let err = start(&ck, false, Some(&config_file()), None, None)
+        let err = start(&ck, false, Some(&config_file()), None, None, None)
             .unwrap_err()
             .to_string();
         assert!(err.contains("already holds a checkpoint"), "{err}");
-        let (cfg2, learner2, progress2) = start(&ck, true, None, Some(3), None).unwrap();
+        let (cfg2, learner2, progress2) = start(&ck, true, None, Some(3), None, None).unwrap();
         assert_eq!(cfg2, cfg, "a resume keeps the checkpoint's config and seed");
         assert_eq!(learner2.state, learner.state);
         assert_eq!(progress2.iteration, 7);
@@ -224,9 +262,9 @@ mod tests {
         let dir = scratch("resume-args");
         let ck = dir.join("checkpoint.ckpt");
         let (cfg, learner, progress) =
-            start(&ck, false, Some(&config_file()), Some(3), None).unwrap();
+            start(&ck, false, Some(&config_file()), Some(3), None, None).unwrap();
         save(&ck, &cfg, &learner, &progress).unwrap();
-        let err = start(&ck, true, None, Some(4), None)
+        let err = start(&ck, true, None, Some(4), None, None)
             .unwrap_err()
             .to_string();
         assert!(
@@ -234,9 +272,9 @@ mod tests {
             "{err}"
         );
         // the same file and seed are the checkpoint's config: accepted
-        start(&ck, true, Some(&config_file()), Some(3), None).unwrap();
+        start(&ck, true, Some(&config_file()), Some(3), None, None).unwrap();
         // the file alone has run.seed 0, not the checkpoint's 3
-        let err = start(&ck, true, Some(&config_file()), None, None)
+        let err = start(&ck, true, Some(&config_file()), None, None, None)
             .unwrap_err()
             .to_string();
         assert!(
@@ -249,7 +287,7 @@ mod tests {
         let changed = text.replacen("max_kl = 0.01", "max_kl = 0.5", 1);
         assert_ne!(changed, text);
         std::fs::write(&other, changed).unwrap();
-        let err = start(&ck, true, Some(&other), Some(3), None)
+        let err = start(&ck, true, Some(&other), Some(3), None, None)
             .unwrap_err()
             .to_string();
         assert!(
@@ -266,16 +304,74 @@ mod tests {
         let dir = scratch("resume-model");
         let ck = dir.join("checkpoint.ckpt");
         let (mut cfg, learner, progress) =
-            start(&ck, false, Some(&config_file()), None, None).unwrap();
+            start(&ck, false, Some(&config_file()), None, None, None).unwrap();
         cfg.sim.model = "assets/go1/moved_away.xml".into();
         save(&ck, &cfg, &learner, &progress).unwrap();
-        let err = start(&ck, true, None, None, None).unwrap_err().to_string();
+        let err = start(&ck, true, None, None, None, None)
+            .unwrap_err()
+            .to_string();
         assert!(
             err.contains("checkpoint.ckpt")
                 && err.contains("sim.model")
                 && err.contains("moved_away.xml"),
             "{err}"
         );
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_warm_start_takes_the_networks_and_statistics_and_starts_counting_afresh() {
+        let dir = scratch("warm");
+        let from = dir.join("from.ckpt");
+        let (cfg, mut learner, mut progress) =
+            start(&from, false, Some(&config_file()), Some(3), None, None).unwrap();
+        learner.state.iteration = 7;
+        learner
+            .state
+            .policy_params
+            .iter_mut()
+            .for_each(|p| *p += 0.25);
+        learner.state.value_params[0] = 9.0;
+        learner.state.obs_norm.update(&vec![1.0; cfg.obs_dim()]);
+        progress.iteration = 7;
+        save(&from, &cfg, &learner, &progress).unwrap();
+        let ck = dir.join("run").join("checkpoint.ckpt");
+        let (cfg2, warm, progress2) =
+            start(&ck, false, Some(&config_file()), Some(5), None, Some(&from)).unwrap();
+        assert_eq!(cfg2.run.seed, 5);
+        assert_eq!(progress2, Progress::fresh(&cfg2));
+        assert_eq!(warm.state.iteration, 0);
+        assert_eq!(warm.state.policy_params, learner.state.policy_params);
+        assert_eq!(warm.state.value_params, learner.state.value_params);
+        assert_eq!(warm.state.obs_norm, learner.state.obs_norm);
+        // Adam and the shuffles as a fresh learner of seed 5 has them
+        let fresh = start(&ck, false, Some(&config_file()), Some(5), None, None)
+            .unwrap()
+            .1;
+        assert_eq!(warm.state.value_adam, fresh.state.value_adam);
+        assert_eq!(warm.state.rng, fresh.state.rng);
+        // not with --resume
+        let err = start(&ck, true, None, None, None, Some(&from))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("--init-from") && err.contains("--resume"),
+            "{err}"
+        );
+        // another mode, other sizes: refused, naming the file
+        for (name, why) in [
+            ("vanilla_trpo.toml", "a warm start needs the same mode"),
+            ("residual_trpo_commanded.toml", "parameters, config needs"),
+        ] {
+            let other = workspace_root().join("configs").join(name);
+            let err = start(&ck, false, Some(&other), None, None, Some(&from))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("from.ckpt") && err.contains(why),
+                "{name}: {err}"
+            );
+        }
         std::fs::remove_dir_all(dir).ok();
     }
 

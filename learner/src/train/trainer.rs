@@ -131,6 +131,7 @@ impl Trainer {
             args.config.as_deref(),
             args.seed,
             args.steps_per_actor,
+            args.init_from.as_deref(),
         )?;
         // the batch: trpo.batch_steps, or actors × trpo.steps_per_actor
         if let Some(s) = args.steps_per_actor {
