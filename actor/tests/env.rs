@@ -242,3 +242,36 @@ fn commands_are_appended_to_the_state_and_leave_the_paper_physics_alone() {
         + (-(out.yaw_rate * out.yaw_rate) / 0.25).exp();
     assert!((out.reward - expect).abs() < 1e-12);
 }
+
+/// `policy.history = 2`: each step's observed joint angles and the targets it sent join
+/// the next states, newest first, starting from the first pose; the dynamics and the rest
+/// of the state are those of the same env without it.
+#[test]
+fn the_history_holds_the_previous_angles_and_targets_newest_first() {
+    let c = cfg();
+    let mut h = c.clone();
+    h.policy.history = 2;
+    let range = h.history_obs_range();
+    assert_eq!(range, 34..82);
+    let (mut plain, mut env) = (Go1Env::new(&c, 4).unwrap(), Go1Env::new(&h, 4).unwrap());
+    let first = env.reset().to_vec();
+    assert_eq!(plain.reset(), &first[..34]);
+    for k in 0..2 {
+        let at = 34 + 24 * k;
+        assert_eq!(&first[at..at + 12], &first[JOINT_POS]);
+        assert_eq!(&first[at + 12..at + 24], &first[JOINT_POS]);
+    }
+    let mut before = first.clone();
+    for step in 0..15 {
+        let delta: Vec<f64> = (0..12).map(|j| 0.3 * ((step + j) as f64).sin()).collect();
+        plain.step(&delta);
+        env.step(&delta);
+        let o = env.obs().to_vec();
+        assert_eq!(&o[..34], plain.obs(), "step {step}");
+        let (_, targets) = env.last_targets();
+        assert_eq!(&o[34..46], &before[JOINT_POS], "step {step}");
+        assert_eq!(&o[46..58], &targets[..], "step {step}");
+        assert_eq!(&o[58..82], &before[34..58], "step {step}: the older entry");
+        before = o;
+    }
+}

@@ -6,6 +6,11 @@
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// Values per step of `policy.history`: 12 joint angles and 12 joint targets.
+pub const HISTORY_STEP: usize = 24;
+/// The longest `policy.history` a config may ask for.
+pub const MAX_HISTORY: usize = 8;
+
 /// Most hidden layers a network may have.
 pub const MAX_HIDDEN_LAYERS: usize = 8;
 /// Largest hidden layer.
@@ -236,6 +241,16 @@ pub struct PolicyConfig {
     pub phase_in_state: bool,
     /// Weight initialization of the mean network (output gain 0.01).
     pub init: NetInit,
+    /// Ours (issue 21): the previous `history` control steps join the state, newest first,
+    /// each as the 12 joint angles observed then and the 12 joint targets sent after them
+    /// (24 values a step, after the phase and before the command), so that the policy can
+    /// tell a delayed, weak or loaded response from the nominal one. 0 (the paper): none.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub history: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Default for PolicyConfig {
@@ -247,6 +262,7 @@ impl Default for PolicyConfig {
             init_log_std: (0.2f64).ln(),
             phase_in_state: false,
             init: NetInit::HeUniform,
+            history: 0,
         }
     }
 }
@@ -641,7 +657,14 @@ impl Config {
     /// `[command]` (v_x, v_y, ω_z last).
     pub fn obs_dim(&self) -> usize {
         34 + if self.policy.phase_in_state { 2 } else { 0 }
+            + HISTORY_STEP * self.policy.history
             + if self.command.is_some() { 3 } else { 0 }
+    }
+
+    /// Where the history of `policy.history` sits in the state vector (empty without it).
+    pub fn history_obs_range(&self) -> std::ops::Range<usize> {
+        let start = 34 + if self.policy.phase_in_state { 2 } else { 0 };
+        start..start + HISTORY_STEP * self.policy.history
     }
 
     /// Where the command sits in the state vector, with `[command]`.
@@ -732,6 +755,16 @@ impl Config {
             return Err(bad(
                 "sim.reset_noise",
                 format!("{} is too large (max 0.2)", s.reset_noise),
+            ));
+        }
+        if self.policy.history > MAX_HISTORY {
+            return Err(bad(
+                "policy.history",
+                format!(
+                    "{} steps is too many (at most {MAX_HISTORY}: {} values of state)",
+                    self.policy.history,
+                    HISTORY_STEP * MAX_HISTORY
+                ),
             ));
         }
         let p = &self.prior;
@@ -1089,6 +1122,25 @@ mod tests {
             assert_eq!(parse(text).unwrap().chunk_digest(), d, "{text}");
         }
         assert_eq!(digest_hex(&d).len(), 16);
+    }
+
+    #[test]
+    fn the_history_sits_between_phase_and_command_and_is_bounded() {
+        let c = parse("").unwrap();
+        assert_eq!(c.policy.history, 0);
+        assert!(!toml::to_string(&c).unwrap().contains("history"));
+        assert_eq!(c.history_obs_range(), 34..34);
+        let c = parse("[policy]\nhistory = 2\nphase_in_state = true\n[command]\n").unwrap();
+        assert_eq!(c.obs_dim(), 34 + 2 + 48 + 3);
+        assert_eq!(c.history_obs_range(), 36..84);
+        assert_eq!(c.command_obs_range(), Some(84..87));
+        let back: Config = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        let e = parse("[policy]\nhistory = 9\n").unwrap_err().to_string();
+        assert!(
+            e.contains("policy.history") && e.contains("at most 8"),
+            "{e}"
+        );
     }
 
     #[test]

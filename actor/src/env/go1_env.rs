@@ -15,7 +15,7 @@ use super::reward::{gait_reward, reward, tracking_reward};
 use super::terrain::Heightfield;
 use super::training_pushes::TrainingPushes;
 use common::command::Command;
-use common::config::Config;
+use common::config::{Config, HISTORY_STEP};
 use common::prior::TrotPrior;
 use mujoco_rs::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -23,6 +23,7 @@ use rand_chacha::ChaCha8Rng;
 
 pub use common::go1::HOME_HEIGHT;
 use common::go1::HOME_LEG;
+use common::go1::obs::JOINT_POS;
 
 /// What one control step produced.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -59,6 +60,9 @@ pub struct Go1Env {
     rng: ChaCha8Rng,
     step_count: usize,
     obs: Vec<f64>,
+    /// `policy.history`: the previous steps' observed joint angles and the joint targets
+    /// sent after them, newest first (24 values a step; copied into the state).
+    history: Vec<f64>,
     prior_targets: [f64; 12],
     targets: [f64; 12],
     tau: [f64; 12],
@@ -145,6 +149,7 @@ impl Go1Env {
             rng: ChaCha8Rng::seed_from_u64(seed),
             step_count: 0,
             obs: vec![0.0; cfg.obs_dim()],
+            history: vec![0.0; cfg.history_obs_range().len()],
             prior_targets: [0.0; 12],
             targets: [0.0; 12],
             tau: [0.0; 12],
@@ -224,6 +229,15 @@ impl Go1Env {
         self.push = [0.0; 3];
         self.update_contacts();
         self.write_obs();
+        if !self.history.is_empty() {
+            // the history starts as if the robot had held its first pose
+            let obs = &mut self.obs;
+            for step in self.history.chunks_exact_mut(HISTORY_STEP) {
+                step[..12].copy_from_slice(&obs[JOINT_POS]);
+                step[12..].copy_from_slice(&obs[JOINT_POS]);
+            }
+            obs[self.cfg.history_obs_range()].copy_from_slice(&self.history);
+        }
         &self.obs
     }
 
@@ -495,6 +509,12 @@ impl Go1Env {
         }
         let truncated = !terminated && self.step_count >= self.cfg.sim.episode_steps;
         self.update_contacts();
+        if !self.history.is_empty() {
+            // the observation this step acted on and the targets it sent, newest first
+            self.history.rotate_right(HISTORY_STEP);
+            self.history[..12].copy_from_slice(&self.obs[JOINT_POS]);
+            self.history[12..HISTORY_STEP].copy_from_slice(&self.targets);
+        }
         self.write_obs();
         let mut reward = match (&self.cfg.reward.tracking, &self.command) {
             (Some(tr), Some(cs)) => tracking_reward(
@@ -588,6 +608,8 @@ impl Go1Env {
         if let Some(n) = &self.cfg.perturb.obs_noise {
             add_obs_noise(n, &mut self.perturb_rng, &mut self.obs);
         }
+        let h = self.cfg.history_obs_range();
+        self.obs[h].copy_from_slice(&self.history);
         if let Some(cs) = &self.command {
             let n = self.obs.len();
             self.obs[n - 3..].copy_from_slice(&cs.command.as_array());

@@ -256,6 +256,10 @@ fn observation_layout(cfg: &Config) -> serde_json::Value {
     if cfg.policy.phase_in_state {
         v.push(json!({"name": "phase", "range": r(PHASE), "meaning": "sin and cos of the prior phase 2 pi f t"}));
     }
+    let history = cfg.history_obs_range();
+    if !history.is_empty() {
+        v.push(json!({"name": "history", "range": r(history), "meaning": format!("the previous {} control steps, newest first, 24 values each: the 12 joint angles observed then and the 12 joint targets sent after them (rad, joint order as joint_pos); at an episode's start every entry is the first observed joint angles, twice", cfg.policy.history)}));
+    }
     if let Some(range) = cfg.command_obs_range() {
         v.push(json!({"name": "command", "range": r(range), "meaning": "the velocity command the policy follows: vx, vy (m/s, heading frame, x forward, y left) and wz (rad/s, counter-clockwise); set by the caller (docs/commands.md)"}));
     }
