@@ -7,17 +7,19 @@
 //!    steps in the air (shorter gaps are contact chatter, not a step);
 //! 2. the stride period T: the median of the intervals between consecutive touchdowns of the
 //!    same foot, over all four feet;
-//! 3. per leg pair (i, j): for each touchdown t_i of leg i, the latest touchdown t_j ≤ t_i of
-//!    leg j gives the relative phase Δ = ((t_i − t_j) / T) mod 1; the pair's phase difference is
-//!    the circular mean of these Δ (in cycles), and R ∈ [0, 1] the length of their mean unit
-//!    vector (1: locked, 0: no relation);
+//! 3. per leg pair (i, j), both ways: for each touchdown t_i of leg i, the latest touchdown
+//!    t_j ≤ t_i of leg j, if it lies within [`MAX_LAG_PERIODS`] T, gives the relative phase
+//!    Δ = ((t_i − t_j) / T) mod 1, and each touchdown of j against the latest of i gives −Δ;
+//!    a touchdown with no such partner is unmatched. The pair's phase difference is the
+//!    circular mean of its Δ (in cycles), and R ∈ [0, 1] the length of their mean unit vector
+//!    (1: locked, 0: no relation);
 //! 4. the agreement with a preset whose pair phases are p_ij (`common::gait::pair_phase`):
-//!    the mean over pairs and touchdowns of (1 + cos 2π(Δ − p_ij)) / 2, which is
-//!    mean over pairs of (1 + R_ij cos 2π(Δ̄_ij − p_ij)) / 2: 1 for a perfect match, 1/2 for
-//!    unrelated legs, 0 for the opposite phase. A pair without a measured Δ (a foot that never
-//!    touches down after a lift: held on the ground or in the air) counts 1/2, as unrelated
-//!    legs do, so a gait cannot match a preset by leaving a foot out. The best match is the
-//!    preset of the largest agreement.
+//!    the mean over pairs, and within a pair over its touchdowns, of (1 + cos 2π(Δ − p_ij)) / 2,
+//!    an unmatched touchdown counting 1/2: 1 for a perfect match, 1/2 for unrelated legs, 0
+//!    for the opposite phase. A foot held on the ground (or in the air) after a few steps thus
+//!    pulls its pairs towards 1/2 by the steps the other feet take without it, so a gait
+//!    cannot match a preset by leaving a foot out; a pair with no touchdown at all counts
+//!    1/2. The best match is the preset of the largest agreement.
 //!
 //! Episodes are pooled by summing the unit vectors ([`PairSums::add`]).
 
@@ -28,6 +30,12 @@ use std::f64::consts::TAU;
 /// Steps in the air before a contact counts as a touchdown.
 pub const MIN_SWING_STEPS: usize = 2;
 
+/// The longest lag, in stride periods, from a touchdown of leg j to one of leg i that still
+/// gives their relative phase: a foot that stepping legs have left behind (held down after
+/// a few early steps) would otherwise lend every later touchdown of the others a locked,
+/// meaningless phase against its last one.
+pub const MAX_LAG_PERIODS: f64 = 1.5;
+
 /// Sums of the relative-phase unit vectors of the six leg pairs (order `LEG_PAIRS`), and the
 /// stride periods they were measured with.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -35,6 +43,8 @@ pub struct PairSums {
     cos: [f64; 6],
     sin: [f64; 6],
     n: [usize; 6],
+    /// Touchdowns of either foot of the pair with no recent touchdown of the other.
+    unmatched: [usize; 6],
     period_sum: f64,
     episodes_with_period: usize,
 }
@@ -104,16 +114,25 @@ impl PairSums {
         s.period_sum = period * dt;
         s.episodes_with_period = 1;
         for (p, &(i, j)) in LEG_PAIRS.iter().enumerate() {
-            for &ti in &td[i] {
-                // the latest touchdown of j at or before ti
-                let k = td[j].partition_point(|&tj| tj <= ti);
-                if k == 0 {
-                    continue;
+            // both ways: each touchdown of i against the latest of j (Δ), and each of j
+            // against the latest of i (−Δ), so that a pair rests on the steps of both feet
+            for (a, b, sign) in [(i, j, 1.0), (j, i, -1.0)] {
+                for &ta in &td[a] {
+                    let k = td[b].partition_point(|&tb| tb <= ta);
+                    if k == 0 && !td[b].is_empty() {
+                        // before b's first step of the episode
+                        continue;
+                    }
+                    // b never steps, or stopped: no phase, as unrelated legs
+                    if k == 0 || (ta - td[b][k - 1]) as f64 > MAX_LAG_PERIODS * period {
+                        s.unmatched[p] += 1;
+                        continue;
+                    }
+                    let d = ((ta - td[b][k - 1]) as f64 / period).rem_euclid(1.0);
+                    s.cos[p] += (TAU * d).cos();
+                    s.sin[p] += sign * (TAU * d).sin();
+                    s.n[p] += 1;
                 }
-                let d = ((ti - td[j][k - 1]) as f64 / period).rem_euclid(1.0);
-                s.cos[p] += (TAU * d).cos();
-                s.sin[p] += (TAU * d).sin();
-                s.n[p] += 1;
             }
         }
         s
@@ -125,6 +144,7 @@ impl PairSums {
             self.cos[p] += o.cos[p];
             self.sin[p] += o.sin[p];
             self.n[p] += o.n[p];
+            self.unmatched[p] += o.unmatched[p];
         }
         self.period_sum += o.period_sum;
         self.episodes_with_period += o.episodes_with_period;
@@ -150,19 +170,16 @@ impl PairSums {
         }
         let mut sum = 0.0;
         for (p, &(i, j)) in LEG_PAIRS.iter().enumerate() {
-            if self.n[p] == 0 {
+            let (n, u) = (self.n[p] as f64, self.unmatched[p] as f64);
+            if n + u == 0.0 {
                 // no relation measured: as unrelated legs
                 sum += 0.5;
                 continue;
             }
             let target = TAU * pair_phase(o, i, j);
-            // mean of cos(2π Δ − target) from the sums
-            let (c, s) = (
-                self.cos[p] / self.n[p] as f64,
-                self.sin[p] / self.n[p] as f64,
-            );
-            let mean_cos = c * target.cos() + s * target.sin();
-            sum += 0.5 * (1.0 + mean_cos);
+            // the sum of cos(2π Δ − target) over the measured Δ, 0 (1/2 each) for the rest
+            let sum_cos = self.cos[p] * target.cos() + self.sin[p] * target.sin();
+            sum += 0.5 * (1.0 + sum_cos / (n + u));
         }
         sum / LEG_PAIRS.len() as f64
     }
@@ -269,6 +286,37 @@ mod tests {
         let pronk = r.agreement.iter().find(|(n, _)| n == "pronk").unwrap().1;
         assert!((pronk - 0.75).abs() < 1e-9, "{r:?}");
         assert!(r.pair_phase[0].1.is_nan(), "FR-FL has no Δ");
+    }
+
+    #[test]
+    fn a_foot_held_down_after_a_few_steps_lends_no_phase_to_later_touchdowns() {
+        // the pronk of before, FL stepping for the first 2 of 20 cycles: the stale last
+        // touchdown of FL is not a reference for the later touchdowns of the other feet
+        let mut c = synthetic(&Gait::Pronk.phase_offsets(), 0.5, 20, 20);
+        for row in &mut c[40..] {
+            row[1] = true;
+        }
+        let r = PairSums::of_episode(&c, 0.05).classify();
+        let pronk = r.agreement.iter().find(|(n, _)| n == "pronk").unwrap().1;
+        // FL's pairs rest on the first 2 cycles; the other foot's 18 later steps are unmatched
+        let s = PairSums::of_episode(&c, 0.05);
+        for (p, &(i, j)) in LEG_PAIRS.iter().enumerate() {
+            if i == 1 || j == 1 {
+                assert!(s.n[p] <= 6 && s.unmatched[p] >= 15, "pair {p}: {s:?}");
+            } else {
+                assert_eq!(s.unmatched[p], 0, "pair {p}");
+            }
+        }
+        // 3 exact pairs, 3 near 1/2: (3 + 3 · (1 + 5/21) / 2) / 6 = 0.81
+        assert!(pronk < 0.82, "{r:?}");
+        // when FL never steps at all, its pairs are exactly 1/2: (3 + 3/2) / 6
+        let mut held = c.clone();
+        for row in &mut held {
+            row[1] = true;
+        }
+        let r = PairSums::of_episode(&held, 0.05).classify();
+        let pronk = r.agreement.iter().find(|(n, _)| n == "pronk").unwrap().1;
+        assert!((pronk - 0.75).abs() < 1e-9, "{r:?}");
     }
 
     #[test]
