@@ -1097,6 +1097,21 @@ mod tests {
     }
 
     #[test]
+    fn the_pushes_and_terrain_config_is_the_curriculum_one_without_its_randomization() {
+        let dir = workspace_root().join("configs");
+        let curr = Config::load(&dir.join("residual_trpo_robust_rough_curriculum.toml")).unwrap();
+        let pt = Config::load(&dir.join("residual_trpo_robust_pushes_terrain.toml")).unwrap();
+        let mut expected = curr.clone();
+        let p = &mut expected.perturb;
+        (p.friction, p.payload_kg, p.motor_strength) = (None, None, None);
+        (p.kp_factor, p.kd_factor) = (None, None);
+        p.pushes.as_mut().unwrap().end_newtons = 60.0;
+        assert_eq!(pt, expected);
+        // what is left: observation noise, the push and terrain curricula, no latency
+        assert!(pt.perturb.obs_noise.is_some() && pt.perturb.latency_substeps == Some([0, 0]));
+    }
+
+    #[test]
     fn chunk_digest_follows_what_shapes_a_chunk_and_survives_a_round_trip() {
         let base = parse("").unwrap();
         let d = base.chunk_digest();
