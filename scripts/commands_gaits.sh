@@ -19,7 +19,7 @@ gaits="trot pace bound pronk walk"
 commanded="residual_trpo_commanded vanilla_trpo_commanded"
 runs_dir=runs/commands_gaits
 out=results
-grid_episodes=2
+grid_episodes=3  # 3 x 36 = 108 episodes per checkpoint (the issue asks for 100)
 episodes=100
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -38,8 +38,10 @@ done
 cd "$(dirname "$0")/.."
 bin=target/release
 cargo build --release --workspace --bins
-batch=800  # 2 actors x steps_per_actor 400 (the scale config's)
 train() { # config_path steps run_dir
+  # 2 actors x the config's trpo.steps_per_actor (its batch_steps without one)
+  local batch
+  batch=$(python3 -c 'import sys, tomllib; t = tomllib.load(open(sys.argv[1], "rb"))["trpo"]; print(2 * t["steps_per_actor"] if "steps_per_actor" in t else t.get("batch_steps", 800))' "$1")
   local iters=$(( ($2 + batch - 1) / batch ))
   if [ -f "$3/checkpoint.ckpt" ]; then return; fi
   nice -n 5 "$bin/learner" train --config "$1" --seed "$4" --iterations "$iters" --actors 2 \
