@@ -148,10 +148,37 @@ impl Learner {
 
     /// Resume from a checkpointed state; refuses a state that does not fit `cfg`'s networks.
     pub(crate) fn from_state(cfg: &Config, state: LearnerState) -> Result<Self, StateMismatch> {
-        let mut l = Self::new(cfg);
+        Self::new(cfg).with_state(cfg, state)
+    }
+
+    /// A fresh run of `cfg` that starts from another run's networks and normalizer (a warm
+    /// start): policy, value net and observation statistics from `from`; the iteration
+    /// count, the value fit's Adam moments and the shuffling generator fresh, as
+    /// [`Learner::new`] makes them for `cfg`'s seed. Refuses networks that do not fit.
+    pub(crate) fn warm_start(cfg: &Config, from: LearnerState) -> Result<Self, StateMismatch> {
+        let l = Self::new(cfg);
+        let state = LearnerState {
+            iteration: 0,
+            value_adam: l.state.value_adam.clone(),
+            rng: l.state.rng.clone(),
+            ..from
+        };
+        l.with_state(cfg, state)
+    }
+
+    /// This learner with `state` in place of its own, if `state` fits `cfg`'s networks.
+    fn with_state(mut self, cfg: &Config, state: LearnerState) -> Result<Self, StateMismatch> {
         let sizes = [
-            ("policy", state.policy_params.len(), l.policy.num_params()),
-            ("value net", state.value_params.len(), l.value.num_params()),
+            (
+                "policy",
+                state.policy_params.len(),
+                self.policy.num_params(),
+            ),
+            (
+                "value net",
+                state.value_params.len(),
+                self.value.num_params(),
+            ),
         ];
         for (what, has, needs) in sizes {
             if has != needs {
@@ -164,25 +191,8 @@ impl Learner {
                 needs: cfg.obs_dim(),
             });
         }
-        l.state = state;
-        Ok(l)
-    }
-
-    /// A fresh run of `cfg` that starts from another run's networks and normalizer (a warm
-    /// start): policy, value net and observation statistics from `from`; the iteration
-    /// count, the value fit's Adam moments and the shuffling generator fresh, as
-    /// [`Learner::new`] makes them for `cfg`'s seed. Refuses networks that do not fit.
-    pub(crate) fn warm_start(cfg: &Config, from: LearnerState) -> Result<Self, StateMismatch> {
-        let fresh = Self::new(cfg).state;
-        Self::from_state(
-            cfg,
-            LearnerState {
-                iteration: 0,
-                value_adam: fresh.value_adam,
-                rng: fresh.rng,
-                ..from
-            },
-        )
+        self.state = state;
+        Ok(self)
     }
 
     /// V_φ on every row of `x`, on the learner's pool in `gae_precision`.
