@@ -1112,6 +1112,18 @@ mod tests {
     }
 
     #[test]
+    fn the_wide_bound_pushes_and_terrain_config_changes_alpha_and_sigma_only() {
+        let dir = workspace_root().join("configs");
+        let pt = Config::load(&dir.join("residual_trpo_robust_pushes_terrain.toml")).unwrap();
+        let wide =
+            Config::load(&dir.join("residual_trpo_robust_pushes_terrain_alpha05.toml")).unwrap();
+        let mut expected = pt.clone();
+        expected.policy.alpha = 0.5;
+        expected.policy.init_log_std = 0.5f64.ln();
+        assert_eq!(wide, expected);
+    }
+
+    #[test]
     fn chunk_digest_follows_what_shapes_a_chunk_and_survives_a_round_trip() {
         let base = parse("").unwrap();
         let d = base.chunk_digest();
