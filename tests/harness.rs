@@ -325,3 +325,9 @@ pub fn alive(pid: u32) -> bool {
 pub fn signal(pid: u32, sig: Signal) {
     let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid as i32), sig);
 }
+
+/// A live view of a process's stderr, usable inside `Proc::until`.
+pub fn stderr_of(p: &Proc) -> impl Fn() -> String + use<> {
+    let lines = p.stderr.clone();
+    move || lines.lock().unwrap().join("\n")
+}

@@ -21,12 +21,6 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
 }
 const PORT: u16 = 7447;
 
-/// A live view of a process's stderr.
-fn stderr_of(p: &Proc) -> impl Fn() -> String + use<> {
-    let lines = p.stderr.clone();
-    move || lines.lock().unwrap().join("\n")
-}
-
 fn last(run: &Path, col: &str) -> u64 {
     let c = column(run, col);
     metrics_rows(run)
