@@ -77,34 +77,6 @@ fn a_stopped_child_actor_is_killed_and_replaced_and_the_run_finishes() {
     assert_on_policy(&run);
 }
 
-/// Busy loops at the test's own priority, one per core, stopped when dropped.
-struct BusyLoops(Vec<std::process::Child>);
-
-impl BusyLoops {
-    fn start() -> Self {
-        let n = std::thread::available_parallelism().map_or(2, |n| n.get());
-        Self(
-            (0..n)
-                .map(|_| {
-                    std::process::Command::new("sh")
-                        .args(["-c", "while :; do :; done"])
-                        .spawn()
-                        .expect("sh")
-                })
-                .collect(),
-        )
-    }
-}
-
-impl Drop for BusyLoops {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
 #[test]
 fn a_stopped_actor_started_by_hand_wakes_up_to_find_its_late_chunk_dropped() {
     // big shares, so that the actor is most likely collecting when it is stopped
