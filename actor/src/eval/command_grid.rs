@@ -8,6 +8,13 @@
 //! the steps after the first [`SETTLE_SECONDS`] (the start from standing), and a command's the
 //! mean over its episodes. Episode k of command i uses seed `seed + k` (the same starts for
 //! every command).
+//!
+//! The per-step errors hold the trunk's sway within a stride as well as the tracking error
+//! proper (a trot rocks the trunk's yaw at the stride frequency even when it walks straight).
+//! Beside them the report gives the same errors of the velocities averaged over consecutive
+//! windows of [`WINDOW_SECONDS`] (about a stride), Σ_w |Σ_{t∈w} e_t| / N over the same N steps:
+//! by the triangle inequality never more than the per-step error, and what a joystick user
+//! sees. The targets are judged on the per-step errors.
 
 use crate::env::Go1Env;
 use crate::eval::controller::EvalController;
@@ -24,6 +31,9 @@ pub const GRID_WZ: [f64; 3] = [-1.0, 0.0, 1.0];
 
 /// Seconds at the start of an episode left out of the errors.
 pub const SETTLE_SECONDS: f64 = 1.0;
+
+/// The window of the windowed errors: 20 control steps at 20 Hz, a stride of the 1 Hz trot.
+pub const WINDOW_SECONDS: f64 = 1.0;
 
 /// The issue's targets: mean planar-velocity and yaw-rate errors, with no falls.
 pub const TARGET_V_ERROR: f64 = 0.1;
@@ -54,6 +64,9 @@ pub struct CommandRow {
     pub v_error: f64,
     /// Mean |ω_cmd − ω_z| (rad/s).
     pub wz_error: f64,
+    /// The same errors of the velocities averaged over windows of [`WINDOW_SECONDS`].
+    pub v_error_window: f64,
+    pub wz_error_window: f64,
     /// Mean measured heading-frame velocity and yaw rate.
     pub mean_vx: f64,
     pub mean_vy: f64,
@@ -73,6 +86,10 @@ pub struct GridReport {
     /// Means of the rows' errors, and all falls.
     pub mean_v_error: f64,
     pub mean_wz_error: f64,
+    /// Means of the rows' windowed errors, and the window (s).
+    pub mean_v_error_window: f64,
+    pub mean_wz_error_window: f64,
+    pub window_seconds: f64,
     pub falls: usize,
     pub episodes: usize,
     /// Both mean errors within the issue's targets (0.1 m/s, 0.15 rad/s) and no falls.
@@ -85,7 +102,55 @@ struct EpisodeErrors {
     steps: usize,
     v_error: f64,
     wz_error: f64,
+    v_error_window: f64,
+    wz_error_window: f64,
     v: [f64; 3],
+}
+
+/// Σ_w |Σ_{t∈w} e_t| of a sequence of errors e_t cut into windows of `window` steps (the last
+/// one may be shorter): N times the windowed mean error of the N steps.
+#[derive(Default)]
+struct WindowedError {
+    window: usize,
+    in_window: usize,
+    sum: [f64; 3],
+    total_v: f64,
+    total_wz: f64,
+}
+
+impl WindowedError {
+    fn new(window: usize) -> Self {
+        Self {
+            window: window.max(1),
+            ..Self::default()
+        }
+    }
+
+    /// One step's errors: planar (x, y) and yaw rate.
+    fn push(&mut self, ex: f64, ey: f64, ew: f64) {
+        self.sum[0] += ex;
+        self.sum[1] += ey;
+        self.sum[2] += ew;
+        self.in_window += 1;
+        if self.in_window == self.window {
+            self.close();
+        }
+    }
+
+    fn close(&mut self) {
+        self.total_v += self.sum[0].hypot(self.sum[1]);
+        self.total_wz += self.sum[2].abs();
+        self.sum = [0.0; 3];
+        self.in_window = 0;
+    }
+
+    /// The totals with the last, partial window closed.
+    fn totals(mut self) -> (f64, f64) {
+        if self.in_window > 0 {
+            self.close();
+        }
+        (self.total_v, self.total_wz)
+    }
 }
 
 fn run_commanded_episode(
@@ -103,6 +168,7 @@ fn run_commanded_episode(
     let settle = (SETTLE_SECONDS / cfg.control_dt()).round() as usize;
     let (mut steps, mut n) = (0usize, 0usize);
     let (mut ev, mut ew) = (0.0, 0.0);
+    let mut windowed = WindowedError::new((WINDOW_SECONDS / cfg.control_dt()).round() as usize);
     let mut v = [0.0; 3];
     let fell = loop {
         ctrl.before_step(&mut env, &obs);
@@ -114,6 +180,7 @@ fn run_commanded_episode(
             let [vx, vy] = out.planar_velocity;
             ev += (cmd.vx - vx).hypot(cmd.vy - vy);
             ew += (cmd.wz - out.yaw_rate).abs();
+            windowed.push(cmd.vx - vx, cmd.vy - vy, cmd.wz - out.yaw_rate);
             v[0] += vx;
             v[1] += vy;
             v[2] += out.yaw_rate;
@@ -124,12 +191,15 @@ fn run_commanded_episode(
         }
     };
     let m = n.max(1) as f64;
+    let (wv, ww) = windowed.totals();
     Ok(EpisodeErrors {
         fell,
         steps,
         // a fall before the settling time leaves no steps: count it as standing still
         v_error: if n == 0 { cmd.vx.hypot(cmd.vy) } else { ev / m },
         wz_error: if n == 0 { cmd.wz.abs() } else { ew / m },
+        v_error_window: if n == 0 { cmd.vx.hypot(cmd.vy) } else { wv / m },
+        wz_error_window: if n == 0 { cmd.wz.abs() } else { ww / m },
         v: v.map(|x| x / m),
     })
 }
@@ -182,6 +252,8 @@ pub fn evaluate_grid(
                 falls: eps.iter().filter(|e| e.fell).count(),
                 v_error: mean(&|e| e.v_error),
                 wz_error: mean(&|e| e.wz_error),
+                v_error_window: mean(&|e| e.v_error_window),
+                wz_error_window: mean(&|e| e.wz_error_window),
                 mean_vx: mean(&|e| e.v[0]),
                 mean_vy: mean(&|e| e.v[1]),
                 mean_wz: mean(&|e| e.v[2]),
@@ -192,6 +264,8 @@ pub fn evaluate_grid(
     let r = rows.len() as f64;
     let mean_v_error = rows.iter().map(|x| x.v_error).sum::<f64>() / r;
     let mean_wz_error = rows.iter().map(|x| x.wz_error).sum::<f64>() / r;
+    let mean_v_error_window = rows.iter().map(|x| x.v_error_window).sum::<f64>() / r;
+    let mean_wz_error_window = rows.iter().map(|x| x.wz_error_window).sum::<f64>() / r;
     let falls = rows.iter().map(|x| x.falls).sum();
     Ok(GridReport {
         controller: if policy.is_some() {
@@ -209,6 +283,9 @@ pub fn evaluate_grid(
         rows,
         mean_v_error,
         mean_wz_error,
+        mean_v_error_window,
+        mean_wz_error_window,
+        window_seconds: WINDOW_SECONDS,
         falls,
         episodes: commands.len() * episodes,
         checkpoint_env_steps: policy.map(|p| p.env_steps),
@@ -218,12 +295,12 @@ pub fn evaluate_grid(
 /// The report as a markdown table, a row per command and a last row of means.
 pub fn table(r: &GridReport) -> String {
     let mut s = String::from(
-        "| vx | vy | wz | falls | \\|v err\\| (m/s) | \\|wz err\\| (rad/s) | vx meas | vy meas | wz meas |\n\
-         |---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| vx | vy | wz | falls | \\|v err\\| (m/s) | \\|wz err\\| (rad/s) | v err, 1 s | wz err, 1 s | vx meas | vy meas | wz meas |\n\
+         |---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for x in &r.rows {
         s += &format!(
-            "| {:.1} | {:.1} | {:.1} | {}/{} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+            "| {:.1} | {:.1} | {:.1} | {}/{} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
             x.vx,
             x.vy,
             x.wz,
@@ -231,14 +308,21 @@ pub fn table(r: &GridReport) -> String {
             x.episodes,
             x.v_error,
             x.wz_error,
+            x.v_error_window,
+            x.wz_error_window,
             x.mean_vx,
             x.mean_vy,
             x.mean_wz
         );
     }
     s += &format!(
-        "| **mean** | | | {}/{} | **{:.3}** | **{:.3}** | | | |\n",
-        r.falls, r.episodes, r.mean_v_error, r.mean_wz_error
+        "| **mean** | | | {}/{} | **{:.3}** | **{:.3}** | {:.3} | {:.3} | | | |\n",
+        r.falls,
+        r.episodes,
+        r.mean_v_error,
+        r.mean_wz_error,
+        r.mean_v_error_window,
+        r.mean_wz_error_window
     );
     s
 }
@@ -254,6 +338,36 @@ mod tests {
         assert_eq!(g[0], Command::new(-0.5, -0.3, -1.0));
         assert_eq!(g[35], Command::new(1.0, 0.3, 1.0));
         assert!(g.contains(&Command::new(0.0, 0.0, 0.0)));
+    }
+
+    #[test]
+    fn windowed_errors_are_those_of_the_window_means() {
+        // a sway of +-0.3 about a steady error of 0.1 (x) and 0.05 (yaw): per step
+        // |e| averages 0.3 (x: 0.4 and 0.2 alternately), per window of 2 the sway cancels
+        let mut w = WindowedError::new(2);
+        let (mut per_step_v, mut per_step_w) = (0.0, 0.0);
+        for t in 0..10 {
+            let sway = if t % 2 == 0 { 0.3 } else { -0.3 };
+            let (ex, ew) = (0.1 + sway, 0.05 - sway);
+            per_step_v += f64::abs(ex);
+            per_step_w += f64::abs(ew);
+            w.push(ex, 0.0, ew);
+        }
+        let (v, wz) = w.totals();
+        assert!((v / 10.0 - 0.1).abs() < 1e-12, "{v}");
+        assert!((wz / 10.0 - 0.05).abs() < 1e-12, "{wz}");
+        assert!((per_step_v / 10.0 - 0.3).abs() < 1e-12);
+        assert!((per_step_w / 10.0 - 0.3).abs() < 1e-12);
+        // a partial last window counts with its steps: 3 steps of (0.3, 0.4) in windows of 2
+        let mut w = WindowedError::new(2);
+        for _ in 0..3 {
+            w.push(0.3, 0.4, -1.0);
+        }
+        let (v, wz) = w.totals();
+        assert!(
+            (v - 1.5).abs() < 1e-12 && (wz - 3.0).abs() < 1e-12,
+            "{v} {wz}"
+        );
     }
 
     #[test]
@@ -281,6 +395,9 @@ mod tests {
                     "{row:?}"
                 );
             }
+            // the windowed errors lie between the two
+            assert!(row.v_error_window <= row.v_error + 1e-9, "{row:?}");
+            assert!(row.wz_error_window <= row.wz_error + 1e-9, "{row:?}");
         }
         let t = table(&r);
         assert_eq!(t.lines().count(), 2 + 36 + 1);
