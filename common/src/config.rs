@@ -1124,6 +1124,18 @@ mod tests {
     }
 
     #[test]
+    fn the_six_centimetre_config_changes_the_roughness_range_only() {
+        let dir = workspace_root().join("configs");
+        let wide =
+            Config::load(&dir.join("residual_trpo_robust_pushes_terrain_alpha05.toml")).unwrap();
+        let six =
+            Config::load(&dir.join("residual_trpo_robust_pushes_terrain6_alpha05.toml")).unwrap();
+        let mut expected = wide.clone();
+        expected.perturb.terrain.as_mut().unwrap().roughness_m = [0.0, 0.06];
+        assert_eq!(six, expected);
+    }
+
+    #[test]
     fn chunk_digest_follows_what_shapes_a_chunk_and_survives_a_round_trip() {
         let base = parse("").unwrap();
         let d = base.chunk_digest();
