@@ -106,7 +106,8 @@ fn a_slow_share_that_is_still_being_stepped_is_not_topped_up() {
     let rows = metrics_rows(&run).len();
     let busy = BusyLoops::start();
     let t0 = Instant::now();
-    std::thread::sleep(Duration::from_secs(14));
+    // long enough that a whole collection falls inside it, whatever phase the run was in
+    std::thread::sleep(Duration::from_secs(22));
     let starved_rows = metrics_rows(&run).len() - rows;
     drop(busy);
     p.until(T, || metrics_rows(&run).len() >= rows + starved_rows + 2);
