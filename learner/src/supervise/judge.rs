@@ -166,7 +166,7 @@ struct Tracked {
     last_turn: u64,
     /// Its process's scheduling at the last check, if it could be read.
     sched: Option<SchedReading>,
-    /// Wait inferred while it was runnable and given no CPU, and credited, that the kernel
+    /// Wait inferred while it was runnable and not on a CPU, and credited, that the kernel
     /// has not yet added to its total (it adds a wait when the wait ends).
     ahead: Duration,
     /// Time spent waiting for a CPU since its last heartbeat, not charged to it.
@@ -420,9 +420,10 @@ impl ProgressJudge {
     /// the learner stopped or descheduled): it is not charged to the actors, whose clocks
     /// are moved on by it. Otherwise the run-queue wait of an actor's process since the
     /// previous call (at most the gap) is not charged to it: its silence and its share's
-    /// deadline are moved on by that wait. That is the wait the kernel reports, and for a
-    /// process runnable at both calls, the part of the gap it was given no CPU in (a wait
-    /// still going on, which the kernel reports only once it ends; not credited twice). An
+    /// deadline are moved on by that wait. For a process runnable at both calls that is the
+    /// part of the gap it was given no CPU in (the kernel reports a wait only once it ends,
+    /// whole, in whichever gap that falls); otherwise the wait the kernel reports, less what
+    /// was credited before it was reported (no wait is credited twice). An
     /// actor whose process cannot be read, is stopped, or is another process under the same
     /// pid, is charged the whole gap.
     pub(crate) fn check(
@@ -458,14 +459,18 @@ impl ProgressJudge {
                 (Some(old), Some(new)) if old.start_ticks == new.start_ticks && !new.halted => {
                     let reported = new.run_wait.saturating_sub(old.run_wait);
                     let cpu = new.cpu.saturating_sub(old.cpu);
-                    let ongoing = if old.runnable && new.runnable {
-                        window.saturating_sub(cpu + reported)
+                    let credit = if old.runnable && new.runnable {
+                        // runnable at both readings: what of the window it was not given
+                        // the CPU it waited for, whatever part of that wait the kernel has
+                        // reported yet (a wait straddling a reading is reported whole when
+                        // it ends, so what it reports in a window is not that window's)
+                        window.saturating_sub(cpu)
                     } else {
-                        Duration::ZERO
+                        // it slept: only the waits reported, less what was credited ahead
+                        reported.saturating_sub(a.ahead).min(window)
                     };
-                    let fresh = reported.saturating_sub(a.ahead);
-                    a.ahead = a.ahead.saturating_sub(reported) + ongoing;
-                    (ongoing + fresh).min(window)
+                    a.ahead = (a.ahead + credit).saturating_sub(reported);
+                    credit
                 }
                 _ => {
                     a.ahead = Duration::ZERO;
@@ -1019,6 +1024,66 @@ mod tests {
                 assert!((allowed.as_secs_f64() - 16.0).abs() < 0.11, "{allowed:?}")
             }
             r => panic!("{r:?}"),
+        }
+    }
+
+    /// Cumulative (CPU time, reported run-queue wait) at `t_us` of a thread that runs for
+    /// `run_us` at the start of every `period_us` and waits for a CPU the rest of it, as a
+    /// niced actor beside a busy loop does: the kernel reports each wait when it ends.
+    fn periodic_starvation(t_us: u64, period_us: u64, run_us: u64) -> (Duration, Duration) {
+        let (k, into) = (t_us / period_us, t_us % period_us);
+        let cpu = k * run_us + into.min(run_us);
+        (
+            Duration::from_micros(cpu),
+            Duration::from_micros(k * (period_us - run_us)),
+        )
+    }
+
+    #[test]
+    fn a_starved_actor_is_credited_all_its_wait_whatever_the_phase_of_the_readings() {
+        // 3 ms of CPU every 205 ms, read every 200 ms and runnable at every reading: its
+        // waits are reported only when they end, straddling the readings. A share of 4.5 s
+        // of its own time (1500 steps at 1343 steps/s, 4x slack) must keep its deadline for
+        // as long as it waits: 60 s here, 1 % of its time on a CPU.
+        for (period, run) in [(205_000, 3_000), (190_000, 3_000), (400_000, 2_000)] {
+            let mut f = FakeSched::with(&[10]);
+            f.procs.get_mut(&10).unwrap().runnable = true;
+            let (mut j, t0) = one_actor(&mut f);
+            j.assign(1, 1343, t0);
+            j.chunk(10, 1, 1343, t0 + ms(1000));
+            let t1 = t0 + ms(1000);
+            assert!(j.check(t1, 1, &mut f).is_empty());
+            j.assign(2, 1500, t1);
+            for k in 1..=300u64 {
+                let (cpu, wait) = periodic_starvation(k * 200_000, period, run);
+                let r = f.procs.get_mut(&10).unwrap();
+                (r.cpu, r.run_wait) = (cpu, wait);
+                let t = t1 + ms(200 * k);
+                j.heartbeat(10, 0, t);
+                let lost = j.check(t, 2, &mut f);
+                assert!(lost.is_empty(), "period {period} us: lost at {k}: {lost:?}");
+            }
+            // and the wait is not credited more than once: once it runs freely, what is
+            // left of the 4.5 s after the CPU time it had runs out (within a reading)
+            let last = periodic_starvation(300 * 200_000, period, run);
+            let left = 4.0 * 1500.0 / 1343.0 - last.0.as_secs_f64();
+            let expect = (left / 0.2).ceil() as u64;
+            let mut lost_at = None;
+            for k in 1..=100u64 {
+                let r = f.procs.get_mut(&10).unwrap();
+                (r.cpu, r.run_wait) = (last.0 + ms(200 * k), last.1);
+                let t = t1 + ms(60_000 + 200 * k);
+                j.heartbeat(10, 0, t);
+                if !j.check(t, 2, &mut f).is_empty() {
+                    lost_at = Some(k);
+                    break;
+                }
+            }
+            let k = lost_at.expect("lost once it runs freely");
+            assert!(
+                (expect..=expect + 1).contains(&k),
+                "period {period} us: lost after {k} readings, not {expect}"
+            );
         }
     }
 
