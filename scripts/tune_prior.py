@@ -2,14 +2,15 @@
 """Tune the velocity-conditioned prior's gains open-loop (Δa = 0) over the command grid.
 
 For each setting NAME:key=value,... (keys of `[prior.gains]`: stride, pitch, lateral, turn,
-frequency, stride_phase; stride_phase may be written as an expression in psi_thigh,
-psi_calf and pi), write CONFIG with its `[prior.gains]` replaced, run
+frequency, stride_phase, reverse, turn_swing; stride_phase may be written as an expression in
+psi_thigh, psi_calf and pi), write CONFIG with its `[prior.gains]` replaced, run
 
     actor eval --prior-only --config C --command-grid --grid-episodes E --grid-seconds S
 
 and report the grid's mean |v_cmd − v| and |ω_cmd − ω|, the falls, and how the measured
 velocities follow the commands: the least-squares slope of measured against commanded v_x,
-v_y and ω_z over the 36 commands (1: the prior moves as commanded, 0: it ignores them).
+v_y and ω_z over the 36 commands (1: the prior moves as commanded, 0: it ignores them), and
+the mean measured v_x at each commanded v_x and ω_z at each commanded ω_z.
 
     scripts/tune_prior.py --config configs/residual_trpo_commanded.toml \
         base: quad:stride=0.3,stride_phase=psi_calf+pi/2 [--out FILE.json]
@@ -26,13 +27,20 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-KEYS = ["stride", "pitch", "lateral", "turn", "frequency", "stride_phase"]
+KEYS = ["stride", "pitch", "lateral", "turn", "frequency", "stride_phase", "reverse", "turn_swing"]
 
 
 def slope(xs, ys):
     mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
     sxx = sum((x - mx) ** 2 for x in xs)
     return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx if sxx else float("nan")
+
+
+def by_command(rows, key, measured):
+    """{commanded value: mean of `measured` over the grid's rows with that value of `key`}."""
+    values = sorted({r[key] for r in rows})
+    return {str(v): sum(r[measured] for r in rows if r[key] == v)
+            / sum(1 for r in rows if r[key] == v) for v in values}
 
 
 def with_gains(text, gains):
@@ -91,6 +99,9 @@ def main():
             "mean_wz_error": grid["mean_wz_error"],
             "falls": grid["falls"],
             "episodes": grid["episodes"],
+            # the mean measured v_x at each commanded v_x, and ω_z at each ω_z
+            "vx_by_command": by_command(rows, "vx", "mean_vx"),
+            "wz_by_command": by_command(rows, "wz", "mean_wz"),
             "slope_vx": slope([r["vx"] for r in rows], [r["mean_vx"] for r in rows]),
             "slope_vy": slope([r["vy"] for r in rows], [r["mean_vy"] for r in rows]),
             "slope_wz": slope([r["wz"] for r in rows], [r["mean_wz"] for r in rows]),
@@ -98,7 +109,11 @@ def main():
         results.append(rec)
         print(f"{name:<28} {rec['mean_v_error']:8.3f} {rec['mean_wz_error']:8.3f} "
               f"{rec['falls']:>3}/{rec['episodes']:<2} {rec['slope_vx']:6.2f} "
-              f"{rec['slope_vy']:6.2f} {rec['slope_wz']:6.2f}", file=sys.stderr)
+              f"{rec['slope_vy']:6.2f} {rec['slope_wz']:6.2f}  v_x at "
+              + " ".join(f"{k}: {v:+.2f}" for k, v in rec["vx_by_command"].items())
+              + "; w_z at "
+              + " ".join(f"{k}: {v:+.2f}" for k, v in rec["wz_by_command"].items()),
+              file=sys.stderr)
     summary = {"config": args.config, "grid_episodes": args.grid_episodes,
                "grid_seconds": args.grid_seconds, "settings": results}
     if args.out:

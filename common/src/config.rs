@@ -195,6 +195,13 @@ pub struct PriorGains {
     pub turn: f64,
     /// k_f: gait frequency per m/s of |v_x| (Hz·s/m).
     pub frequency: f64,
+    /// k_r: the amplitude of the thigh's own swing (eq. 12's A_thigh) per m/s of v_x below
+    /// 0 (C2''). The sign of that swing sets the way the open-loop trot drifts (+0.4 rad:
+    /// forwards, −0.4 rad: backwards), so k_r > 0 turns it round for backward commands.
+    pub reverse: f64,
+    /// k_ωs: the amplitude of the thigh's own swing per rad/s of ω_z, right legs +, left
+    /// legs − (C2''): one side drifts faster than the other, and the trot turns.
+    pub turn_swing: f64,
     /// ψ_s: the phase (rad) of the stride, turn and lateral terms (C2, C4), in place of
     /// ψ_thigh. Unset: ψ_thigh, the thigh's own phase (the terms then scale the thigh's swing,
     /// which is nearly in phase with the calf's and so barely propels); ψ_calf ± π/2 puts
@@ -803,6 +810,8 @@ impl Config {
             ("prior.gains.lateral", g.lateral),
             ("prior.gains.turn", g.turn),
             ("prior.gains.frequency", g.frequency),
+            ("prior.gains.reverse", g.reverse),
+            ("prior.gains.turn_swing", g.turn_swing),
         ] {
             if !v.is_finite() || v.abs() > 5.0 {
                 return Err(bad(k, format!("must lie in [-5, 5], got {v}")));

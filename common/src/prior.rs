@@ -64,6 +64,11 @@ impl TrotPrior {
     ///   legs stride longer to turn left)
     /// - q_calf,i = q⁰_calf + A_calf sin(φ_i + ψ_calf)   (eq. 13)
     ///
+    /// With ψ_s set (`stride_phase`) the stride, turn and lateral terms ride on
+    /// sin(φ_i + ψ_s) instead (C2′, C4′). The thigh's own swing has the amplitude
+    /// A_thigh + k_r min(v_x, 0) + s_i k_ωs ω_z (C2''; A_thigh unless `reverse` or `turn_swing`
+    /// is set).
+    ///
     /// With every gain of `prior.gains` zero this is eqs. 11–13 at φ, bit for bit.
     pub fn commanded_targets(&self, phi: f64, cmd: &Command, out: &mut [f64; 12]) {
         let c = &self.cfg;
@@ -71,13 +76,18 @@ impl TrotPrior {
         for leg in 0..4 {
             let phi_i = phi + self.offsets[leg];
             let stride = g.stride * cmd.vx + LEG_SIDE[leg] * g.turn * cmd.wz;
+            // C2'': the thigh's own swing, turned round for backward commands and wider on
+            // the outer side of a turn
+            let a_thigh = c.a_thigh
+                + g.reverse * cmd.vx.min(0.0)
+                + LEG_SIDE[leg] * g.turn_swing * cmd.wz;
             let swing = (phi_i + c.psi_thigh).sin();
             // the stride, turn and lateral terms' phase: ψ_s, or the thigh's own ψ_thigh
             let (thigh, push) = match g.stride_phase {
-                None => ((c.a_thigh + stride) * swing, swing),
+                None => ((a_thigh + stride) * swing, swing),
                 Some(psi_s) => {
                     let push = (phi_i + psi_s).sin();
-                    (c.a_thigh * swing + stride * push, push)
+                    (a_thigh * swing + stride * push, push)
                 }
             };
             let lateral = g.lateral * cmd.vy * push;
@@ -132,7 +142,7 @@ mod tests {
                 lateral,
                 turn,
                 frequency,
-                stride_phase: None,
+                ..PriorGains::default()
             },
             ..PriorConfig::default()
         })
@@ -287,6 +297,41 @@ mod tests {
         let (fr, _) = amplitude(&p, &Command::new(0.0, 0.0, -1.0), 0, 1);
         let (fl, _) = amplitude(&p, &Command::new(0.0, 0.0, -1.0), 1, 1);
         assert!(fr < fl, "turning right: the left legs stride longer");
+    }
+
+    #[test]
+    fn reverse_turns_the_thighs_own_swing_round_for_backward_commands_only() {
+        let p = TrotPrior::new(&PriorConfig {
+            gains: PriorGains {
+                reverse: 1.6,
+                turn_swing: 0.3,
+                stride_phase: Some(-1.8),
+                ..PriorGains::default()
+            },
+            ..PriorConfig::default()
+        });
+        let paper = prior();
+        let (mut q, mut base) = ([0.0; 12], [0.0; 12]);
+        for (vx, wz) in [(-0.5, 0.0), (0.7, 0.0), (0.0, 1.0), (-0.25, -0.5)] {
+            let cmd = Command::new(vx, 0.0, wz);
+            for k in 0..300 {
+                let phi = k as f64 * TAU / 300.0;
+                p.commanded_targets(phi, &cmd, &mut q);
+                paper.commanded_targets(phi, &cmd, &mut base);
+                for leg in 0..4 {
+                    // C2'': A_thigh + k_r min(v_x, 0) + s_i k_ws w_z on eq. 12's swing
+                    let a = 0.4 + 1.6 * f64::min(vx, 0.0) + LEG_SIDE[leg] * 0.3 * wz;
+                    let swing = (phi + p.offsets[leg] + PriorConfig::default().psi_thigh).sin();
+                    let d = q[3 * leg + 1] - (base[3 * leg + 1] + (a - 0.4) * swing);
+                    assert!(d.abs() < 1e-12, "vx {vx} wz {wz} leg {leg}: {d}");
+                    assert_eq!(q[3 * leg], base[3 * leg]);
+                    assert_eq!(q[3 * leg + 2], base[3 * leg + 2]);
+                }
+            }
+        }
+        // at -0.5 m/s the swing is -0.4: eq. 12's half a cycle on
+        let (a, _) = amplitude(&p, &Command::new(-0.5, 0.0, 0.0), 0, 1);
+        assert!((a - 0.4).abs() < 1e-4, "{a}");
     }
 
     #[test]

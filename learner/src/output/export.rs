@@ -283,14 +283,17 @@ fn command_json(cfg: &Config) -> Option<serde_json::Value> {
         "phase_offsets": pr.leg_phase_offsets(),
         "prior_conditioning": {
             "frequency": "f(c) = frequency_hz + k_f |vx|; phi = 2 pi integral of f(c) dt (eq. C1)",
-            "thigh": "neutral[1] + k_p vx + (a_thigh + k_x vx + side_leg k_w wz) sin(phi_leg + psi_thigh), side +1 right (FR, RR), -1 left (eqs. C2, C3, C5)",
-            "hip": "neutral[0] + abduction_sign[leg] a_hip sin(phi_leg) + k_y vy sin(phi_leg + psi_thigh) (eq. C4)",
+            "thigh": "neutral[1] + k_p vx + (a_thigh + k_r min(vx, 0) + side_leg k_ws wz) sin(phi_leg + psi_thigh) + (k_x vx + side_leg k_w wz) sin(phi_leg + psi_s), side +1 right (FR, RR), -1 left, psi_s = stride_phase or psi_thigh when null (eqs. C2', C2'', C3, C5)",
+            "hip": "neutral[0] + abduction_sign[leg] a_hip sin(phi_leg) + k_y vy sin(phi_leg + psi_s) (eq. C4')",
             "calf": "as eq. 13",
             "k_x_stride": g.stride,
             "k_p_pitch": g.pitch,
             "k_y_lateral": g.lateral,
             "k_w_turn": g.turn,
             "k_f_frequency": g.frequency,
+            "k_r_reverse": g.reverse,
+            "k_ws_turn_swing": g.turn_swing,
+            "stride_phase": g.stride_phase,
         },
     }))
 }
