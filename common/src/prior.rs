@@ -78,9 +78,8 @@ impl TrotPrior {
             let stride = g.stride * cmd.vx + LEG_SIDE[leg] * g.turn * cmd.wz;
             // C2'': the thigh's own swing, turned round for backward commands and wider on
             // the outer side of a turn
-            let a_thigh = c.a_thigh
-                + g.reverse * cmd.vx.min(0.0)
-                + LEG_SIDE[leg] * g.turn_swing * cmd.wz;
+            let a_thigh =
+                c.a_thigh + g.reverse * cmd.vx.min(0.0) + LEG_SIDE[leg] * g.turn_swing * cmd.wz;
             let swing = (phi_i + c.psi_thigh).sin();
             // the stride, turn and lateral terms' phase: ψ_s, or the thigh's own ψ_thigh
             let (thigh, push) = match g.stride_phase {
