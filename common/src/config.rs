@@ -254,10 +254,34 @@ pub struct PolicyConfig {
     /// tell a delayed, weak or loaded response from the nominal one. 0 (the paper): none.
     #[serde(skip_serializing_if = "is_zero")]
     pub history: usize,
+    /// Ours (issue 23): how the trunk's orientation enters the state (its first 4 values).
+    /// `quaternion` (the paper): the world-frame quaternion. `heading_free`: the same with
+    /// the trunk's heading taken out (eq. C8 of docs/commands.md), so that a policy told to
+    /// turn sees the same state whichever way it faces.
+    #[serde(skip_serializing_if = "Orientation::is_quaternion")]
+    pub orientation: Orientation,
 }
 
 fn is_zero(n: &usize) -> bool {
     *n == 0
+}
+
+/// The trunk orientation in the state (`policy.orientation`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Orientation {
+    /// The world-frame quaternion w, x, y, z (Sec. IV-B).
+    #[default]
+    Quaternion,
+    /// q_ψ⁻¹ ⊗ q with q_ψ the rotation about the vertical by the trunk's heading ψ (the
+    /// z-y-x Euler yaw), sign chosen so that w ≥ 0: it keeps the roll and pitch and drops ψ.
+    HeadingFree,
+}
+
+impl Orientation {
+    fn is_quaternion(&self) -> bool {
+        *self == Orientation::Quaternion
+    }
 }
 
 impl Default for PolicyConfig {
@@ -270,6 +294,7 @@ impl Default for PolicyConfig {
             phase_in_state: false,
             init: NetInit::HeUniform,
             history: 0,
+            orientation: Orientation::Quaternion,
         }
     }
 }
@@ -1170,6 +1195,27 @@ mod tests {
             assert_eq!(parse(text).unwrap().chunk_digest(), d, "{text}");
         }
         assert_eq!(digest_hex(&d).len(), 16);
+    }
+
+    #[test]
+    fn the_orientation_is_the_quaternion_unless_set_and_only_then_written() {
+        let c = parse("").unwrap();
+        assert_eq!(c.policy.orientation, Orientation::Quaternion);
+        assert!(!toml::to_string(&c).unwrap().contains("orientation"));
+        let h = parse("[policy]\norientation = \"heading_free\"\n").unwrap();
+        assert_eq!(h.policy.orientation, Orientation::HeadingFree);
+        assert_eq!(h.obs_dim(), 34);
+        let back: Config = toml::from_str(&toml::to_string(&h).unwrap()).unwrap();
+        assert_eq!(back, h);
+        // actors of the other orientation are told apart by their chunks
+        assert_ne!(h.chunk_digest(), c.chunk_digest());
+        let e = parse("[policy]\norientation = \"yaw\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("orientation") || e.contains("heading_free"),
+            "{e}"
+        );
     }
 
     #[test]

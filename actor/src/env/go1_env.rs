@@ -293,6 +293,12 @@ impl Go1Env {
         self.contacts
     }
 
+    /// Trunk orientation quaternion (w, x, y, z) in the world, whatever the state holds.
+    pub(crate) fn base_quaternion(&self) -> [f64; 4] {
+        let q = self.data.qpos();
+        [q[3], q[4], q[5], q[6]]
+    }
+
     /// Trunk position in the world.
     pub fn base_position(&self) -> [f64; 3] {
         let q = self.data.qpos();
@@ -604,7 +610,13 @@ impl Go1Env {
 
     fn write_obs(&mut self) {
         let phase = self.cfg.policy.phase_in_state.then(|| self.phase());
-        write_observation(self.data.qpos(), self.data.qvel(), phase, &mut self.obs);
+        write_observation(
+            self.data.qpos(),
+            self.data.qvel(),
+            self.cfg.policy.orientation,
+            phase,
+            &mut self.obs,
+        );
         if let Some(n) = &self.cfg.perturb.obs_noise {
             add_obs_noise(n, &mut self.perturb_rng, &mut self.obs);
         }

@@ -5,7 +5,7 @@
 //! - `mujoco_log.rs`: MuJoCo's warnings through `tracing`, rate-limited;
 //! - `action.rs`: policy output Δa to joint targets (the residual law, eq. 14);
 //! - `pd.rs`: the PD law, joint targets to clipped motor torques;
-//! - [`observation`]: the state vector;
+//! - [`observation`]: the state vector (and the heading-free orientation, ours);
 //! - `command.rs`: the velocity command of `[command]` and its redraws (ours);
 //! - `reward.rs`: the reward, eq. 15, and the command-tracking reward (ours);
 //! - [`pushes`]: push schedules on the trunk (evaluation and training);
@@ -23,6 +23,8 @@ mod model;
 mod mujoco_log;
 mod obs_noise;
 pub mod observation;
+#[cfg(test)]
+mod orientation_tests;
 mod pd;
 #[cfg(test)]
 mod perturbed_env_tests;

@@ -2,8 +2,10 @@
 //! base orientation quaternion (4, w x y z), base linear velocity (3) and angular
 //! velocity (3) in the body frame, joint positions (12), joint velocities (12);
 //! legs FR, FL, RR, RL and joints hip, thigh, calf. With the phase option, sin φ and
-//! cos φ of the prior phase follow (2 more).
+//! cos φ of the prior phase follow (2 more). With `policy.orientation = "heading_free"`
+//! the quaternion is the trunk's with its heading taken out ([`heading_free`]).
 
+use common::config::Orientation;
 pub use common::go1::obs::{ANG_VEL, JOINT_POS, JOINT_VEL, LIN_VEL, PHASE, QUAT};
 
 /// Rotate a world-frame vector into the body frame of unit quaternion q (w, x, y, z):
@@ -38,12 +40,35 @@ pub(crate) fn world_to_body(q: &[f64], v: &[f64]) -> [f64; 3] {
     ]
 }
 
+/// The trunk orientation without its heading (eq. C8 of docs/commands.md): q_ψ⁻¹ ⊗ q for
+/// unit q = (w, x, y, z), where q_ψ = (cos ψ/2, 0, 0, sin ψ/2) turns by the z-y-x Euler yaw
+/// ψ = atan2(2(wz + xy), 1 − 2(y² + z²)); negated if need be so that w ≥ 0 (q and −q are
+/// one rotation, and ψ's jump at ±π flips q_ψ's sign). The result is the rotation
+/// R_y(pitch) R_x(roll): the same for every heading.
+pub(crate) fn heading_free(q: &[f64]) -> [f64; 4] {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    let psi = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    let (s, c) = (0.5 * psi).sin_cos();
+    // the Hamilton product (c, 0, 0, −s) ⊗ (w, x, y, z)
+    let r = [c * w + s * z, c * x + s * y, c * y - s * x, c * z - s * w];
+    if r[0] < 0.0 { r.map(|v| -v) } else { r }
+}
+
 /// Fill `obs` from MuJoCo's qpos (19) and qvel (18) of the free-floating Go1. MuJoCo's
 /// free joint keeps the linear velocity in the world frame and the angular velocity in
 /// the body frame.
-pub(crate) fn write_observation(qpos: &[f64], qvel: &[f64], phase: Option<f64>, obs: &mut [f64]) {
+pub(crate) fn write_observation(
+    qpos: &[f64],
+    qvel: &[f64],
+    orientation: Orientation,
+    phase: Option<f64>,
+    obs: &mut [f64],
+) {
     let quat = &qpos[3..7];
-    obs[QUAT].copy_from_slice(quat);
+    match orientation {
+        Orientation::Quaternion => obs[QUAT].copy_from_slice(quat),
+        Orientation::HeadingFree => obs[QUAT].copy_from_slice(&heading_free(quat)),
+    }
     obs[LIN_VEL].copy_from_slice(&world_to_body(quat, &qvel[0..3]));
     obs[ANG_VEL].copy_from_slice(&qvel[3..6]);
     obs[JOINT_POS].copy_from_slice(&qpos[7..19]);
@@ -121,5 +146,51 @@ mod tests {
                 "roll {roll} pitch {pitch} yaw {yaw}: {got:?} against {expected:?}"
             );
         }
+    }
+
+    /// The heading-free orientation is R_y(pitch) R_x(roll) whatever the heading, against
+    /// nalgebra's Euler angles, including headings either side of ±π and −q for q.
+    #[test]
+    fn heading_free_keeps_roll_and_pitch_and_drops_the_heading() {
+        for (roll, pitch) in [(0.0, 0.0), (0.3, -0.2), (-0.6, 0.5), (0.05, 1.2)] {
+            let want = wxyz(UnitQuaternion::from_euler_angles(roll, pitch, 0.0));
+            for yaw in [0.0, 1.0, -2.5, 3.1, -3.1, std::f64::consts::PI] {
+                let q = wxyz(UnitQuaternion::from_euler_angles(roll, pitch, yaw));
+                for q in [q, q.map(|v| -v)] {
+                    let got = heading_free(&q);
+                    let err = got
+                        .iter()
+                        .zip(&want)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                    assert!(
+                        err < 1e-12,
+                        "roll {roll} pitch {pitch} yaw {yaw}: {got:?} against {want:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// Only the quaternion changes with the option; a pure heading leaves the identity.
+    #[test]
+    fn the_orientation_option_writes_only_the_quaternion() {
+        let h = 0.5f64 * 2.0;
+        let mut qpos = [0.0; 19];
+        qpos[2] = 0.3;
+        qpos[3..7].copy_from_slice(&[h.cos(), 0.0, 0.0, h.sin()]);
+        let qvel: [f64; 18] = std::array::from_fn(|i| 0.1 * i as f64);
+        let mut a = [0.0; 34];
+        let mut b = [0.0; 34];
+        write_observation(&qpos, &qvel, Orientation::Quaternion, None, &mut a);
+        write_observation(&qpos, &qvel, Orientation::HeadingFree, None, &mut b);
+        assert_eq!(a[4..], b[4..]);
+        assert_eq!(a[QUAT], qpos[3..7]);
+        let id = [1.0, 0.0, 0.0, 0.0];
+        assert!(
+            b[QUAT].iter().zip(&id).all(|(x, y)| (x - y).abs() < 1e-15),
+            "{:?}",
+            &b[QUAT]
+        );
     }
 }

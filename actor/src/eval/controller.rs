@@ -7,7 +7,7 @@ use crate::env::observation::QUAT;
 use crate::eval::episodes::Controller;
 use crate::eval::pushes::{Push, PushChange, PushRunner, heading_yaw, push_force};
 use crate::eval::robustness::{EpisodeSamples, roll_pitch, stance_geometry};
-use common::config::Config;
+use common::config::{Config, Orientation};
 use common::mlp::Workspace;
 use common::normalizer::normalize;
 use rand::SeedableRng;
@@ -99,6 +99,16 @@ impl<'a> EvalController<'a> {
     }
 }
 
+/// The trunk's heading, from the observed quaternion (observation noise included, as
+/// always), or from the simulator's when the state has its heading taken out.
+fn trunk_heading(env: &Go1Env, obs: &[f64]) -> f64 {
+    match env.config().policy.orientation {
+        Orientation::Quaternion => heading_yaw(obs),
+        // heading_yaw reads the quaternion at the state's start
+        Orientation::HeadingFree => heading_yaw(&env.base_quaternion()),
+    }
+}
+
 impl Controller for EvalController<'_> {
     /// Starts and ends the scheduled pushes; each points along the trunk's heading at
     /// its start (forward/backward/left/right).
@@ -108,7 +118,7 @@ impl Controller for EvalController<'_> {
             Some(PushChange::Stop) => env.set_push([0.0; 3]),
             Some(PushChange::Start(k)) => {
                 let p = self.pushes.push(k);
-                env.set_push(push_force(p.heading_relative, heading_yaw(obs)));
+                env.set_push(push_force(p.heading_relative, trunk_heading(env, obs)));
                 self.pushes_started += 1;
             }
         }
@@ -154,7 +164,8 @@ impl Controller for EvalController<'_> {
         t.roll_pitch.push(roll_pitch(&obs[QUAT]));
         t.height.push(b[2]);
         let feet = env.foot_positions();
-        t.stance.push(stance_geometry(&feet, heading_yaw(obs)));
+        t.stance
+            .push(stance_geometry(&feet, trunk_heading(env, obs)));
         t.foot_z.push(feet.map(|f| f[2]));
     }
 }

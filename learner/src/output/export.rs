@@ -16,7 +16,7 @@
 //!   parameters and formula, the normalizer, the PD law and the control rate.
 
 use crate::output::onnx_proto::{self as pb, float_tensor, float_value_info, node};
-use common::config::{ActionMode, Config};
+use common::config::{ActionMode, Config, Orientation};
 use common::policy_snapshot::{TrainedPolicy, load_policy};
 use prost::Message;
 use safetensors::tensor::{Dtype, TensorView};
@@ -247,7 +247,10 @@ fn observation_layout(cfg: &Config) -> serde_json::Value {
     use common::go1::obs::*;
     let r = |r: std::ops::Range<usize>| json!([r.start, r.end]);
     let mut v = vec![
-        json!({"name": "base_quat", "range": r(QUAT), "meaning": "trunk orientation quaternion w, x, y, z (world frame)"}),
+        json!({"name": "base_quat", "range": r(QUAT), "meaning": match cfg.policy.orientation {
+            Orientation::Quaternion => "trunk orientation quaternion w, x, y, z (world frame)",
+            Orientation::HeadingFree => "trunk orientation quaternion w, x, y, z with the heading taken out: q_psi^-1 q, q_psi the rotation about world z by the z-y-x yaw psi = atan2(2(wz + xy), 1 - 2(y^2 + z^2)), sign so that w >= 0 (docs/commands.md, eq. C8)",
+        }}),
         json!({"name": "base_lin_vel", "range": r(LIN_VEL), "meaning": "trunk linear velocity in the body frame, m/s"}),
         json!({"name": "base_ang_vel", "range": r(ANG_VEL), "meaning": "trunk angular velocity in the body frame, rad/s"}),
         json!({"name": "joint_pos", "range": r(JOINT_POS), "meaning": "12 joint angles, rad, legs FR FL RR RL x joints hip thigh calf"}),
