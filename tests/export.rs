@@ -181,7 +181,7 @@ fn vanilla_and_phase_exports_match_our_forward_pass() {
     check("residual_trpo_phase");
 }
 
-/// A commanded policy (issue 23; results/checkpoints/residual_trpo_commanded.ckpt, 3M steps of
+/// A commanded policy (issue 23; results/checkpoints/residual_trpo_commanded.ckpt, 5M steps of
 /// configs/residual_trpo_commanded.toml): the command is part of the ONNX input, and the
 /// exported graph matches our forward pass on observations that carry drawn commands.
 #[test]
